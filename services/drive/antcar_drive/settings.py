@@ -105,6 +105,9 @@ class TeleopSettings:
     orbit_radial_gain: how sharply an orbit turns towards its circle per metre of radial
         error (vector-field guidance, see teleop/walks.py); heading_gain: curvature (1/m)
         per radian of heading error.
+    spiral_inner_radius_m, spiral_outer_radius_m: the paper-scale orbit of Experiment 2
+        (`Spiral`) winds out from the inner to the outer radius and back; its length is the
+        protocol's.
     random_turn_sigma: spread of the random walk's curvature changes (1/m per sqrt(s));
         random_turn_decay: how fast its curvature relaxes back to straight (1/s).
     step_timeout_s: a lockstep walk fails if the step's Pose/MBState does not arrive in time.
@@ -115,6 +118,8 @@ class TeleopSettings:
     orbit_throttle: float = setting(0.5, lo=0.0, hi=1.0)
     orbit_radial_gain: float = setting(1.5, lo=0.0, hi=20.0)
     heading_gain: float = setting(2.0, lo=0.0, hi=50.0)
+    spiral_inner_radius_m: float = setting(1.0, lo=0.2, hi=100.0)
+    spiral_outer_radius_m: float = setting(6.5, lo=0.2, hi=100.0)
     random_radius_m: float = setting(3.0, lo=0.5, hi=100.0)
     random_throttle: float = setting(0.5, lo=0.0, hi=1.0)
     random_turn_sigma: float = setting(1.0, lo=0.0, hi=20.0)

@@ -15,6 +15,11 @@ Modes (`Control set_mode idle|learn|home` on `mushroom_control`):
 - home: as idle, plus a `DriveCommand` (source autonomous) per thumbnail: steering from the MB
   steering stage, throttle from the nest MBON's throttle stage. Entering home mode resets the
   steering filter.
+Spacing (`learn_every`, default 1: every view): in learn mode only one view per `learn_every`
+offered views is learned, spread evenly (1.35 learns 20 views of every 27), so a long walk at
+the simulator's 8 Hz learns about as many views as the paper's robot did (`ViewSpacing`). The
+nest spin's views are all learned. The count restarts with `reset_memory`; in lockstep each
+step is offered once, so which views are learned is the same on every run.
 Mode and label source are not persisted: the service starts idle, labelling from path integration.
 
 Lockstep (docs/topics.md): `Thumbnail(step=n)` is paired with `HomeVector(step=n)` (waiting up to
@@ -41,6 +46,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import math
 import threading
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
@@ -72,6 +78,7 @@ class MushroomSettings:
     save_every: int = 50
     staleness_s: float = 1.0
     pair_timeout_s: float = 2.0
+    learn_every: float = 1.0
     model: tuple[tuple[str, object], ...] = ()  # the MBConfig keys, as given
 
     @classmethod
@@ -82,7 +89,7 @@ class MushroomSettings:
         path = Path(str(values.get("memory_path", "state/mushroom/memory.acmb"))).expanduser()
         values["memory_path"] = path if path.is_absolute() else repo_root() / path
         for name, kind, low in (("save_every", int, 1), ("staleness_s", float, 0.0),
-                                ("pair_timeout_s", float, 0.0)):
+                                ("pair_timeout_s", float, 0.0), ("learn_every", float, 1.0)):
             value = values.get(name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, kind))
                                       or value < low):
@@ -159,6 +166,26 @@ class Labeller:
         return None
 
 
+class ViewSpacing:
+    """Which of the views offered for learning are learned: one per `every` (a float >= 1).
+
+    Offered view i is learned when floor(i / every) steps up, so the first one always is and
+    n offered views give ceil(n / every) learned ones, evenly spread.
+    """
+
+    def __init__(self, every: float = 1.0):
+        if not every >= 1.0:
+            raise ValueError(f"learn_every must be >= 1, got {every}")
+        self.every = every
+        self.offered = 0
+
+    def take(self) -> bool:
+        """Offer the next view: whether it is to be learned."""
+        i = self.offered
+        self.offered += 1
+        return math.floor(i / self.every) != math.floor((i - 1) / self.every)
+
+
 class MushroomService:
     """A Part (see antcar.service): the memory, the mode, and the bus around them."""
 
@@ -168,6 +195,7 @@ class MushroomService:
         self.mb: MushroomBody | None = self._open_memory(reset_memory)
         self.mode = "idle"
         self.labeller = Labeller(settings.staleness_s)
+        self.spacing = ViewSpacing(settings.learn_every)
         self.home_vectors = HomeVectors()
         self.counts: Counter[str] = Counter()
         self._unsaved = 0
@@ -260,7 +288,7 @@ class MushroomService:
             learned = "none"
             first_view = step < 0 or step != self._seen_step
             self._seen_step = step
-            if self.mode == "learn" and first_view:
+            if self.mode == "learn" and first_view and self._learning_moment():
                 label = self.labeller.label(thumbnail, vector)
                 if label is not None:
                     self.mb.learn(pn, label)
@@ -285,6 +313,14 @@ class MushroomService:
             if generation == self._generation:
                 self._last_step, self._last_outputs = step, (state, command)
         self._publish(state, command)
+
+    def _learning_moment(self) -> bool:
+        """Whether this learn-mode view is learned at all (with the lock held): every nest-spin
+        view is, the others one per `learn_every`."""
+        if self.labeller.learning_nest or self.spacing.take():
+            return True
+        self.counts["spaced_out_views"] += 1
+        return False
 
     def _accept_pn_count(self, n_pn: int, thumbnail: Thumbnail) -> bool:
         """Create the memory on the first thumbnail; refuse one with another PN count."""
@@ -343,6 +379,7 @@ class MushroomService:
                 if self.mb is not None:
                     self.mb = MushroomBody(self.mb.config)
                     self._save()
+                self.spacing = ViewSpacing(self.settings.learn_every)
             else:
                 raise ValueError("not a mushroom control")
             self._forget_last_step()
@@ -394,6 +431,7 @@ class MushroomService:
                 "mode": self.mode,
                 "label_source": self.labeller.source,
                 "learning_nest": self.labeller.learning_nest,
+                "learn_every": self.spacing.every,
                 "last_step": self._last_step,
                 "counts": dict(self.counts),
                 "refused": dict(self.labeller.refused),

@@ -14,6 +14,7 @@ Library API (for experiments):
 """
 
 from antcar_drive.teleop.link import TeleopLink, WalkResult, WalkTimeout
-from antcar_drive.teleop.walks import NestSpin, Orbit, RandomWalk
+from antcar_drive.teleop.walks import NestSpin, Orbit, RandomWalk, Spiral
 
-__all__ = ["NestSpin", "Orbit", "RandomWalk", "TeleopLink", "WalkResult", "WalkTimeout"]
+__all__ = ["NestSpin", "Orbit", "RandomWalk", "Spiral", "TeleopLink", "WalkResult",
+           "WalkTimeout"]

@@ -20,6 +20,14 @@ Steering comes from the bicycle model: the steering angle for a curvature κ is 
   circle by atan(k_r · radial error), so far outside it points at the centre, far inside
   away from it. The curvature is the circle's own (feed-forward, 1/R) plus
   k_h · heading error (the pose feedback).
+- `Spiral`: the paper-scale orbit of Experiment 2. The paper's two operator-labelled walks
+  are 75 and 103 m long with a maximum radius of 6.2-6.7 m, far longer than one circle of
+  that radius (41 m), so the walk is an `Orbit` whose radius grows with the distance driven,
+  linearly from `inner_radius` out to `outer_radius` at half its `length_m` and back in: a
+  spiral out from the nest and back (about 3 laps for 75 m between 1 and 6.5 m). The radius
+  changes slowly (0.15 m per metre driven for 75 m), so the nest stays on the car's left
+  (counter-clockwise, label "left") or right (clockwise, "right") all the way. It finishes
+  when it has driven `length_m`. Start it on its inner circle.
 - `RandomWalk`: a correlated random walk (the curvature follows an Ornstein-Uhlenbeck
   process, seeded) that keeps within `radius` of the nest: beyond
   radius - 1.5 · (minimum turn radius) it turns home, which leaves room for a full-lock
@@ -72,6 +80,35 @@ class Orbit:
         curvature = (self.sign / self.radius
                      + self.heading_gain * wrap_angle(desired - pose.yaw))
         return steering_for_curvature(curvature, self.params), self.throttle
+
+
+class Spiral(Orbit):
+    def __init__(self, center: tuple[float, float], inner_radius: float, outer_radius: float,
+                 length_m: float, direction: str = "ccw", throttle: float = 0.5,
+                 params: BicycleParams | None = None, radial_gain: float = 1.5,
+                 heading_gain: float = 2.0):
+        super().__init__(center, inner_radius, direction, throttle, params, radial_gain,
+                         heading_gain)
+        if outer_radius < inner_radius:
+            raise ValueError(f"spiral outer radius {outer_radius} m is inside its inner "
+                             f"radius {inner_radius} m")
+        if length_m <= 0:
+            raise ValueError(f"spiral length {length_m} m must be positive")
+        self.inner_radius, self.outer_radius, self.length_m = inner_radius, outer_radius, length_m
+        self.driven = 0.0
+        self._last: tuple[float, float] | None = None
+
+    @property
+    def finished(self) -> bool:
+        return self.driven >= self.length_m
+
+    def command(self, pose: Pose) -> tuple[float, float]:
+        if self._last is not None:
+            self.driven += math.hypot(pose.x - self._last[0], pose.y - self._last[1])
+        self._last = (pose.x, pose.y)
+        out_and_back = 1.0 - abs(2.0 * min(self.driven / self.length_m, 1.0) - 1.0)
+        self.radius = self.inner_radius + (self.outer_radius - self.inner_radius) * out_and_back
+        return super().command(pose)
 
 
 class RandomWalk:
