@@ -1,8 +1,10 @@
 """The closed-loop experiment harness: learning walks, releases and homing through the services.
 
 Experiments 2-4 (`antcar exp2|exp3|exp4`) and `antcar demo` are each a `Protocol` run by this
-one harness. Everything goes over Zenoh between the separate service processes (sim drive,
-sim camera, sim pi, mushroom), as an operator would drive the robot:
+one harness; each experiment has the paper's scale by default and `--quick`, about a third of
+it (docs/closed_loop.md has the table). Everything goes over Zenoh between the separate
+service processes (sim drive, sim camera, sim pi, mushroom), as an operator would drive the
+robot:
 
 1. **Stack.** `Stack` starts a router and the four services with the experiment's config
    (`--world`, `--seed`, a fresh memory file under `--out`), or `--attach` joins a stack that
@@ -21,7 +23,7 @@ Definitions (the paper does not spell these out; each is a choice, documented he
 docs/closed_loop.md, and configurable through `HomingRules`):
 
 - **Release points**: `count` points at distances evenly spaced beyond the success radius out
-  to `max_factor` times the walk radius (the closest one a step outside the 1 m circle), at
+  to the protocol's `reach_m` (the closest one a step outside the 1 m circle), at
   bearings a golden angle apart from a seeded start, each facing a seeded uniformly random
   heading; a point closer than `RELEASE_CLEARANCE_M` to a world object is turned further round
   the nest until it is clear.
@@ -64,12 +66,12 @@ from antcar.config import ConfigError, load
 from antcar.files import write_atomically
 from antcar.messages import MBState, Pose
 from antcar_drive.settings import drive_settings, sim_clock, teleop_settings
-from antcar_drive.teleop import NestSpin, Orbit, RandomWalk, TeleopLink, WalkTimeout
+from antcar_drive.teleop import NestSpin, Orbit, RandomWalk, Spiral, TeleopLink, WalkTimeout
 from antcar_lab.stack import SERVICES, Stack, StackError, override_strings
 
 log = logging.getLogger("antcar_lab.closed_loop")
 
-WALK_KINDS = ("orbit-ccw", "orbit-cw", "random", "spin")
+WALK_KINDS = ("orbit-ccw", "orbit-cw", "spiral-ccw", "spiral-cw", "random", "spin")
 RELEASE_CLEARANCE_M = 0.5  # a release point this close to a world object is moved round
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 POLL_S = 0.02  # how often the harness looks at the pose stream during a homing run
@@ -86,18 +88,22 @@ class Interrupted(RuntimeError):
 class LearningWalk:
     """One scripted learning walk: `kind` of WALK_KINDS, for `steps` control steps.
 
-    steps None: one lap for an orbit, until it has turned for the spin (a random walk needs a
-    number). Orbits start on their circle, the random walk and the spin at the nest.
+    steps None: one lap for an orbit, `length_m` metres for a spiral, until it has turned for
+    the spin (a random walk needs a number). Orbits and spirals start on their (inner) circle,
+    the random walk and the spin at the nest.
     """
 
     kind: str
     steps: int | None = None
+    length_m: float | None = None  # a spiral's length (and only a spiral's)
 
     def __post_init__(self) -> None:
         if self.kind not in WALK_KINDS:
             raise ValueError(f"LearningWalk.kind={self.kind!r}; choose {', '.join(WALK_KINDS)}")
         if self.kind == "random" and self.steps is None:
             raise ValueError("a random learning walk needs a number of steps")
+        if self.kind.startswith("spiral") != (self.length_m is not None):
+            raise ValueError("a spiral learning walk, and only a spiral, takes a length_m")
 
 
 @dataclass(frozen=True)
@@ -113,14 +119,17 @@ class HomingRules:
 
 @dataclass(frozen=True)
 class Protocol:
-    """What an experiment does; `radius_setting` names the `[teleop]` key of the walk radius."""
+    """What an experiment does; `radius_setting` names the `[teleop]` key of the walk radius
+    (the nest's clearance), `reach_m` the farthest release point; `scale` ("paper", "quick")
+    is recorded in results.json."""
 
     name: str
     title: str
     walks: tuple[LearningWalk, ...]
     radius_setting: str
     releases: int
-    max_factor: float
+    reach_m: float
+    scale: str = "paper"
     homing: HomingRules = field(default_factory=HomingRules)
     paper: dict = field(default_factory=dict)
     services: tuple[str, ...] = SERVICES  # the processes `Stack` starts (not with --attach)
@@ -464,8 +473,13 @@ class ClosedLoop:
                            t.orbit_radial_gain, t.heading_gain)
             speed = max(1e-3, self.params.top_speed_mps * t.orbit_throttle)
             lap = math.ceil(2 * math.pi * radius / (speed * self.dt))
-            yaw = math.pi / 2 if direction == "ccw" else -math.pi / 2
-            return script, (nx + radius, ny, yaw), walk.steps or lap
+            return script, (nx + radius, ny, _tangent(direction)), walk.steps or lap
+        if walk.kind.startswith("spiral"):
+            direction = walk.kind.removeprefix("spiral-")
+            script = Spiral(self.nest, t.spiral_inner_radius_m, t.spiral_outer_radius_m,
+                            walk.length_m, direction, t.orbit_throttle, self.params,
+                            t.orbit_radial_gain, t.heading_gain)
+            return script, (nx + t.spiral_inner_radius_m, ny, _tangent(direction)), walk.steps
         yaw = float(self.rng.uniform(-math.pi, math.pi))
         if walk.kind == "random":
             script = RandomWalk(self.nest, radius, self.seed * 1000 + index, self.dt,
@@ -504,9 +518,16 @@ class ClosedLoop:
             self.link.mushroom("set_mode", "idle")
 
 
+def _tangent(direction: str) -> float:
+    """The heading at (nest + (r, 0)) of a circle round the nest driven in `direction`."""
+    return math.pi / 2 if direction == "ccw" else -math.pi / 2
+
+
 # --- command line ------------------------------------------------------------------------------
-def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol) -> None:
-    """The options every closed-loop experiment takes."""
+def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
+                  quick: Protocol | None = None) -> None:
+    """The options every closed-loop experiment takes (`--quick` where it has a `quick`
+    protocol)."""
     parser.add_argument("--world", help="seville | city | field (default: the config file's "
                         "[sim] world)")
     parser.add_argument("--world-file", help="a world file (.mat or .obj) instead of --world")
@@ -520,8 +541,12 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol) -> None:
     parser.add_argument("--nest", type=_point, metavar="X,Y",
                         help="the nest in world metres (default: a seeded open spot of the "
                              "world; with --attach the config's [sim] nest_x, nest_y)")
-    parser.add_argument("--releases", type=int, default=protocol.releases,
+    parser.add_argument("--releases", type=int,
                         help=f"number of release points (default {protocol.releases})")
+    if quick is not None:
+        parser.add_argument("--quick", action="store_true",
+                            help=f"the short protocol ({quick.title}) instead of the paper's "
+                                 "scale")
     parser.add_argument("--attach", action="store_true",
                         help="use the stack already running at $ANTCAR_ROUTER (its config "
                              "file's [sim] world and nest) instead of starting one")
@@ -581,8 +606,9 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     `stop` ends it with `Interrupted` (and stops the stack it started)."""
     from antcar_camera.sim_source import load_world
 
-    if args.releases < 1:
-        raise ValueError(f"--releases {args.releases} must be at least 1")
+    n_releases = protocol.releases if args.releases is None else args.releases
+    if n_releases < 1:
+        raise ValueError(f"--releases {n_releases} must be at least 1")
     started = time.monotonic()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -590,7 +616,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     config = load(args.config, overrides)
     world = load_world(config.get("sim", {}))
     walk_radius = float(getattr(teleop_settings(config)[0], protocol.radius_setting))
-    reach = protocol.max_factor * walk_radius
+    reach = protocol.reach_m
     if args.attach:
         if args.nest is not None:
             raise ValueError("--nest cannot move the nest of an attached stack: its services "
@@ -606,7 +632,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
             "mushroom.memory_path": str((state / "memory.acmb").resolve()),
             "pi.state_dir": str((state / "pi").resolve())})
         config = load(args.config, overrides)
-    releases = release_points(world, nest, args.releases, protocol.homing.success_m, reach,
+    releases = release_points(world, nest, n_releases, protocol.homing.success_m, reach,
                               args.seed)
 
     stop = stop or threading.Event()
@@ -628,7 +654,8 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     results["setup"] = {
         "command": "antcar " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
         "world": getattr(world, "name", "?"), "seed": args.seed, "nest": list(nest),
-        "walk_radius_m": walk_radius, "dt_s": clock.dt, "lockstep": clock.lockstep,
+        "scale": protocol.scale, "walk_radius_m": walk_radius, "reach_m": reach,
+        "dt_s": clock.dt, "lockstep": clock.lockstep,
         "attach": bool(args.attach), "n_kc": config.get("mushroom", {}).get("n_kc"),
         "homing_rules": asdict(protocol.homing), "overrides": overrides,
     }
