@@ -113,26 +113,26 @@ def test_world_from_file_keeps_a_nest(tmp_path, seville_mat):
         world_from_file(seville_mat, scale=1.0, nest=(150.0, 140.0))
 
 
-@pytest.mark.parametrize("preset", ["city", "field"])
+@pytest.mark.parametrize("preset", ["city", "field", "woodland"])
 def test_procedural_worlds_are_seeded(preset):
     first, again, other = procedural(preset, 3), procedural(preset, 3), procedural(preset, 4)
     np.testing.assert_array_equal(first.triangles, again.triangles)
     np.testing.assert_array_equal(first.colors, again.colors)
     assert first.triangles.shape != other.triangles.shape or not np.array_equal(
         first.triangles, other.triangles)
-    assert 5000 <= len(first.triangles) <= 20000
+    assert 5000 <= len(first.triangles) <= 30000  # the renderer's cost grows with triangles
     assert first.colors.min() >= 0 and first.colors.max() <= 1
 
 
-@pytest.mark.parametrize("preset", ["city", "field"])
+@pytest.mark.parametrize("preset", ["city", "field", "woodland"])
 def test_procedural_worlds_have_near_middle_and_far_structure(preset):
     world = procedural(preset, 1)
     centroids = world.triangles.mean(axis=1)
     distance = np.hypot(centroids[:, 0], centroids[:, 1])
     half = world.bounds[2]
-    assert (distance < half + 3).sum() > 100, "near: clutter or tussocks in the arena"
-    assert ((distance > 15) & (distance < 50)).sum() > 500, "middle: buildings or trees"
-    assert (distance > 60).sum() > 500, "far: skyline or treeline"
+    assert (distance < half + 3).sum() > 100, "near: clutter, tussocks or bushes in the arena"
+    assert ((distance > 15) & (distance < half + 40)).sum() > 500, "middle: buildings or trees"
+    assert (distance > half + 50).sum() > 500, "far: skyline or treeline"
     # No single giant landmark: nothing towers over the rest.
     tallest = world.triangles[..., 2].max()
     assert tallest < 40
@@ -143,8 +143,8 @@ def test_get_world_names_and_scale():
     assert get_world("city", seed=2).name == "city-2"
     doubled = get_world("field", seed=2, scale=2.0)
     np.testing.assert_allclose(doubled.triangles, 2 * get_world("field", seed=2).triangles)
-    with pytest.raises(ValueError, match="forest"):
-        get_world("forest")
+    with pytest.raises(ValueError, match="nowhere.*seville.*forest"):
+        get_world("nowhere")
 
 
 def _square_world(half_side=1.0):

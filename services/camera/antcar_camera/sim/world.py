@@ -6,8 +6,9 @@ the plane z = 0), ``colors`` float32 (T, 3) RGB in [0, 1], the ground and sky mo
 ``name`` and an optional ``nest`` (x, y) that came with the world's file.
 
 Sources: the Seville 2009 ant habitat of the data kit (`seville`), MATLAB `.mat` or Wavefront
-`.obj` files (`load_mat`, `load_obj`, `world_from_file`), and seeded procedural presets
-(`procedural`). `get_world` picks one by name.
+`.obj` files (`load_mat`, `load_obj`, `world_from_file`; metres, scale 1 unless told), and
+seeded procedural presets (`procedural`). `get_world` picks a family of the world suite
+(`suite`) by name and seed.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ import numpy as np
 
 from antcar.paths import kit_file
 
-from .procedural import PRESETS
 from .shading import GroundModel, SkyModel
 
 # The tussocks of Seville are built for an ant's eye 1 cm up; the robot's lens is 0.3 m up.
@@ -128,8 +128,11 @@ def _xy_bounds(triangles: np.ndarray) -> tuple[float, float, float, float]:
 
 def load_mat(path: str | Path, scale: float = 1.0, **world_args) -> World:
     """A world from a MATLAB file with X, Y, Z (T x 3, one row per triangle, one column per
-    vertex) and optional grey levels ``colp`` (T x 3 or T). As in the original MATLAB code,
-    heights are taken as abs(Z) (a few tussocks dip below the ground). Bounds = the xy extent."""
+    vertex; metres, so scale 1 by default) and optional colours ``colp``: T x 3 is RGB per
+    triangle (Seville's repeats one grey level in all three columns, which is the same thing),
+    T or T x 1 a grey level. As in the original MATLAB code, heights are taken as abs(Z) (a few
+    tussocks dip below the ground). There are no ground triangles: the ground is the plane z = 0.
+    Bounds = the xy extent."""
     import scipy.io  # the [sim] extra; only this loader needs it
 
     path = Path(path)
@@ -147,16 +150,22 @@ def load_mat(path: str | Path, scale: float = 1.0, **world_args) -> World:
         raise WorldFileError(f"{path}: X, Y, Z must all be T x 3; got {x.shape}, {y.shape}, "
                              f"{z.shape}")
     triangles = np.stack([x, y, np.abs(z)], axis=-1) * scale
-    if "colp" in data:
-        grey = np.asarray(data["colp"], float)
-        grey = grey[:, 0] if grey.ndim == 2 else grey.ravel()
-        if grey.shape != (len(triangles),):
-            raise WorldFileError(f"{path}: colp has {grey.shape} values for {len(triangles)} "
-                                 "triangles")
-    else:
-        grey = np.full(len(triangles), DEFAULT_GREY)
+    colors = _mat_colors(path, data.get("colp"), len(triangles))
     world_args.setdefault("name", path.stem)
-    return _checked_world(path, triangles, np.repeat(grey[:, None], 3, axis=1), world_args)
+    return _checked_world(path, triangles, colors, world_args)
+
+
+def _mat_colors(path: Path, colp, n: int) -> np.ndarray:
+    """RGB (n, 3) from a ``colp`` of n x 3 (RGB) or n / n x 1 (grey); grey when absent."""
+    if colp is None:
+        return np.full((n, 3), DEFAULT_GREY)
+    colp = np.asarray(colp, float)
+    if colp.shape == (n, 3):
+        return colp
+    if colp.size == n:
+        return np.repeat(colp.reshape(n, 1), 3, axis=1)
+    raise WorldFileError(f"{path}: colp has shape {colp.shape} for {n} triangles; need "
+                         f"{n} x 3 (RGB) or {n} (grey)")
 
 
 def _checked_world(path: Path, triangles: np.ndarray, colors: np.ndarray, world_args) -> World:
@@ -168,7 +177,7 @@ def _checked_world(path: Path, triangles: np.ndarray, colors: np.ndarray, world_
     return World(triangles, colors, **world_args)
 
 
-def _parse_mtl(path: Path) -> dict[str, tuple[float, float, float]]:
+def parse_mtl(path: Path) -> dict[str, tuple[float, float, float]]:
     """Diffuse colours (Kd) by material name; a missing library just means grey."""
     colours: dict[str, tuple[float, float, float]] = {}
     if not path.is_file():
@@ -183,17 +192,23 @@ def _parse_mtl(path: Path) -> dict[str, tuple[float, float, float]]:
     return colours
 
 
-def load_obj(path: str | Path, scale: float = 1.0, **world_args) -> World:
-    """A world from a Wavefront OBJ with z up (vertices ``v``, faces ``f``, polygons fan-
-    triangulated; negative indices allowed). Faces take the Kd colour of their ``usemtl``
-    material when the ``mtllib`` file is beside the OBJ, else grey."""
+def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
+             materials: dict[str, tuple[float, float, float]] | None = None,
+             **world_args) -> World:
+    """A world from a Wavefront OBJ (vertices ``v``, faces ``f``, quads and n-gons fan-
+    triangulated; negative indices allowed). ``up`` is the file's up axis: "z", or "y" as in
+    Blender exports such as the Quaternius models, read as (x, -z, y) so that z is up. Faces
+    take the colour of their ``usemtl`` material: from ``materials`` (name -> RGB) when given,
+    else the Kd of the ``mtllib`` file beside the OBJ; grey when neither names it."""
+    if up not in ("y", "z"):
+        raise ValueError(f"up={up!r}; the up axis must be 'y' or 'z'")
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"world file not found: {path}")
     vertices: list[tuple[float, float, float]] = []
     faces: list[tuple[int, int, int]] = []
     face_colours: list[tuple[float, float, float]] = []
-    materials: dict[str, tuple[float, float, float]] = {}
+    library: dict[str, tuple[float, float, float]] = {}
     colour = (DEFAULT_GREY,) * 3
     for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
         words = line.split()
@@ -213,15 +228,17 @@ def load_obj(path: str | Path, scale: float = 1.0, **world_args) -> World:
                     faces.append((corners[0], corners[k], corners[k + 1]))
                     face_colours.append(colour)
             elif words[0] == "mtllib":
-                materials.update(_parse_mtl(path.parent / " ".join(words[1:])))
+                library.update(parse_mtl(path.parent / " ".join(words[1:])))
             elif words[0] == "usemtl":
-                colour = materials.get(" ".join(words[1:]), (DEFAULT_GREY,) * 3)
+                colour = (materials or library).get(" ".join(words[1:]), (DEFAULT_GREY,) * 3)
         except (ValueError, IndexError) as error:
             raise WorldFileError(f"{path}:{number}: cannot parse {line.strip()!r} ({error})") \
                 from error
     if not faces:
         raise WorldFileError(f"{path}: no faces")
     triangles = np.asarray(vertices, float)[np.asarray(faces)] * scale
+    if up == "y":
+        triangles = np.stack([triangles[..., 0], -triangles[..., 2], triangles[..., 1]], axis=-1)
     world_args.setdefault("name", path.stem)
     return _checked_world(path, triangles, np.asarray(face_colours, float), world_args)
 
@@ -250,8 +267,10 @@ def seville(scale: float = SEVILLE_SCALE) -> World:
 
 
 def procedural(preset: str, seed: int = 0, scale: float = 1.0) -> World:
-    """A seeded procedural world, preset "city" or "field" (see `procedural` module);
-    ``scale`` multiplies every length, arena included."""
+    """A seeded procedural world, preset "city", "field" or "woodland" (see `procedural`
+    module); ``scale`` multiplies every length, arena included."""
+    from .procedural import PRESETS  # imported here: the presets' kit models need this module
+
     if preset not in PRESETS:
         raise ValueError(f"unknown procedural preset {preset!r}; choose {', '.join(PRESETS)}")
     layout = PRESETS[preset](np.random.default_rng(seed))
@@ -260,14 +279,9 @@ def procedural(preset: str, seed: int = 0, scale: float = 1.0) -> World:
                  ground=layout.ground, sky=layout.sky)
 
 
-WORLD_NAMES = ("seville", *PRESETS)
-
-
 def get_world(name: str, seed: int = 0, scale: float | None = None) -> World:
-    """A world by name: "seville" (``seed`` unused; default scale 30) or a procedural preset
-    ("city", "field"; default scale 1)."""
-    if name == "seville":
-        return seville(SEVILLE_SCALE if scale is None else scale)
-    if name in PRESETS:
-        return procedural(name, seed, 1.0 if scale is None else scale)
-    raise ValueError(f"unknown world {name!r}; choose {', '.join(WORLD_NAMES)}")
+    """A world of the suite by family name and seed (`suite.FAMILIES`); ``scale`` None is the
+    family's own (Seville 30, the others 1)."""
+    from .suite import get_world as suite_world  # the suite builds on this module
+
+    return suite_world(name, seed, scale)
