@@ -65,6 +65,7 @@ from antcar.bus import Bus, BusConfig
 from antcar.config import ConfigError, load
 from antcar.files import write_atomically
 from antcar.messages import MBState, Pose
+from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_drive.settings import drive_settings, sim_clock, teleop_settings
 from antcar_drive.teleop import NestSpin, Orbit, RandomWalk, Spiral, TeleopLink, WalkTimeout
 from antcar_lab.stack import SERVICES, Stack, StackError, override_strings
@@ -528,8 +529,9 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
                   quick: Protocol | None = None) -> None:
     """The options every closed-loop experiment takes (`--quick` where it has a `quick`
     protocol)."""
-    parser.add_argument("--world", help="seville | city | field (default: the config file's "
-                        "[sim] world)")
+    parser.add_argument("--world", choices=WORLD_NAMES,
+                        help="a family of the world suite, see `antcar worlds` (default: the "
+                        "config file's [sim] world)")
     parser.add_argument("--world-file", help="a world file (.mat or .obj) instead of --world")
     parser.add_argument("--world-scale", type=float, help="scale of the world (default: its own)")
     parser.add_argument("--seed", type=int, default=0,

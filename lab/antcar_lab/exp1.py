@@ -54,6 +54,7 @@ import numpy as np
 from antcar.config import ConfigError
 from antcar.config import load as load_toml
 from antcar.paths import repo_root
+from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_lab.homing_metrics import (
     ESTIMATE_RULES,
     angular_error,
@@ -143,8 +144,8 @@ class Exp1Config:
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"exp1.{name}={getattr(self, name)!r} is not valid")
-        if self.world_file is None and self.world not in ("seville", "city", "field"):
-            raise ValueError(f"exp1.world={self.world!r}; choose seville, city or field")
+        if self.world_file is None and self.world not in WORLD_NAMES:
+            raise ValueError(f"exp1.world={self.world!r}; choose {', '.join(WORLD_NAMES)}")
 
     @property
     def world_label(self) -> str:
@@ -530,8 +531,9 @@ def summary_line(config: Exp1Config, summary: dict) -> str:
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by `antcar exp1` and `antcar exp1-table`."""
     world = parser.add_mutually_exclusive_group()
-    world.add_argument("--world", choices=("seville", "city", "field"),
-                       help="built-in world (default from the config: seville)")
+    world.add_argument("--world", choices=WORLD_NAMES,
+                       help="a family of the world suite, see `antcar worlds` (default from the "
+                            "config: seville)")
     world.add_argument("--world-file", metavar="PATH", help="a .mat (Seville layout) or .obj")
     parser.add_argument("--scale", type=float, help="world scale factor (Seville default 30)")
     parser.add_argument("--nest", metavar="X,Y", help="use this one nest (world metres) "
