@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "exp2": ("antcar_lab.exp2", "Experiment 2: operator-labelled circular walks, then homing"),
     "exp3": ("antcar_lab.exp3", "Experiment 3: random walks labelled by path integration"),
     "exp4": ("antcar_lab.exp4", "Experiment 4: nest views and throttle from the nest MBON"),
+    "worlds": ("antcar_lab.worlds", "the world suite: families, roles, seeds; --render draws them"),
     "bench": ("antcar_lab.bench", "benchmark the MB model and the renderer (JSON)"),
     "bench-loop": ("antcar_lab.bench_loop", "benchmark the closed loop over Zenoh (JSON)"),
     "up": ("antcar_lab.up", "start a zenoh router and the four services (no Docker)"),

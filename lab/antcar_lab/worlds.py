@@ -1,0 +1,169 @@
+"""`antcar worlds`: the world suite, its roles and seeds, and a picture of every family.
+
+    antcar worlds [--json]                 # list the families
+    antcar worlds --render docs/worlds     # and draw each: panorama, fisheye view, top view
+
+The listing gives each family's name, role (development: parameters may be chosen on it;
+held-out: never used for choosing), development and test seeds, triangles and bounds of its
+first test seed's world, and a description with the source (`antcar_camera.sim.suite`).
+
+``--render DIR`` writes, per family, for the world of ``--seed`` (default: its first test
+seed) and its nest (`closed_loop.choose_nest` with the paper-scale 8 m learning walks and
+releases out to 18 m):
+
+- ``NAME_view.png``: the unwrapped 360-degree panorama seen by the lens 0.3 m up at the nest
+  (heading 0 at the centre, left of the robot to the left; from 20 degrees below the horizon
+  to the zenith), beside the 64 px fisheye view the robot gets there;
+- ``NAME_top.png``: the triangles seen from above (lowest first, so tall things cover low
+  ones) round the nest, with the 8 m and 18 m circles and the arena bounds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from antcar_camera.sim import suite
+from antcar_camera.sim.render import FisheyeRenderer
+
+WALK_RADIUS_M = 8.0  # the paper-scale learning walks
+REACH_M = 18.0  # the farthest release points
+CAMERA_HEIGHT_M = 0.3
+VIEW_SIZE = 64
+PANORAMA_DEG_PER_PX = 0.5
+TOP_HALF_M = 40.0  # the top view shows the nest's surroundings out to this distance
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = __doc__.split("\n\n")[0].removeprefix("`antcar worlds`: ")
+    parser.add_argument("--json", action="store_true", help="print the list as one JSON document")
+    parser.add_argument("--render", type=Path, metavar="DIR",
+                        help="also write each family's view and top-view PNGs into DIR")
+    parser.add_argument("--seed", type=int,
+                        help="world and nest seed to render (default: each family's first "
+                             "test seed)")
+    parser.add_argument("--family", action="append", choices=suite.NAMES,
+                        help="only this family (repeatable; default: all)")
+
+
+def describe(family: suite.Family) -> dict:
+    """A family's entry of the listing (builds its first test seed's world)."""
+    world = family.build(family.test_seeds[0], None)
+    return {"name": family.name, "role": family.role, "dev_seeds": list(family.dev_seeds),
+            "test_seeds": list(family.test_seeds), "seeded": family.seeded,
+            "triangles": int(len(world.triangles)),
+            "bounds": [round(b, 2) for b in world.bounds],
+            "description": family.description, "source": family.source}
+
+
+def panorama(world, x: float, y: float, heading: float = 0.0) -> np.ndarray:
+    """RGB uint8 equirectangular panorama (elevation 90 to -20 degrees, azimuth +180 to -180
+    about ``heading``), resampled from a 512 px fisheye render at (x, y)."""
+    size = 512
+    fisheye = FisheyeRenderer(world, size=size, supersample=1,
+                              camera_height=CAMERA_HEIGHT_M).render(x, y, heading)
+    azimuth = np.radians(np.arange(180.0, -180.0, -PANORAMA_DEG_PER_PX))
+    zenith = np.radians(np.arange(0.0, 110.0, PANORAMA_DEG_PER_PX))
+    rho = zenith[:, None] / math.radians(110.0) * (size / 2)
+    # The image convention (antcar_camera.optic_lobes): u = c - rho sin(a), v = c - rho cos(a).
+    u = np.clip(size / 2 - rho * np.sin(azimuth), 0, size - 1).astype(int)
+    v = np.clip(size / 2 - rho * np.cos(azimuth), 0, size - 1).astype(int)
+    return fisheye[v, u]
+
+
+def _save(fig, path: Path) -> None:
+    """PNG with a 256-colour palette: the images stay small enough to commit."""
+    from PIL import Image
+
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+    Image.fromarray(rgb).quantize(256).save(path, optimize=True)
+
+
+def render_family(family: suite.Family, seed: int, out: Path) -> list[Path]:
+    """Write the family's view and top-view PNGs; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+
+    from antcar_lab.closed_loop import choose_nest
+
+    world = family.build(seed, None)
+    nest = choose_nest(world, WALK_RADIUS_M, REACH_M, seed)
+    view = FisheyeRenderer(world, size=VIEW_SIZE, supersample=2,
+                           camera_height=CAMERA_HEIGHT_M).render(*nest, 0.0)
+    title = f"{family.name} (seed {seed}, {family.role}), nest ({nest[0]:.1f}, {nest[1]:.1f})"
+
+    fig, (pano_ax, view_ax) = plt.subplots(1, 2, figsize=(10, 2.2),
+                                           gridspec_kw={"width_ratios": [720 / 220, 1]})
+    pano_ax.imshow(panorama(world, *nest), extent=(180, -180, -20, 90), aspect="auto")
+    pano_ax.set(xlabel="azimuth from heading (deg, left positive)", ylabel="elevation (deg)",
+                xticks=range(180, -181, -90), title=f"{title}: panorama 0.3 m up")
+    view_ax.imshow(view, interpolation="nearest")
+    view_ax.set(title=f"{VIEW_SIZE} px fisheye", xticks=[], yticks=[])
+    fig.tight_layout()
+    paths = [out / f"{family.name}_view.png", out / f"{family.name}_top.png"]
+    _save(fig, paths[0])
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    near = np.abs(world.triangles[:, :, :2] - nest).max(axis=(1, 2)) < TOP_HALF_M + 10
+    triangles, colors = world.triangles[near], world.colors[near]
+    order = np.argsort(triangles[..., 2].max(axis=1))
+    ax.set_facecolor(world.ground_rgb)
+    ax.add_collection(PolyCollection(triangles[order, :, :2], facecolors=colors[order],
+                                     edgecolors="none"))
+    for radius, style in ((WALK_RADIUS_M, "-"), (REACH_M, "--")):
+        ax.add_patch(plt.Circle(nest, radius, fill=False, color="white", linestyle=style,
+                                linewidth=1.2))
+    x_min, y_min, x_max, y_max = world.bounds
+    ax.add_patch(plt.Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False,
+                               color="yellow", linewidth=1.0))
+    ax.plot(*nest, marker="*", color="black", markersize=12)
+    ax.set(xlim=(nest[0] - TOP_HALF_M, nest[0] + TOP_HALF_M),
+           ylim=(nest[1] - TOP_HALF_M, nest[1] + TOP_HALF_M), aspect="equal",
+           xlabel="x (m)", ylabel="y (m)",
+           title=f"{family.name} seed {seed}: nest, 8 m and 18 m circles, bounds")
+    fig.tight_layout()
+    _save(fig, paths[1])
+    plt.close(fig)
+    return paths
+
+
+def _table(rows: list[dict]) -> str:
+    lines = [f"{'name':<9} {'role':<12} {'dev':<9} {'test':<6} {'triangles':>9}  bounds (m)"]
+    for row in rows:
+        bounds = ", ".join(f"{b:.0f}" for b in row["bounds"])
+        lines.append(f"{row['name']:<9} {row['role']:<12} "
+                     f"{','.join(map(str, row['dev_seeds'])):<9} "
+                     f"{','.join(map(str, row['test_seeds'])):<6} {row['triangles']:>9}  "
+                     f"({bounds})  {row['description']}; {row['source']}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    chosen = [suite.family(name) for name in (args.family or suite.NAMES)]
+    try:
+        rows = [describe(family) for family in chosen]
+        if args.render:
+            args.render.mkdir(parents=True, exist_ok=True)
+            for k, family in enumerate(chosen, start=1):
+                start = time.monotonic()
+                seed = family.test_seeds[0] if args.seed is None else args.seed
+                paths = render_family(family, seed, args.render)
+                print(f"antcar worlds: [{k}/{len(chosen)}] {family.name} seed {seed}: "
+                      f"{', '.join(str(p) for p in paths)} ({time.monotonic() - start:.1f} s)",
+                      file=sys.stderr)
+    except FileNotFoundError as error:  # a data kit file; the message names its path
+        print(f"antcar worlds: {error}", file=sys.stderr)
+        return 1
+    print(json.dumps(rows, indent=2) if args.json else _table(rows))
+    return 0
