@@ -1,12 +1,13 @@
 """An Experiment 2 run end to end through the real services, checked against the bus itself.
 
 The test starts a router and the four service processes (`Stack`), subscribes to their Pose
-stream, and runs `antcar exp2 --attach --releases 2` as a separate process against them, as the
-Docker compose mission does. Its results.json must hold the documented fields, and its homing
-tracks must be made of Pose messages the test saw on the bus: every track point is a recorded
-pose, each run starts at its release pose, and the final and closest distances are those of the
-recorded poses to the nest of the config. A second run on the same stack (the memory reset
-by the harness) must repeat the first one exactly: lockstep runs are deterministic.
+stream, and runs `antcar exp2 --quick --attach --releases 2` as a separate process against
+them, as the Docker compose mission does. Its results.json must hold the documented fields,
+and its homing tracks must be made of Pose messages the test saw on the bus: every track point
+is a recorded pose, each run starts at its release pose, and the final and closest distances
+are those of the recorded poses to the nest of the config. A second run on the same stack (the
+memory reset by the harness) must repeat the first one exactly: lockstep runs are
+deterministic.
 """
 
 from __future__ import annotations
@@ -33,8 +34,9 @@ RELEASES = 2
 def run_exp2(stack: Stack, out) -> dict:
     env = {**os.environ, "ANTCAR_ROUTER": stack.endpoint, "ANTCAR_ROBOT": stack.robot}
     done = subprocess.run(
-        [sys.executable, "-m", "antcar.cli", "exp2", "--attach", "--releases", str(RELEASES),
-         "--out", str(out), "-q"], env=env, capture_output=True, text=True, timeout=600)
+        [sys.executable, "-m", "antcar.cli", "exp2", "--quick", "--attach", "--releases",
+         str(RELEASES), "--out", str(out), "-q"],
+        env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "reached the nest" in done.stdout  # the printed summary
     return json.loads((out / "results.json").read_text())
@@ -63,6 +65,8 @@ def test_results_json_has_the_documented_fields(experiment):
     assert results["experiment"] == "exp2"
     assert results["paper"] == {"successes": "12/12", "search_distance_m": [2.4, 1.8]}
     assert results["setup"]["nest"] == list(nest) and results["setup"]["attach"] is True
+    assert results["setup"]["scale"] == "quick"
+    assert [w["kind"] for w in results["learning"]["walks"]] == ["orbit-ccw", "orbit-cw"]
     counts = results["learning"]["view_counts"]
     assert counts["left"] > 100 and counts["right"] > 100 and counts["nest"] == 0
     assert {v["label"] for v in results["learning"]["views"]} == {"left", "right"}

@@ -390,13 +390,12 @@ class Recorder:
 class ClosedLoop:
     """Runs a protocol's learning walks and homing runs over an open bus."""
 
-    def __init__(self, bus: Bus, config: dict, nest: tuple[float, float], walk_radius: float,
-                 seed: int, stop: threading.Event | None = None):
+    def __init__(self, bus: Bus, config: dict, nest: tuple[float, float], seed: int,
+                 stop: threading.Event | None = None):
         clock = sim_clock(config)
         self.teleop, _ = teleop_settings(config)
-        self.params = drive_settings(config)[1].bicycle_params()
         self.dt, self.lockstep = clock.dt, clock.lockstep
-        self.nest, self.walk_radius, self.seed = nest, walk_radius, seed
+        self.config, self.nest, self.seed = config, nest, seed
         self.bus = bus
         self.link = TeleopLink(bus, self.lockstep, self.dt, self.teleop.step_timeout_s)
         self.recorder = Recorder(bus, self.lockstep)
@@ -432,7 +431,8 @@ class ClosedLoop:
         the start pose is never learned) and after the walk (the view the last command leads
         to always is), so which views are learned never depends on message timing.
         """
-        script, start, steps = self._script(walk, index)
+        script, start, steps = learning_script(walk, index, self.config, self.nest, self.seed,
+                                               self.rng)
         self.link.mushroom("set_mode", "idle")
         self._settle(self._place(start).step)
         self.link.mushroom("set_mode", "learn")
@@ -465,31 +465,6 @@ class ClosedLoop:
             self.link.drive(0.0, 0.0)
         return self.link.place(*pose)
 
-    def _script(self, walk: LearningWalk, index: int):
-        """The teleop walk object, its start pose and its number of steps."""
-        t, (nx, ny), radius = self.teleop, self.nest, self.walk_radius
-        if walk.kind.startswith("orbit"):
-            direction = walk.kind.removeprefix("orbit-")
-            script = Orbit(self.nest, radius, direction, t.orbit_throttle, self.params,
-                           t.orbit_radial_gain, t.heading_gain)
-            speed = max(1e-3, self.params.top_speed_mps * t.orbit_throttle)
-            lap = math.ceil(2 * math.pi * radius / (speed * self.dt))
-            return script, (nx + radius, ny, _tangent(direction)), walk.steps or lap
-        if walk.kind.startswith("spiral"):
-            direction = walk.kind.removeprefix("spiral-")
-            script = Spiral(self.nest, t.spiral_inner_radius_m, t.spiral_outer_radius_m,
-                            walk.length_m, direction, t.orbit_throttle, self.params,
-                            t.orbit_radial_gain, t.heading_gain)
-            return script, (nx + t.spiral_inner_radius_m, ny, _tangent(direction)), walk.steps
-        yaw = float(self.rng.uniform(-math.pi, math.pi))
-        if walk.kind == "random":
-            script = RandomWalk(self.nest, radius, self.seed * 1000 + index, self.dt,
-                                t.random_throttle, self.params, t.random_turn_sigma,
-                                t.random_turn_decay, t.heading_gain)
-            return script, (nx, ny, yaw), walk.steps
-        return NestSpin(t.spin_direction, t.spin_throttle, t.spin_turns), (nx, ny, yaw), \
-            walk.steps
-
     # --- homing --------------------------------------------------------------------------
     def home(self, release: tuple[float, float, float], rules: HomingRules) -> list[Pose]:
         """One homing run from `release`; returns its poses, ended by `rules`."""
@@ -517,6 +492,38 @@ class ClosedLoop:
             return track
         finally:
             self.link.mushroom("set_mode", "idle")
+
+
+def learning_script(walk: LearningWalk, index: int, config: dict, nest: tuple[float, float],
+                    seed: int, rng: np.random.Generator):
+    """The teleop walk object of the protocol's `index`-th walk, its start pose and its number
+    of steps (None: until the walk has finished), from the `[teleop]`, `[drive.sim]` and
+    `[sim]` settings of `config`; `rng` draws the random walk's and the spin's start heading.
+    """
+    t = teleop_settings(config)[0]
+    params = drive_settings(config)[1].bicycle_params()
+    dt = sim_clock(config).dt
+    nx, ny = nest
+    if walk.kind.startswith("orbit"):
+        direction = walk.kind.removeprefix("orbit-")
+        radius = t.orbit_radius_m
+        script = Orbit(nest, radius, direction, t.orbit_throttle, params, t.orbit_radial_gain,
+                       t.heading_gain)
+        speed = max(1e-3, params.top_speed_mps * t.orbit_throttle)
+        lap = math.ceil(2 * math.pi * radius / (speed * dt))
+        return script, (nx + radius, ny, _tangent(direction)), walk.steps or lap
+    if walk.kind.startswith("spiral"):
+        direction = walk.kind.removeprefix("spiral-")
+        script = Spiral(nest, t.spiral_inner_radius_m, t.spiral_outer_radius_m, walk.length_m,
+                        direction, t.orbit_throttle, params, t.orbit_radial_gain,
+                        t.heading_gain)
+        return script, (nx + t.spiral_inner_radius_m, ny, _tangent(direction)), walk.steps
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    if walk.kind == "random":
+        script = RandomWalk(nest, t.random_radius_m, seed * 1000 + index, dt, t.random_throttle,
+                            params, t.random_turn_sigma, t.random_turn_decay, t.heading_gain)
+        return script, (nx, ny, yaw), walk.steps
+    return NestSpin(t.spin_direction, t.spin_throttle, t.spin_turns), (nx, ny, yaw), walk.steps
 
 
 def _tangent(direction: str) -> float:
@@ -638,8 +645,8 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
                               args.seed)
 
     stop = stop or threading.Event()
-    make_loop = functools.partial(ClosedLoop, config=config, nest=nest, walk_radius=walk_radius,
-                                  seed=args.seed, stop=stop)
+    make_loop = functools.partial(ClosedLoop, config=config, nest=nest, seed=args.seed,
+                                  stop=stop)
     if args.attach:
         results = _run_on_bus(protocol, BusConfig.from_env(), releases, make_loop)
     else:
