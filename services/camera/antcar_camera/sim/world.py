@@ -67,11 +67,19 @@ class World:
         """Horizontal distance (m) from each (x, y) point (N, 2) to the nearest triangle footprint
         (its projection on the ground; 0 inside one)."""
         points = np.asarray(points, float).reshape(-1, 2)
-        footprints = self.triangles[:, :, :2].astype(float)
+        all_footprints = self.triangles[:, :, :2].astype(float)
+        centroids = all_footprints.mean(axis=1)
+        reach = np.linalg.norm(all_footprints - centroids[:, None], axis=-1).max(axis=1)
         nearest = np.full(len(points), np.inf)
         # Chunked over points to bound memory at (chunk x T) per array.
         for start in range(0, len(points), 64):
             p = points[start : start + 64, None, :]
+            # Exact distances only to triangles that can be nearest: a centroid lies in its
+            # footprint, so the nearest centroid bounds the answer from above, and no part of a
+            # triangle is nearer than its centroid's distance less its reach.
+            to_centroid = np.linalg.norm(p - centroids[None], axis=-1)
+            bound = to_centroid.min(axis=1, keepdims=True)
+            footprints = all_footprints[(to_centroid - reach[None] <= bound).any(axis=0)]
             best = np.full(p.shape[:2], np.inf)
             for i in range(3):
                 a, b = footprints[None, :, i], footprints[None, :, (i + 1) % 3]
