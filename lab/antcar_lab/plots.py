@@ -4,9 +4,13 @@ Closed loop (Experiments 2-4, `antcar demo`), from a results dict of `antcar_lab
 
 - `plot_learning_walk`: the learning walks, each learned view coloured by its label: left
   (nest on the left) orange, right yellow, nest blue, as in the paper's figures;
-- `plot_homing_tracks`: the homing trajectories, each from its release cross, and the 1 m
-  success circle round the nest;
-- `plot_polar_positions`: every position during homing as (bearing, distance) from the nest;
+- `plot_homing_tracks`: the homing trajectories, each from its release cross, over the
+  learning walks (grey), with the 1 m success circle round the nest; framed on the releases,
+  so a track that drives far away leaves the frame (the title counts them);
+- `plot_polar_positions`: where the car spent its homing time, as a polar histogram of
+  (bearing, distance) from the nest out to a little beyond the farthest release, per m² so
+  that the cells near the nest, small, are comparable with the outer ones (the paper's
+  "catching area"), the release points as crosses;
 - `plot_speed`: speed over time of each homing run (Experiment 4's stopping at the nest);
 - `closed_loop_figures`: all of them as PNG files in a folder.
 
@@ -22,6 +26,7 @@ Experiment 1 (`antcar exp1`), from the per-nest results of `antcar_lab.exp1.eval
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -64,26 +69,67 @@ def plot_learning_walk(ax, walks: list[dict], views: list[dict], nest) -> None:
     ax.legend(loc="upper right", fontsize=8)
 
 
-def plot_homing_tracks(ax, runs: list[dict], nest, success_m: float) -> None:
+def homing_frame_m(runs: list[dict], nest) -> float:
+    """Half the side of the homing figures' frame: a quarter beyond the farthest release."""
+    farthest = max(math.hypot(r["release"]["x"] - nest[0], r["release"]["y"] - nest[1])
+                   for r in runs)
+    return 1.25 * max(farthest, 1.0)
+
+
+def plot_homing_tracks(ax, runs: list[dict], nest, success_m: float,
+                       walks: list[dict] = ()) -> None:
+    for walk in walks:
+        path = np.asarray(walk["path"]).reshape(-1, 2)
+        ax.plot(path[:, 0], path[:, 1], color="lightgrey", linewidth=0.6, zorder=1)
+    frame = homing_frame_m(runs, nest)
+    outside = 0
     for i, run in enumerate(runs):
         track, release = run["track"], run["release"]
         color = f"C{i % 10}"
-        ax.plot(track["x"], track["y"], color=color, linewidth=1.0)
-        ax.plot(release["x"], release["y"], marker="x", color=color, markersize=9, mew=2)
+        x, y = np.asarray(track["x"]), np.asarray(track["y"])
+        ax.plot(x, y, color=color, linewidth=1.0, zorder=2)
+        ax.plot(release["x"], release["y"], marker="x", color=color, markersize=9, mew=2,
+                zorder=3)
+        outside += bool(np.any(np.maximum(abs(x - nest[0]), abs(y - nest[1])) > frame))
     _nest_and_circle(ax, nest, success_m)
+    ax.set_xlim(nest[0] - frame, nest[0] + frame)
+    ax.set_ylim(nest[1] - frame, nest[1] + frame)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     reached = sum(r["metrics"]["reached"] for r in runs)
-    ax.set_title(f"homing: {reached}/{len(runs)} within {success_m:g} m")
+    title = f"homing: {reached}/{len(runs)} within {success_m:g} m"
+    if outside:
+        title += f" ({outside} leave the frame)"
+    ax.set_title(title)
 
 
-def plot_polar_positions(ax, runs: list[dict], nest) -> None:
-    for i, run in enumerate(runs):
-        x, y = np.asarray(run["track"]["x"]), np.asarray(run["track"]["y"])
-        ax.scatter(np.arctan2(y - nest[1], x - nest[0]), np.hypot(x - nest[0], y - nest[1]),
-                   s=2, color=f"C{i % 10}", alpha=0.6)
-    ax.set_title("positions during homing (distance from the nest, m)", fontsize=9)
+def plot_polar_positions(ax, runs: list[dict], nest) -> np.ndarray:
+    """The polar histogram; returns each cell's share of all homing poses per m² (bearing x
+    distance); the poses beyond the frame are counted in the title only."""
+    x = np.concatenate([run["track"]["x"] for run in runs])
+    y = np.concatenate([run["track"]["y"] for run in runs])
+    bearing = np.arctan2(y - nest[1], x - nest[0])
+    distance = np.hypot(x - nest[0], y - nest[1])
+    r_max = homing_frame_m(runs, nest)
+    theta_edges = np.linspace(-np.pi, np.pi, 25)  # 15° sectors
+    r_edges = np.linspace(0.0, r_max, 13)
+    counts, _, _ = np.histogram2d(bearing, distance, bins=[theta_edges, r_edges])
+    cell_m2 = np.diff(theta_edges)[:, None] * np.diff(r_edges ** 2)[None, :] / 2
+    density = counts / max(len(distance), 1) / cell_m2
+    mesh = ax.pcolormesh(theta_edges, r_edges, np.ma.masked_equal(density, 0.0).T,
+                         cmap="viridis", norm=matplotlib.colors.LogNorm(), shading="flat")
+    ax.get_figure().colorbar(mesh, ax=ax, shrink=0.7, pad=0.1,
+                             label="share of homing poses per m²")
+    for run in runs:
+        dx, dy = run["release"]["x"] - nest[0], run["release"]["y"] - nest[1]
+        ax.plot(math.atan2(dy, dx), math.hypot(dx, dy), marker="x", color="red", markersize=7,
+                mew=1.5)
+    ax.set_ylim(0.0, r_max)
+    beyond = float(np.mean(distance > r_max)) if len(distance) else 0.0
+    ax.set_title(f"positions during homing (distance from the nest, m; {beyond:.0%} beyond "
+                 f"{r_max:.1f} m)", fontsize=9)
+    return density
 
 
 def plot_speed(ax, runs: list[dict], stop_speed: float | None) -> None:
@@ -113,9 +159,9 @@ def closed_loop_figures(results: dict, out: str | Path) -> list[str]:
     plot_learning_walk(ax, results["learning"]["walks"], results["learning"]["views"], nest)
     save(fig, "learning_walk.png")
     fig, ax = plt.subplots(figsize=(6, 6))
-    plot_homing_tracks(ax, runs, nest, rules["success_m"])
+    plot_homing_tracks(ax, runs, nest, rules["success_m"], results["learning"]["walks"])
     save(fig, "homing.png")
-    fig = plt.figure(figsize=(5, 5))
+    fig = plt.figure(figsize=(6, 5))
     plot_polar_positions(fig.add_subplot(projection="polar"), runs, nest)
     save(fig, "homing_polar.png")
     if rules.get("stop_speed_mps") is not None:
