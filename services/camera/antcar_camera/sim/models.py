@@ -32,9 +32,8 @@ OAK = "oak_tree"
 # of a few dozen of them stays near 30k triangles.
 KINDS: dict[str, tuple[str, ...]] = {
     "tree": ("trees/Pine_1", "trees/Pine_2", "trees/Pine_3", "trees/Pine_5", "trees/Tree_1",
-             "trees/Tree_6", "trees/Birch_2", "trees/DeadBirch_2", "trees/DeadBirch_7",
-             "trees/DeadTree_1", OAK),
-    "bush": ("nature/Bush_1", "nature/Bush_2", "nature/BushBerries_2", "nature/Plant_1"),
+             "trees/Birch_2", "trees/DeadBirch_2", "trees/DeadBirch_7", "trees/DeadTree_1", OAK),
+    "bush": ("nature/Bush_1", "nature/Bush_2", "nature/Plant_1"),
     "grass": ("nature/Grass", "nature/Grass_2", "nature/Grass_Short"),
     "rock": ("nature/Rock_1", "nature/Rock_2", "nature/Rock_3", "nature/Rock_5",
              "nature/Rock_Moss_1", "nature/Rock_Moss_3"),
