@@ -9,7 +9,7 @@ import pytest
 
 from antcar.messages import Header, Pose
 from antcar_drive.bicycle import BicycleModel, BicycleParams, BicycleState
-from antcar_drive.teleop.walks import NestSpin, Orbit, RandomWalk
+from antcar_drive.teleop.walks import NestSpin, Orbit, RandomWalk, Spiral
 
 PARAMS = BicycleParams()
 NEST = (5.0, 5.0)
@@ -64,6 +64,29 @@ def test_orbit_tighter_than_full_lock_is_refused():
         Orbit(NEST, 0.4, "ccw", params=PARAMS)
     with pytest.raises(ValueError, match="ccw or cw"):
         Orbit(NEST, 2.0, "left", params=PARAMS)
+
+
+@pytest.mark.parametrize("direction, sign", [("ccw", 1.0), ("cw", -1.0)])
+def test_spiral_winds_out_to_its_outer_radius_and_back_in(direction, sign):
+    walk = Spiral(NEST, 1.0, 4.0, 60.0, direction, params=PARAMS)
+    states = drive(walk, BicycleState(NEST[0] + 1.0, NEST[1], yaw=sign * math.pi / 2), 5000)
+    assert walk.finished and walk.label == ("left" if sign > 0 else "right")
+    path = np.hypot(np.diff([s.x for s in states]), np.diff([s.y for s in states])).sum()
+    assert path == pytest.approx(60.0, abs=0.1)
+    r = radii(states)
+    half = len(r) // 2
+    assert 3.8 < r.max() <= 4.05 and abs(int(np.argmax(r)) - half) < 0.1 * len(r)
+    assert r[0] == pytest.approx(1.0) and r[-1] < 1.3  # starts and ends by the nest
+    assert swept_angle(states) * sign > 2 * 2 * math.pi  # more than two laps, the right way
+
+
+def test_spiral_radii_and_length_are_checked():
+    with pytest.raises(ValueError, match="inside its inner"):
+        Spiral(NEST, 3.0, 2.0, 50.0, params=PARAMS)
+    with pytest.raises(ValueError, match="positive"):
+        Spiral(NEST, 1.0, 2.0, 0.0, params=PARAMS)
+    with pytest.raises(ValueError, match="minimum turn radius"):
+        Spiral(NEST, 0.4, 2.0, 50.0, params=PARAMS)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
