@@ -9,8 +9,8 @@ poses (`step = -1`) are each rendered.
 The world comes from the `[sim]` table: `world_file` (a .mat or .obj, scaled by `world_scale`,
 default 1) if set, else the named `world` (a family of the world suite, `sim.suite`: seville,
 city, field, woodland, forest) with `seed` and `world_scale` (default: the world's own).
-Loading and the renderer's first (compiling) call
-take seconds, so both happen in `start()`, before the first pose is answered.
+Loading and the renderer's first (compiling) call take seconds, so both happen in `start()`,
+before the first pose is answered.
 """
 
 from __future__ import annotations
