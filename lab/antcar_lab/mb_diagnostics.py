@@ -1,0 +1,444 @@
+"""`antcar diagnose`: where the mushroom body loses the information perfect memory keeps.
+
+    antcar diagnose --world field --kc 5000 --nests 1 --quick --out out/diagnose-field
+
+Experiment 1's learning-walk protocol (`antcar_lab.exp1`: the same config, nests, views and
+memories) for each nest, measured four ways:
+
+1. **KC codes.** How often each Kenyon cell wins across the learned views, per hemisphere: the
+   fraction of KCs never active, the Gini coefficient of the win counts, the share of all wins
+   taken by the top 1 % of KCs, and the mean overlap (shared active KCs) of the codes of views
+   more than 1 m apart. Independent random codes would overlap by k²/n_kc; much more means
+   different places are given the same code, and learning one depresses the other.
+2. **Depression.** Each MBON's depressed fraction as the views are learned in walk order
+   (every copy right after its view), in batches, beside what independent random codes would
+   give, 1 - (1 - k/n_kc)^m after m views of the MBON's label: a curve far below it means the
+   views keep hitting the same KCs.
+3. **Familiarity vs distance.** Every test-grid view's unfamiliarity against the distance of its
+   position from the nearest learned view of the MBON's label (nest views for the nest MBON),
+   at its best (most familiar) heading and averaged over all headings, MB and perfect memory on
+   the same axes; the Pearson correlation summarises each curve (perfect memory's unfamiliarity
+   is an image difference / `perfect_scale`, so compare the shapes, not the levels).
+4. **Homing.** Experiment 1's homing-direction error (`exp1.evaluate`) for the MB and for
+   perfect memory on the same nests, and their ratio.
+
+Writes `diagnostics.json` (every summary number, per nest and pooled) and the figures
+kc_activity.png, depression.png, familiarity_vs_distance.png and homing_error.png to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from antcar.config import ConfigError
+from antcar_lab import exp1
+
+FAR_M = 1.0  # views this far apart are different places: their codes should not overlap
+TOP_FRACTION = 0.01
+DEPRESSION_BATCH = 20
+DISTANCE_BIN_M = 0.2
+SIDE_MBONS = (0, 1, 2, 3)
+NEST_MBON = 4
+
+
+# --- statistics (pure functions) ----------------------------------------------------------
+
+def activation_counts(codes: np.ndarray, n_kc: int) -> np.ndarray:
+    """How many of the views (rows of active-KC indices, (V, k)) each of n_kc KCs is active in."""
+    return np.bincount(np.asarray(codes).ravel(), minlength=n_kc)
+
+
+def gini(counts: np.ndarray) -> float:
+    """Gini coefficient of non-negative counts: 0 when all are equal, (n - 1) / n when one
+    holds everything."""
+    x = np.sort(np.asarray(counts, dtype=float))
+    n, total = x.size, x.sum()
+    if total == 0:
+        return 0.0
+    return float(2.0 * np.sum(np.arange(1, n + 1) * x) / (n * total) - (n + 1) / n)
+
+
+def top_share(counts: np.ndarray, fraction: float = TOP_FRACTION) -> float:
+    """The share of all activations taken by the most active ``fraction`` of the KCs."""
+    x = np.sort(np.asarray(counts, dtype=float))[::-1]
+    top = max(1, math.ceil(fraction * x.size))
+    return float(x[:top].sum() / x.sum()) if x.sum() else 0.0
+
+
+def mean_overlap(codes: np.ndarray, positions: np.ndarray, min_distance_m: float = FAR_M
+                 ) -> float:
+    """Mean number of active KCs shared by two views' codes (V, k), over the pairs of views
+    whose positions (V, 2) are more than ``min_distance_m`` apart (NaN without such a pair)."""
+    codes = np.asarray(codes)
+    positions = np.asarray(positions, dtype=float)
+    far = np.hypot(*(positions[:, None, :] - positions[None, :, :]).transpose(2, 0, 1)) \
+        > min_distance_m
+    member = np.zeros(int(codes.max()) + 1, dtype=bool)
+    shared, pairs = 0, 0
+    for i in range(len(codes) - 1):
+        others = i + 1 + np.flatnonzero(far[i, i + 1:])
+        if others.size:
+            member[codes[i]] = True
+            shared += int(np.count_nonzero(member[codes[others]]))
+            pairs += others.size
+            member[codes[i]] = False
+    return shared / pairs if pairs else math.nan
+
+
+def code_statistics(codes: np.ndarray, positions: np.ndarray, n_kc: int) -> dict:
+    """Section 1's numbers for one hemisphere's codes (V, k) of views at positions (V, 2)."""
+    counts = activation_counts(codes, n_kc)
+    k = codes.shape[1]
+    overlap = mean_overlap(codes, positions)
+    random_overlap = k * k / n_kc
+    return {
+        "n_views": int(len(codes)), "k": int(k), "n_kc": int(n_kc),
+        "never_active": float(np.mean(counts == 0)),
+        "gini": gini(counts),
+        "top1pct_share": top_share(counts),
+        "max_active_fraction": float(counts.max() / len(codes)),
+        "far_overlap": overlap,
+        "far_overlap_random": random_overlap,
+        "far_overlap_ratio": overlap / random_overlap,
+    }
+
+
+def random_code_depression(labels: np.ndarray, learned: np.ndarray, k: int, n_kc: int
+                           ) -> np.ndarray:
+    """(len(learned), 5): each MBON's depressed fraction after the first ``learned[i]`` views of
+    ``labels`` if every view had an independent random code of k KCs."""
+    from antcar_mushroom import LABEL_MBONS
+
+    out = np.zeros((len(learned), 5))
+    for label, rows in LABEL_MBONS.items():
+        seen = np.concatenate([[0], np.cumsum(np.asarray(labels) == int(label))])[learned]
+        out[:, list(rows)] = (1.0 - (1.0 - k / n_kc) ** seen)[:, None]
+    return out
+
+
+def nearest_distance(points: np.ndarray, references: np.ndarray) -> np.ndarray:
+    """Distance of each point (P, 2) to the nearest reference point (R, 2)."""
+    gaps = np.asarray(points)[:, None, :] - np.asarray(references)[None, :, :]
+    return np.hypot(gaps[..., 0], gaps[..., 1]).min(axis=1)
+
+
+def binned_means(distance: np.ndarray, values: np.ndarray, bin_m: float = DISTANCE_BIN_M
+                 ) -> dict:
+    """Mean of ``values`` in distance bins of ``bin_m`` (empty bins left out)."""
+    index = np.floor(np.asarray(distance) / bin_m).astype(int)
+    bins = np.unique(index)
+    return {"centre_m": [float((b + 0.5) * bin_m) for b in bins],
+            "mean": [float(np.mean(values[index == b])) for b in bins],
+            "n": [int(np.count_nonzero(index == b)) for b in bins]}
+
+
+def correlation(x: np.ndarray, y: np.ndarray) -> float:
+    """Pearson correlation (NaN when either is constant)."""
+    if np.std(x) == 0 or np.std(y) == 0:
+        return math.nan
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+# --- one nest -------------------------------------------------------------------------------
+
+def walk_source(config: exp1.Exp1Config, views: exp1.NestViews) -> np.ndarray:
+    """The walk view each learning-set row comes from: the walk's views come first, then one
+    block per turned copy (every view) and two per side-copy angle (the views outside the nest
+    circle), as `exp1.prepare_views` lays them out."""
+    n = len(views.walk_poses)
+    away = np.flatnonzero(np.hypot(*(views.walk_poses[:, :2] - views.nest).T)
+                          > config.nest_radius_m)
+    blocks = [np.arange(n)] * (1 + len(config.augment_deg))
+    blocks += [away] * (2 * len(config.side_copies_deg))
+    source = np.concatenate(blocks)
+    if len(source) != len(views.walk_pns):
+        raise RuntimeError(f"exp1.prepare_views made {len(views.walk_pns)} learning views, "
+                           f"not the {len(source)} its layout gives: update walk_source")
+    return source
+
+
+def depression_curve(memory, pns: np.ndarray, labels: np.ndarray, batch: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Learn the views in order, ``batch`` at a time; (views learned, depressed fraction (., 5))
+    after each batch."""
+    learned, fractions = [0], [memory.depressed_fraction()]
+    for start in range(0, len(pns), batch):
+        memory.learn_batch(pns[start:start + batch], labels[start:start + batch])
+        learned.append(min(start + batch, len(pns)))
+        fractions.append(memory.depressed_fraction())
+    return np.array(learned), np.array(fractions, dtype=float)
+
+
+def familiarity(memory, views: exp1.NestViews, tested: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(best, mean): per tested position and MBON (P, 5), the unfamiliarity at the most familiar
+    heading and averaged over the scan's headings."""
+    scans = views.scans[tested]
+    unfamiliarity = memory.unfamiliarity_batch(scans.reshape(-1, views.n_pn)).reshape(
+        len(tested), scans.shape[1], -1)
+    return unfamiliarity.min(axis=1), unfamiliarity.mean(axis=1)
+
+
+def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
+    """Every measurement of one nest (a worker's job: plain arguments so it pickles)."""
+    from antcar_mushroom import Label
+
+    config = exp1.Exp1Config.from_dict(base)
+    views = exp1.prepare_views(config, index, np.asarray(nest, float))
+    pns, labels = exp1.learning_set(config, views)
+    source = walk_source(config, views)
+    order = np.argsort(source, kind="stable")  # walk order, each copy right after its view
+    pns, labels, source = pns[order], labels[order], source[order]
+    positions = views.walk_poses[source, :2]
+
+    seed = config.seed * 1000 + views.index  # the MB exp1.evaluate builds for this nest
+    mb = exp1.make_memory(config, views.n_pn, seed)
+    codes = mb.kc_active_batch(pns)
+    learned, depressed = depression_curve(mb, pns, labels, DEPRESSION_BATCH)
+    random_depressed = random_code_depression(labels, learned, mb.k, config.n_kc)
+    perfect = exp1.make_memory(config.replace(model="perfect"), views.n_pn, seed)
+    perfect.learn_batch(pns, labels)
+
+    tested = np.flatnonzero(views.tested)
+    test_xy = views.nest + views.offsets[tested]
+    side = labels != int(Label.NEST)
+    distance = {"sides": nearest_distance(test_xy, positions[side]),
+                "nest": nearest_distance(test_xy, positions[~side]) if (~side).any() else None}
+    curves: dict = {}
+    for model, memory in (("mb", mb), ("perfect", perfect)):
+        best, mean = familiarity(memory, views, tested)
+        for group, columns in (("sides", list(SIDE_MBONS)), ("nest", [NEST_MBON])):
+            if distance[group] is None:
+                continue
+            for heading, values in (("best", best), ("all", mean)):
+                value = values[:, columns].mean(axis=1)
+                curves[f"{model}/{group}/{heading}"] = {
+                    "correlation": correlation(distance[group], value),
+                    **binned_means(distance[group], value)}
+
+    homing = {model: exp1.evaluate(config.replace(model=model), views)
+              for model in exp1.MODELS}
+    return {
+        "nest": list(nest),
+        "codes": [code_statistics(codes[h], positions, config.n_kc) for h in (0, 1)],
+        "activity": [np.sort(activation_counts(codes[h], config.n_kc))[::-1] / len(codes[h])
+                     for h in (0, 1)],
+        "depression": {"learned": learned, "fraction": depressed, "random": random_depressed},
+        "familiarity": curves,
+        "homing": homing,
+    }
+
+
+# --- the command -------------------------------------------------------------------------
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = ("Writes diagnostics.json, kc_activity.png, depression.png, "
+                     "familiarity_vs_distance.png and homing_error.png to --out. "
+                     "docs/exp1.md, Diagnostics.")
+    exp1.add_common_arguments(parser)
+    parser.add_argument("--kc", type=int, metavar="N", help="Kenyon cells per hemisphere")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = exp1.config_from_args(args).replace(protocol="walk", model="mb")
+    except (ConfigError, ValueError) as error:
+        print(f"antcar diagnose: {error}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    document = run_diagnostics(config, out, args.jobs, not args.no_progress)
+    print(summary_text(document))
+    print(f"written: {out / 'diagnostics.json'}, " + ", ".join(document["plots"]))
+    return 0
+
+
+def run_diagnostics(config: exp1.Exp1Config, out: Path, jobs: int = 1,
+                    show_progress: bool = True) -> dict:
+    """Diagnose every nest of the config; writes diagnostics.json and the figures."""
+    from tqdm import tqdm
+
+    out.mkdir(parents=True, exist_ok=True)
+    world = exp1.config_world(config)
+    nests = exp1.draw_nests(world, config)
+    started = time.perf_counter()
+    tasks = [(config.to_dict(), i, nest.tolist()) for i, nest in enumerate(nests)]
+    with tqdm(total=len(tasks), desc="diagnose nests", unit="nest", file=sys.stderr,
+              disable=not show_progress) as progress:
+        if jobs <= 1:
+            per_nest = []
+            for task in tasks:
+                per_nest.append(diagnose_nest(*task))
+                progress.update(1)
+        else:
+            with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+                per_nest = []
+                for result in pool.map(diagnose_nest, *zip(*tasks, strict=True)):
+                    per_nest.append(result)
+                    progress.update(1)
+    document = {
+        "command": "diagnose",
+        "config": config.to_dict(),
+        "world": {"name": world.name, "n_triangles": int(len(world.triangles))},
+        "nests": nests.tolist(),
+        "summary": summarize(config, per_nest),
+        "per_nest": [nest_record(r) for r in per_nest],
+        "wall_seconds": time.perf_counter() - started,
+    }
+    document["plots"] = figures(document, per_nest, out)
+    exp1.write_json(out / "diagnostics.json", document)
+    return document
+
+
+def nest_record(result: dict) -> dict:
+    """The JSON record of one nest (the figures' long arrays left out)."""
+    return {
+        "nest": result["nest"],
+        "codes": result["codes"],
+        "depression": {key: np.round(value, 5).tolist()
+                       for key, value in result["depression"].items()},
+        "familiarity": result["familiarity"],
+        "homing_inner_mean_deg": {model: float(np.degrees(r["error"][r["inner"]].mean()))
+                                  for model, r in result["homing"].items()},
+    }
+
+
+def summarize(config: exp1.Exp1Config, per_nest: list[dict]) -> dict:
+    """Means over nests of every scalar, and Experiment 1's statistics pooled over nests."""
+    def mean_of(get) -> float:
+        return float(np.mean([get(r) for r in per_nest]))
+
+    codes = {key: [mean_of(lambda r, h=h, key=key: r["codes"][h][key]) for h in (0, 1)]
+             for key in ("never_active", "gini", "top1pct_share", "max_active_fraction",
+                         "far_overlap", "far_overlap_random", "far_overlap_ratio")}
+    depression = {"final": np.mean([r["depression"]["fraction"][-1] for r in per_nest],
+                                   axis=0).tolist(),
+                  "final_random_codes": np.mean([r["depression"]["random"][-1]
+                                                 for r in per_nest], axis=0).tolist()}
+    familiarity = {name: mean_of(lambda r, name=name: r["familiarity"][name]["correlation"])
+                   for name in per_nest[0]["familiarity"]}
+    homing = {model: exp1.summarize(config.replace(model=model),
+                                    [r["homing"][model] for r in per_nest])
+              for model in exp1.MODELS}
+    mb, pm = homing["mb"]["inner"]["mean"], homing["perfect"]["inner"]["mean"]
+    return {
+        "codes_per_hemisphere": codes,
+        "depressed_fraction": depression,
+        "familiarity_distance_correlation": familiarity,
+        "homing": {model: {"inner": h["inner"], "all": h["all"], "bands": h["bands"]}
+                   for model, h in homing.items()},
+        "mb_perfect_ratio": mb / pm,
+    }
+
+
+def summary_text(document: dict) -> str:
+    s, config = document["summary"], document["config"]
+    codes = s["codes_per_hemisphere"]
+
+    def pair(key: str, fmt: str) -> str:
+        return " / ".join(format(v, fmt) for v in codes[key])
+
+    mbons = ("left_1", "right_1", "left_2", "right_2", "nest")
+    final = ", ".join(f"{name} {f:.0%} ({r:.0%})" for name, f, r in zip(
+        mbons, s["depressed_fraction"]["final"], s["depressed_fraction"]["final_random_codes"],
+        strict=True))
+    corr = s["familiarity_distance_correlation"]
+    homing = s["homing"]
+    return "\n".join([
+        f"{document['world']['name']} MB N={config['n_kc']}, {len(document['nests'])} nest(s) "
+        "(hemisphere 1 / 2):",
+        f"  KCs never active {pair('never_active', '.1%')}; Gini {pair('gini', '.2f')}; "
+        f"top 1% of KCs take {pair('top1pct_share', '.1%')} of activations",
+        f"  codes > {FAR_M:g} m apart share {pair('far_overlap', '.2f')} KCs "
+        f"(random codes {codes['far_overlap_random'][0]:.2f}: x{pair('far_overlap_ratio', '.1f')})",
+        f"  depressed after learning: {final} (random codes in brackets)",
+        "  unfamiliarity vs distance to learned views, correlation at best heading: MB sides "
+        f"{corr.get('mb/sides/best', math.nan):.2f} nest {corr.get('mb/nest/best', math.nan):.2f}"
+        f"; perfect sides {corr.get('perfect/sides/best', math.nan):.2f} nest "
+        f"{corr.get('perfect/nest/best', math.nan):.2f}",
+        f"  homing error (inner grid): MB {homing['mb']['inner']['mean']:.1f}°, perfect memory "
+        f"{homing['perfect']['inner']['mean']:.1f}°, ratio {s['mb_perfect_ratio']:.2f}",
+    ])
+
+
+# --- figures --------------------------------------------------------------------------------
+
+def figures(document: dict, per_nest: list[dict], out: Path) -> list[str]:
+    """The four figures (every nest on each)."""
+    import matplotlib.pyplot as plt
+
+    from antcar_lab.plots import save_figure
+
+    config = document["config"]
+    title = f"{document['world']['name']}, MB N={config['n_kc']}"
+    names = []
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for h, ax in enumerate(axes):
+        for i, r in enumerate(per_nest):
+            ax.plot(np.arange(1, len(r["activity"][h]) + 1), r["activity"][h],
+                    label=f"nest {i + 1}")
+        k = per_nest[0]["codes"][h]["k"]
+        ax.axhline(k / config["n_kc"], linestyle=":", color="black", label="every KC alike")
+        ax.set_xscale("log")
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax.set_xlabel("KC rank (most active first)")
+        ax.set_title(f"hemisphere {h + 1}")
+    axes[0].set_ylabel("fraction of learned views the KC is active in")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"KC activity: {title}", fontsize=10)
+    names.append(save_figure(fig, out / "kc_activity.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    mbons = ("left_1", "right_1", "left_2", "right_2", "nest")
+    r = per_nest[0]
+    for m, name in enumerate(mbons):
+        line, = ax.plot(r["depression"]["learned"], r["depression"]["fraction"][:, m],
+                        label=name)
+        ax.plot(r["depression"]["learned"], r["depression"]["random"][:, m], linestyle=":",
+                color=line.get_color())
+    ax.set_xlabel("views learned (walk order)")
+    ax.set_ylabel("depressed fraction of synapses")
+    ax.set_title(f"depression (nest 1; dotted: independent random codes): {title}",
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    names.append(save_figure(fig, out / "depression.png"))
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    styles = {"mb": "tab:red", "perfect": "tab:blue"}
+    for ax, group in zip(axes, ("sides", "nest"), strict=True):
+        for key, curve in per_nest[0]["familiarity"].items():
+            model, g, heading = key.split("/")
+            if g == group:
+                ax.plot(curve["centre_m"], curve["mean"], "o-" if heading == "best" else "s--",
+                        color=styles[model], markersize=3,
+                        label=f"{'MB' if model == 'mb' else 'perfect'}, "
+                              f"{'best heading' if heading == 'best' else 'all headings'}")
+        ax.set_xlabel("distance to the nearest learned view of the label (m)")
+        ax.set_ylabel("unfamiliarity")
+        ax.set_title("left/right MBONs" if group == "sides" else "nest MBON")
+        ax.legend(fontsize=7)
+    fig.suptitle(f"familiarity vs distance (nest 1): {title}", fontsize=10)
+    names.append(save_figure(fig, out / "familiarity_vs_distance.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for model, colour in styles.items():
+        bands = [b for b in document["summary"]["homing"][model]["bands"] if b["n"]]
+        ax.errorbar([(b["from_m"] + b["to_m"]) / 2 for b in bands], [b["mean"] for b in bands],
+                    yerr=[b["sd"] for b in bands], fmt="o-", capsize=3, color=colour,
+                    label="MB" if model == "mb" else "perfect memory")
+    ax.axhline(90.0, linestyle=":", color="black", label="chance")
+    ax.set_xlabel("distance from nest (m)")
+    ax.set_ylabel("homing-direction error (deg)")
+    ax.set_title(f"Experiment 1 error, MB / perfect = {document['summary']['mb_perfect_ratio']:.2f}"
+                 f": {title}", fontsize=9)
+    ax.legend(fontsize=7)
+    names.append(save_figure(fig, out / "homing_error.png"))
+    return names
