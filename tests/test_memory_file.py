@@ -39,6 +39,9 @@ def with_header(data: bytes, **changes) -> bytes:
     MBConfig(),
     MBConfig(n_kc=10_000, sparsity=Sparsity.fixed(80), seed=9, pn_transform="zscore",
              nest_hemisphere=2),
+    MBConfig(learning_rule="partial_depression", depression_rate=0.3, depression_levels=4,
+             pn_adaptation="mean"),
+    MBConfig(n_kc=3001, learning_rule="partial_depression", depression_levels=8),
 ])
 def test_save_load_round_trip_is_bit_exact(tmp_path, config):
     mb = trained(config)
@@ -46,7 +49,8 @@ def test_save_load_round_trip_is_bit_exact(tmp_path, config):
     size = mf.save(mb, path)
     assert size == path.stat().st_size
     loaded = mf.load(path, expected_config=config)
-    assert np.array_equal(loaded.weights, mb.weights) and loaded.weights.dtype == bool
+    assert np.array_equal(loaded.depression, mb.depression) and loaded.depression.dtype == np.uint8
+    assert np.array_equal(loaded.pn_baseline, mb.pn_baseline)
     assert loaded.n_views == mb.n_views
     assert loaded.config.memory_parameters() == config.memory_parameters()
     assert mf.encode(loaded) == path.read_bytes()
@@ -58,17 +62,42 @@ def test_save_load_round_trip_is_bit_exact(tmp_path, config):
 def test_file_layout_and_sizes(tmp_path):
     mb = trained()
     data = mf.encode(mb)
-    assert data[:4] == b"ACMB" and data[4] == 2
+    assert data[:4] == b"ACMB" and data[4] == 3
     (header_len,) = struct.unpack_from("<H", data, 5)
     assert mb.memory_bytes() == math.ceil(5 * 5000 / 8) == 3125
     assert len(data) == 7 + header_len + 3125 + 4 == mf.encoded_size(mb)
     assert len(data) <= 3200  # the issue's budget: 5 x 5,000 bits plus framing
     packed = np.frombuffer(data[7 + header_len : -4], dtype=np.uint8)
-    assert np.array_equal(np.unpackbits(packed).reshape(5, 5000).astype(bool), mb.weights)
+    assert np.array_equal(np.unpackbits(packed).reshape(5, 5000), mb.depression)
     # CSR of the depressed synapses, built independently row by row.
-    rows = [np.flatnonzero(~row) for row in mb.weights]
-    assert mf.csr_bytes(mb.weights, 2) == sum(r.size for r in rows) * 2 + 6 * 4
-    assert mf.csr_bytes(mb.weights, 4) == sum(r.size for r in rows) * 4 + 6 * 4
+    rows = [np.flatnonzero(row == 0) for row in mb.weights]
+    assert mf.csr_bytes(mb.depression, 2) == sum(r.size for r in rows) * 2 + 6 * 4
+    assert mf.csr_bytes(mb.depression, 4) == sum(r.size for r in rows) * 4 + 6 * 4
+
+
+def test_partial_depression_file_layout():
+    """Two bits per synapse (most significant first) and the float16 PN baseline."""
+    mb = trained(MBConfig(learning_rule="partial_depression", depression_levels=4,
+                          pn_adaptation="mean"))
+    assert mb.depression.max() == 3  # some synapses went all the way down
+    data = mf.encode(mb)
+    (header_len,) = struct.unpack_from("<H", data, 5)
+    assert len(data) == 7 + header_len + 6250 + 2 * N_PN + 4
+    assert len(data) < 9000  # the paper's budget (CSR, 8.74 kB)
+    bits = np.unpackbits(np.frombuffer(data[7 + header_len : 7 + header_len + 6250], np.uint8))
+    assert np.array_equal(bits[0::2] * 2 + bits[1::2], mb.depression.ravel())
+    baseline = np.frombuffer(data[7 + header_len + 6250 : -4], "<f2")
+    assert np.array_equal(baseline, mb.pn_baseline)
+
+
+def test_a_level_the_rule_does_not_have_is_refused():
+    mb = trained(MBConfig(learning_rule="partial_depression", depression_levels=3))
+    data = bytearray(mf.encode(mb))
+    (header_len,) = struct.unpack_from("<H", data, 5)
+    data[7 + header_len] = 0xFF  # level 3 in a 3-level rule
+    body = bytes(data[:-4])
+    with pytest.raises(MemoryFileError, match="level 3"):
+        mf.decode(body + struct.pack("<I", zlib.crc32(body)), "bad level")
 
 
 def test_every_flipped_byte_is_detected():
@@ -97,8 +126,8 @@ def test_wrong_magic_and_version():
     data = mf.encode(trained())
     with pytest.raises(MemoryFileError, match="bad magic"):
         mf.decode(b"PK\x03\x04" + data[4:], "zip")
-    body = data[:4] + bytes([3]) + data[5:-4]
-    with pytest.raises(MemoryFileError, match="version 3"):
+    body = data[:4] + bytes([4]) + data[5:-4]
+    with pytest.raises(MemoryFileError, match="version 4"):
         mf.decode(body + struct.pack("<I", zlib.crc32(body)), "future")
 
 
@@ -147,7 +176,7 @@ def test_memory_store_never_overwrites_a_corrupt_file(tmp_path):
     assert fresh.weights.all() and not path.exists()
     mb = trained()
     store.save(mb)
-    assert np.array_equal(store.load_or_new(MBConfig()).weights, mb.weights)
+    assert np.array_equal(store.load_or_new(MBConfig()).depression, mb.depression)
 
     corrupt = bytearray(path.read_bytes())
     corrupt[500] ^= 0xFF

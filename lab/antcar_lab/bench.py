@@ -158,8 +158,8 @@ def bench_memory(n_pn: int, progress: Progress) -> dict:
                 "views": views,
                 "file_bytes": file_bytes,
                 "weights_bytes": mb.memory_bytes(),
-                "csr_bytes_uint16": memory_file.csr_bytes(mb.weights, 2),
-                "csr_bytes_int32": memory_file.csr_bytes(mb.weights, 4),
+                "csr_bytes_uint16": memory_file.csr_bytes(mb.depression, 2),
+                "csr_bytes_int32": memory_file.csr_bytes(mb.depression, 4),
                 "depressed_fraction": [round(float(f), 4) for f in mb.depressed_fraction()],
             })
     return {"n_kc": 5000, "paper_csr_bytes": PAPER_CSR_BYTES, "by_views": rows}

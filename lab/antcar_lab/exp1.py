@@ -104,6 +104,10 @@ class Exp1Config:
     k: int | None = None
     pn_per_kc: int = 4
     pn_transform: str = "none"
+    learning_rule: str = "one_shot_depression"
+    depression_rate: float = 0.25
+    depression_levels: int = 4
+    pn_adaptation: str = "none"
     perfect_metric: str = "rms"
     perfect_scale: float = 4.0
     deg_per_px: float = 7.0
@@ -319,7 +323,11 @@ def make_memory(config: Exp1Config, n_pn: int, seed: int):
                              pn_transform=config.pn_transform)
     sparsity = Sparsity.fixed(config.k) if config.k else Sparsity.fraction(config.sparsity)
     return MushroomBody(MBConfig(n_pn=n_pn, n_kc=config.n_kc, pn_per_kc=config.pn_per_kc,
-                                 sparsity=sparsity, seed=seed, pn_transform=config.pn_transform))
+                                 sparsity=sparsity, seed=seed, pn_transform=config.pn_transform,
+                                 learning_rule=config.learning_rule,
+                                 depression_rate=config.depression_rate,
+                                 depression_levels=config.depression_levels,
+                                 pn_adaptation=config.pn_adaptation))
 
 
 def learning_set(config: Exp1Config, views: NestViews) -> tuple[np.ndarray, np.ndarray]:
@@ -404,7 +412,7 @@ def evaluate(config: Exp1Config, views: NestViews) -> dict:
         from antcar_mushroom.memory_file import csr_bytes, encoded_size
 
         result["memory_file_bytes"] = encoded_size(memory)
-        result["csr_bytes"] = csr_bytes(memory.weights)
+        result["csr_bytes"] = csr_bytes(memory.depression)
         result["depressed_fraction"] = memory.depressed_fraction().tolist()
     return result
 

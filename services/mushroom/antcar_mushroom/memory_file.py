@@ -4,18 +4,24 @@ Layout (all integers little-endian)::
 
     offset  size  field
     0       4     magic b"ACMB"
-    4       1     format version (2)
+    4       1     format version (3)
     5       2     header length H (uint16)
     7       H     header: a msgpack array of the HEADER_FIELDS values, in that order
-    7+H     W     weights: np.packbits of the (5, n_kc) bool array, row-major (MBON_NAMES order);
-                  W = ceil(5 * n_kc / 8), 3,125 bytes for n_kc = 5,000
-    7+H+W   4     CRC32 (zlib) of every byte before it
+    7+H     W     synapse levels: the (5, n_kc) uint8 levels (MBON_NAMES order, row-major), b
+                  bits each, most significant bit first, np.packbits'd; b = 1 for one-shot
+                  depression (W = 3,125 bytes for n_kc = 5,000), 2 for 4-level partial
+                  depression (6,250 bytes)
+    7+H+W   P     PN baseline: n_pn float16 (little-endian) when pn_adaptation is "mean", else
+                  nothing (1,512 bytes for 756 PNs)
+    7+H+W+P 4     CRC32 (zlib) of every byte before it
 
 The header is positional (field names are not stored) and the sparsity is one number (a float
-fraction of the layer, or an int k) so that a N = 5,000 file stays within the 3.2 kB of
-5 x 5,000 bits plus framing. It holds `MBConfig.memory_parameters()` (n_pn, n_kc, pn_per_kc,
-sparsity, seed, pn_transform, nest_hemisphere, learning_rule), ``views`` (views learned per label,
-[left, right, nest]) and ``wiring_crc32``. The wiring itself is not stored: it is regenerated
+fraction of the layer, or an int k) so that files stay small: 3.2 kB for the paper's
+one-shot MB at N = 5,000, 7.8 kB with partial depression and PN adaptation (the paper's CSR
+layout: 8.74 kB). It holds `MBConfig.memory_parameters()` (n_pn, n_kc, pn_per_kc, sparsity,
+seed, pn_transform, nest_hemisphere, learning_rule, depression_rate, depression_levels,
+pn_adaptation), ``views`` (views learned per label, [left, right, nest]) and ``wiring_crc32``.
+The wiring itself is not stored: it is regenerated
 from the seed, and the fingerprint detects the day a numpy or code change makes the same seed
 give a different wiring (the weights would then belong to other KCs).
 
@@ -45,10 +51,11 @@ import numpy as np
 from antcar.files import write_atomically
 from antcar_mushroom.kc import Sparsity
 from antcar_mushroom.labels import N_MBONS, Label
+from antcar_mushroom.learning import OneShotDepression
 from antcar_mushroom.model import MBConfig, MushroomBody
 
 MAGIC = b"ACMB"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 _PREFIX = struct.Struct("<4sBH")
 _CRC = struct.Struct("<I")
 
@@ -74,8 +81,10 @@ def _header(mb: MushroomBody) -> dict:
 def encode(mb: MushroomBody) -> bytes:
     """The memory file's bytes for `mb`."""
     header = pack_header(_header(mb))
-    weights = np.packbits(mb.weights).tobytes()
-    body = _PREFIX.pack(MAGIC, FORMAT_VERSION, len(header)) + header + weights
+    bits = mb.bits_per_synapse
+    levels = np.unpackbits(mb.depression.reshape(-1, 1), axis=1)[:, 8 - bits:]
+    body = (_PREFIX.pack(MAGIC, FORMAT_VERSION, len(header)) + header
+            + np.packbits(levels).tobytes() + _baseline_bytes(mb))
     return body + _CRC.pack(zlib.crc32(body))
 
 
@@ -84,14 +93,18 @@ def encoded_size(mb: MushroomBody) -> int:
     return len(encode(mb))
 
 
-def csr_bytes(weights: np.ndarray, index_bytes: int = 4) -> int:
-    """Bytes of the same weights as a CSR list of depressed synapses: one index per depressed
+def _baseline_bytes(mb: MushroomBody) -> bytes:
+    return mb.pn_baseline.astype("<f2").tobytes() if mb.adapts else b""
+
+
+def csr_bytes(depression: np.ndarray, index_bytes: int = 4) -> int:
+    """Bytes of one-shot weights as a CSR list of depressed synapses: one index per depressed
     synapse (`index_bytes` each, 2 for uint16 fits n_kc <= 65,536) plus (rows + 1) int32 row
-    pointers. This is the sparse layout the paper reports (8.74 kB for N = 5,000)."""
-    if index_bytes == 2 and weights.shape[1] > 1 << 16:
-        raise ValueError(f"uint16 indices cannot address {weights.shape[1]} KCs")
-    depressed = weights.size - int(np.count_nonzero(weights))
-    return depressed * index_bytes + (weights.shape[0] + 1) * 4
+    pointers. This is the sparse layout the paper reports (8.74 kB for N = 5,000).
+    `depression`: the (rows, n_kc) synapse levels; any level above 0 counts as depressed."""
+    if index_bytes == 2 and depression.shape[1] > 1 << 16:
+        raise ValueError(f"uint16 indices cannot address {depression.shape[1]} KCs")
+    return int(np.count_nonzero(depression)) * index_bytes + (depression.shape[0] + 1) * 4
 
 
 def decode(data: bytes, source: str | Path = "<bytes>",
@@ -139,15 +152,29 @@ def decode(data: bytes, source: str | Path = "<bytes>",
             f"but the memory was learned with {header['wiring_crc32']:#010x} (numpy's generator "
             "or the wiring code changed); the weights would belong to other KCs",
         )
-    packed = np.frombuffer(data, dtype=np.uint8, count=len(data) - weights_at - _CRC.size,
-                           offset=weights_at)
-    weights = np.unpackbits(packed, count=N_MBONS * config.n_kc).reshape(N_MBONS, config.n_kc)
-    mb.restore(weights.astype(bool), dict(zip(Label, header["views"], strict=True)))
+    bits = mb.bits_per_synapse
+    levels_len = math.ceil(N_MBONS * config.n_kc * bits / 8)
+    packed = np.frombuffer(data, dtype=np.uint8, count=levels_len, offset=weights_at)
+    bit_rows = np.unpackbits(packed, count=N_MBONS * config.n_kc * bits).reshape(-1, bits)
+    levels = np.packbits(np.pad(bit_rows, ((0, 0), (8 - bits, 0))), axis=1)
+    baseline = None
+    if mb.adapts:
+        baseline = np.frombuffer(data, dtype="<f2", count=config.n_pn,
+                                 offset=weights_at + levels_len)
+    try:
+        mb.restore(levels.reshape(N_MBONS, config.n_kc),
+                   dict(zip(Label, header["views"], strict=True)), baseline)
+    except ValueError as exc:
+        raise MemoryFileError(source, f"invalid learned state: {exc}") from None
     return mb
 
 
 def _file_length(header: dict, header_len: int) -> int:
-    return _PREFIX.size + header_len + math.ceil(N_MBONS * header["n_kc"] / 8) + _CRC.size
+    levels = header["depression_levels"] or OneShotDepression.levels
+    bits = max(1, math.ceil(math.log2(max(levels, 2))))
+    baseline = 2 * header["n_pn"] if header["pn_adaptation"] == "mean" else 0
+    return (_PREFIX.size + header_len + math.ceil(N_MBONS * header["n_kc"] * bits / 8)
+            + baseline + _CRC.size)
 
 
 def pack_header(header: dict) -> bytes:
@@ -159,7 +186,9 @@ def pack_header(header: dict) -> bytes:
 
 _HEADER_TYPES = {
     "n_pn": int, "n_kc": int, "pn_per_kc": int, "sparsity": list, "seed": int,
-    "pn_transform": str, "nest_hemisphere": int, "learning_rule": str, "views": list,
+    "pn_transform": str, "nest_hemisphere": int, "learning_rule": str,
+    "depression_rate": (float, type(None)), "depression_levels": (int, type(None)),
+    "pn_adaptation": str, "views": list,
     "wiring_crc32": int,
 }
 HEADER_FIELDS = tuple(_HEADER_TYPES)
@@ -183,8 +212,9 @@ def unpack_header(raw: bytes, source: str | Path) -> dict:
     for key, kind in _HEADER_TYPES.items():
         value = header.get(key)
         if not isinstance(value, kind) or isinstance(value, bool):
+            names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
             raise MemoryFileError(source, f"header field {key!r} is missing or not a "
-                                          f"{kind.__name__}: {value!r}")
+                                          f"{names}: {value!r}")
     if header["n_kc"] < 1:
         raise MemoryFileError(source, f"header field 'n_kc' must be positive: {header['n_kc']}")
     views = header["views"]
@@ -206,7 +236,7 @@ def _config_from_header(header: dict, source: str | Path,
         return expected
     try:
         sparsity = Sparsity(*params.pop("sparsity"))
-        return MBConfig(sparsity=sparsity, **params)
+        return MBConfig(sparsity=sparsity, **{k: v for k, v in params.items() if v is not None})
     except (TypeError, ValueError) as exc:
         raise MemoryFileError(source, f"invalid parameters in header: {exc}") from None
 
@@ -234,8 +264,8 @@ def describe(path: str | Path) -> dict:
         "path": str(path),
         "file_bytes": Path(path).stat().st_size,
         "weights_bytes": mb.memory_bytes(),
-        "csr_bytes_uint16": csr_bytes(mb.weights, 2) if mb.config.n_kc <= 1 << 16 else None,
-        "csr_bytes_int32": csr_bytes(mb.weights, 4),
+        "csr_bytes_uint16": csr_bytes(mb.depression, 2) if mb.config.n_kc <= 1 << 16 else None,
+        "csr_bytes_int32": csr_bytes(mb.depression, 4),
         "header": _header(mb),
         "depressed_fraction": [round(float(f), 6) for f in mb.depressed_fraction()],
     }

@@ -19,11 +19,23 @@ view rotated towards its side). By default both hemispheres get the same view.
 The nest MBON reads ONE hemisphere's KCs (`nest_hemisphere`, default 1): it only modulates
 throttle, needs no left/right opponent pair, and one row keeps the weights a (5, n_kc) array.
 
-Each MBON's weights are a bool row over its hemisphere's KCs, all 1 before learning. Learning a
-view under a label applies the learning rule to the rows of `LABEL_MBONS[label]` (default
-one-shot depression: the active KCs' synapses drop to 0). An MBON's unfamiliarity is
-``sum(w[kc_active]) / k``: the fraction of the view's active KCs whose synapse is still intact,
-1 for a novel view and 0 for a view already learned under that MBON's label.
+Each MBON's synapses are a row of levels over its hemisphere's KCs (`depression`, uint8), all 0
+(intact, weight 1) before learning. Learning a view under a label applies the learning rule to
+the rows of `LABEL_MBONS[label]`: the paper's one-shot depression drops the active KCs'
+synapses to weight 0; partial depression lowers them a step at a time (`learning`). An MBON's
+unfamiliarity is ``sum(w[kc_active]) / k``: 1 for a novel view, 0 for a view learned under
+that MBON's label with one-shot depression.
+
+PN adaptation (`pn_adaptation = "mean"`): before the expansion, every view has the mean of the
+views learned so far subtracted, PN by PN (the mean includes the view being learned; outside
+learning it is frozen). What is the same in every view, whatever the place and heading, is a
+property of the camera and the optic lobes, not of the place: in the simulated worlds it is the
+Sobel response of the smooth sky near the zenith and of the image rim, which ring
+normalisation turns into a fixed unit-variance pattern; on a robot the chassis or lens
+vignetting would add to it. Left in, it picks many of the same KCs in every view; the mean of
+one 360° turn is 0.99 correlated with that of a whole walk, so it is learned in a few dozen
+views (docs/exp1.md). The baseline is kept as float16, so a memory reloaded from its file codes
+views exactly as before.
 """
 
 from __future__ import annotations
@@ -38,12 +50,13 @@ import numpy as np
 
 from antcar_mushroom.kc import DEFAULT_SPARSITY, KCLayer, Sparsity
 from antcar_mushroom.labels import LABEL_MBONS, MBON_NAMES, N_MBONS, Label, parse_labels
-from antcar_mushroom.learning import LEARNING_RULES, make_learning_rule
+from antcar_mushroom.learning import LEARNING_RULES, LearningRule, make_learning_rule
 from antcar_mushroom.memory import VisualMemory
 from antcar_mushroom.outputs import Steering, SteeringConfig, Throttle, ThrottleConfig
-from antcar_mushroom.pn_transforms import PN_TRANSFORMS, PNTransform, identity
+from antcar_mushroom.pn_transforms import PN_TRANSFORMS, PNTransform, check_pn, identity
 
 HemisphereViews = tuple[PNTransform, PNTransform]
+PN_ADAPTATIONS = ("none", "mean")
 
 
 @dataclass(frozen=True)
@@ -60,6 +73,9 @@ class MBConfig:
     pn_transform: str = "none"
     nest_hemisphere: int = 1
     learning_rule: str = "one_shot_depression"
+    depression_rate: float = 0.25
+    depression_levels: int = 4
+    pn_adaptation: str = "none"
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     throttle: ThrottleConfig = field(default_factory=ThrottleConfig)
 
@@ -83,6 +99,10 @@ class MBConfig:
         if self.learning_rule not in LEARNING_RULES:
             raise ValueError(f"mushroom.learning_rule {self.learning_rule!r} is not one of "
                              f"{', '.join(LEARNING_RULES)}")
+        self.make_learning_rule()  # raises on a bad rate or number of levels
+        if self.pn_adaptation not in PN_ADAPTATIONS:
+            raise ValueError(f"mushroom.pn_adaptation {self.pn_adaptation!r} is not one of "
+                             f"{', '.join(PN_ADAPTATIONS)}")
         if self.nest_hemisphere not in (1, 2):
             raise ValueError(f"mushroom.nest_hemisphere must be 1 or 2; got "
                              f"{self.nest_hemisphere!r}")
@@ -91,6 +111,14 @@ class MBConfig:
     @property
     def k(self) -> int:
         return self.sparsity.active_kcs(self.n_kc)
+
+    @property
+    def partial(self) -> bool:
+        return self.learning_rule == "partial_depression"
+
+    def make_learning_rule(self) -> LearningRule:
+        return make_learning_rule(self.learning_rule, self.depression_rate,
+                                  self.depression_levels)
 
     def memory_parameters(self) -> dict:
         """The parameters a learned memory depends on, as plain JSON-ready values."""
@@ -103,6 +131,10 @@ class MBConfig:
             "pn_transform": self.pn_transform,
             "nest_hemisphere": self.nest_hemisphere,
             "learning_rule": self.learning_rule,
+            # Only partial depression has these; None keeps a one-shot file's header short.
+            "depression_rate": float(self.depression_rate) if self.partial else None,
+            "depression_levels": self.depression_levels if self.partial else None,
+            "pn_adaptation": self.pn_adaptation,
         }
 
     def to_dict(self) -> dict:
@@ -168,10 +200,13 @@ class MushroomBody(VisualMemory):
         self.hemisphere_views: tuple[Callable, Callable] = hemisphere_views or (identity, identity)
         self.n_pn = config.n_pn
         self.k = config.k
-        self.learning_rule = make_learning_rule(config.learning_rule)
+        self.learning_rule = config.make_learning_rule()
+        self._gains = self.learning_rule.gains
         # Hemisphere (0 or 1) whose KCs each MBON reads.
         self.mbon_hemisphere = np.array([0, 0, 1, 1, config.nest_hemisphere - 1])
-        self.weights = np.ones((N_MBONS, config.n_kc), dtype=bool)
+        self.depression = np.zeros((N_MBONS, config.n_kc), dtype=np.uint8)
+        self.adapts = config.pn_adaptation == "mean"
+        self.pn_baseline = np.zeros(config.n_pn, dtype=np.float16)
         self._n_views = dict.fromkeys(Label, 0)
         self.steering = Steering.from_config(config.steering)
         self.throttle = Throttle.from_config(config.throttle)
@@ -179,24 +214,49 @@ class MushroomBody(VisualMemory):
     # --- coding ---------------------------------------------------------------------------
     def kc_active(self, pn: np.ndarray) -> np.ndarray:
         """int32 (2, k): the active KCs of hemisphere 1 and 2 for one PN vector."""
-        pn = np.asarray(pn, dtype=np.float32)
+        pn = self._adapted(np.asarray(pn, dtype=np.float32), self.pn_baseline)
         return np.stack([layer.activate(view(pn)) for layer, view
                          in zip(self.hemispheres, self.hemisphere_views, strict=True)])
 
     def kc_active_batch(self, pns: np.ndarray) -> np.ndarray:
         """int32 (2, B, k): `kc_active` for each of B PN vectors."""
-        pns = np.asarray(pns, dtype=np.float32)
+        return self._kc_active_batch(np.asarray(pns, dtype=np.float32), self.pn_baseline)
+
+    def _kc_active_batch(self, pns: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+        pns = self._adapted(pns, baseline)
         return np.stack([layer.activate_batch(view(pns)) for layer, view
                          in zip(self.hemispheres, self.hemisphere_views, strict=True)])
+
+    def _adapted(self, pns: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+        """PN vectors less the adaptation baseline (one per row, or one for all)."""
+        if not self.adapts:
+            return pns
+        return check_pn(pns, self.n_pn, batch=pns.ndim != 1) - baseline.astype(np.float32)
+
+    def _advance_baseline(self, pns: np.ndarray) -> np.ndarray:
+        """float16 (B, n_pn): the baseline each of B views to be learned is coded with; the
+        running mean moves through them in order, rounded to float16 at every view as a
+        one-at-a-time learner would."""
+        baselines = np.empty(pns.shape, dtype=np.float16)
+        n = sum(self._n_views.values())
+        baseline = self.pn_baseline
+        for row, pn in enumerate(pns):
+            n += 1
+            mean = baseline.astype(np.float32)
+            baseline = (mean + (pn - mean) / np.float32(n)).astype(np.float16)
+            baselines[row] = baseline
+        self.pn_baseline = baseline
+        return baselines
 
     def _readout(self, kc_active: np.ndarray) -> np.ndarray:
         """Unfamiliarity (..., 5) from kc_active (2, ..., k)."""
         per_mbon = kc_active[self.mbon_hemisphere]  # (5, ..., k)
-        # Index the flattened weights (row offset + KC): one gather instead of 2-D indexing.
-        offsets = (np.arange(N_MBONS) * self.weights.shape[1]).reshape(
+        # Index the flattened levels (row offset + KC): one gather instead of 2-D indexing.
+        offsets = (np.arange(N_MBONS) * self.depression.shape[1]).reshape(
             (N_MBONS,) + (1,) * (per_mbon.ndim - 1))
-        intact = np.count_nonzero(np.take(self.weights.reshape(-1), per_mbon + offsets), axis=-1)
-        return np.moveaxis(intact.astype(np.float32) / np.float32(self.k), 0, -1)
+        levels = np.take(self.depression.reshape(-1), per_mbon + offsets)
+        intact = np.take(self._gains, levels).sum(axis=-1, dtype=np.float32)
+        return np.moveaxis(intact / np.float32(self.k), 0, -1)
 
     def unfamiliarity(self, pn: np.ndarray) -> np.ndarray:
         return self._readout(self.kc_active(pn))
@@ -206,23 +266,21 @@ class MushroomBody(VisualMemory):
 
     # --- learning --------------------------------------------------------------------------
     def learn(self, pn: np.ndarray, label: Label | str | int) -> None:
-        label = Label.parse(label)
-        kc_active = self.kc_active(pn)
-        for row in LABEL_MBONS[label]:
-            self.learning_rule.update(self.weights[row], kc_active[self.mbon_hemisphere[row], None])
-        self._n_views[label] += 1
+        self.learn_batch(np.asarray(pn, dtype=np.float32)[None], [label])
 
     def learn_batch(self, pns: np.ndarray, labels: Sequence[Label | str | int]) -> None:
         pns = np.asarray(pns)
         if pns.ndim != 2:
             raise ValueError(f"learn_batch needs PN vectors (B, {self.n_pn}); got {pns.shape}")
         labels = parse_labels(labels, pns.shape[0])
-        kc_active = self.kc_active_batch(pns)
+        pns = np.asarray(pns, dtype=np.float32)
+        baselines = self._advance_baseline(pns) if self.adapts else self.pn_baseline
+        kc_active = self._kc_active_batch(pns, baselines)
         for label in Label:
             chosen = labels == label
             for row in LABEL_MBONS[label]:
                 views = kc_active[self.mbon_hemisphere[row], chosen]
-                self.learning_rule.update(self.weights[row], views)
+                self.learning_rule.update(self.depression[row], views)
             self._n_views[label] += int(np.count_nonzero(chosen))
 
     # --- state -----------------------------------------------------------------------------
@@ -230,25 +288,46 @@ class MushroomBody(VisualMemory):
     def n_views(self) -> dict[Label, int]:
         return dict(self._n_views)
 
+    @property
+    def weights(self) -> np.ndarray:
+        """float32 (5, n_kc): each synapse's weight (1 = intact)."""
+        return self._gains[self.depression]
+
+    @property
+    def bits_per_synapse(self) -> int:
+        return max(1, math.ceil(math.log2(self.learning_rule.levels)))
+
     def depressed_fraction(self) -> np.ndarray:
-        """float32 (5,): fraction of each MBON's synapses that learning has set to 0."""
-        return 1.0 - self.weights.mean(axis=1, dtype=np.float32)
+        """float32 (5,): fraction of each MBON's synapses that learning has changed."""
+        return np.count_nonzero(self.depression, axis=1).astype(np.float32) / self.config.n_kc
 
     def memory_bytes(self) -> int:
-        """Bytes of the bit-packed weights (the learned state; the wiring comes from the seed)."""
-        return math.ceil(self.weights.size / 8)
+        """Bytes of the packed synapse levels plus the float16 PN baseline when the MB adapts
+        (the learned state; the wiring comes from the seed)."""
+        return (math.ceil(self.depression.size * self.bits_per_synapse / 8)
+                + (2 * self.n_pn if self.adapts else 0))
 
     def wiring_fingerprint(self) -> int:
         """CRC32 over both hemispheres' wiring (see `KCLayer.fingerprint`)."""
         fingerprints = np.array([layer.fingerprint() for layer in self.hemispheres], dtype="<u4")
         return zlib.crc32(fingerprints.tobytes())
 
-    def restore(self, weights: np.ndarray, n_views: dict[Label, int]) -> None:
+    def restore(self, depression: np.ndarray, n_views: dict[Label, int],
+                pn_baseline: np.ndarray | None = None) -> None:
         """Replace the learned state (used when loading a memory file)."""
-        weights = np.asarray(weights, dtype=bool)
-        if weights.shape != self.weights.shape:
-            raise ValueError(f"weights must have shape {self.weights.shape}; got {weights.shape}")
-        self.weights = weights.copy()
+        depression = np.asarray(depression)
+        if depression.shape != self.depression.shape:
+            raise ValueError(f"synapse levels must have shape {self.depression.shape}; got "
+                             f"{depression.shape}")
+        if depression.size and int(depression.max()) >= self.learning_rule.levels:
+            raise ValueError(f"synapse level {int(depression.max())} does not exist: "
+                             f"{self.learning_rule.name} has {self.learning_rule.levels} levels")
+        self.depression = depression.astype(np.uint8)
+        if pn_baseline is not None:
+            pn_baseline = np.asarray(pn_baseline, dtype=np.float16)
+            if pn_baseline.shape != (self.n_pn,) or not np.isfinite(pn_baseline).all():
+                raise ValueError(f"the PN baseline must be {self.n_pn} finite values")
+            self.pn_baseline = pn_baseline.copy()
         self._n_views = {label: int(n_views.get(label, 0)) for label in Label}
 
     # --- service step ----------------------------------------------------------------------

@@ -53,5 +53,5 @@ def dense_mushroom_body(mb: MushroomBody) -> MushroomBody:
     """A copy of `mb` (config, views, weights) whose hemispheres are `DenseKCLayer`s."""
     dense = MushroomBody(mb.config, hemisphere_views=mb.hemisphere_views,
                          kc_layers=[DenseKCLayer(layer) for layer in mb.hemispheres])
-    dense.restore(mb.weights, mb.n_views)
+    dense.restore(mb.depression, mb.n_views, mb.pn_baseline)
     return dense
