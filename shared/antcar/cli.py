@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "exp1-table": ("antcar_lab.exp1_table", "Experiment 1 table over N and resolution"),
     "diagnose": ("antcar_lab.mb_diagnostics", "why the MB loses information: KC codes, depression, "
                  "familiarity vs distance"),
+    "report": ("antcar_lab.report", "Experiments 1-4 across the world suite beside the paper "
+               "(report.md)"),
     "exp2": ("antcar_lab.exp2", "Experiment 2: operator-labelled circular walks, then homing"),
     "exp3": ("antcar_lab.exp3", "Experiment 3: random walks labelled by path integration"),
     "exp4": ("antcar_lab.exp4", "Experiment 4: nest views and throttle from the nest MBON"),

@@ -1,0 +1,76 @@
+"""`antcar report`: a tiny real report whose numbers are checked against the experiment's own
+results.json files, and the pieces that decide what runs and what counts as met."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from antcar_camera.sim.suite import FAMILIES, NAMES
+from antcar_lab.exp1 import PAPER_TABLE
+from antcar_lab.report import check, plan
+
+
+def test_plan_uses_only_test_seeds_and_one_per_family_when_quick():
+    for quick in (False, True):
+        units = plan(list(NAMES), ["exp1", "exp1-table", "exp2"], quick)
+        for _, name, seed in units:
+            assert seed in FAMILIES[name].test_seeds
+            assert seed not in FAMILIES[name].dev_seeds
+        exp1_units = [(n, s) for e, n, s in units if e == "exp1"]
+        expected = sum(1 if quick else len(FAMILIES[n].test_seeds) for n in NAMES)
+        assert len(exp1_units) == expected
+    table = {n for e, n, _ in plan(list(NAMES), ["exp1-table"], quick=True)}
+    assert table == {NAMES[0]}
+
+
+def test_check_marks_met_and_missed_with_the_shortfall():
+    assert check("error", 12.0, 19.78, "°") == {
+        "target": "error", "measured": 12.0, "limit": 19.78, "unit": "°", "met": True,
+        "shortfall": 0.0}
+    missed = check("error", 25.0, 19.78, "°")
+    assert not missed["met"] and missed["shortfall"] == pytest.approx(5.22)
+    at_least = check("reached", 9, 12, "", at_least=True)
+    assert not at_least["met"] and at_least["shortfall"] == 3
+    assert not check("search", float("nan"), 2.4, " m")["met"]
+
+
+def test_quick_report_for_one_family_carries_the_experiments_own_numbers(tmp_path):
+    out = tmp_path / "report"
+    done = subprocess.run(
+        [sys.executable, "-m", "antcar.cli", "report", "--quick", "--families", "city",
+         "--experiments", "exp1", "--out", str(out), "--no-progress"],
+        capture_output=True, text=True, timeout=500)
+    assert done.returncode == 0, done.stderr
+    markdown = (out / "report.md").read_text()
+    report = json.loads((out / "report.json").read_text())
+    (entry,) = report["experiments"]["exp1"]
+    seed = FAMILIES["city"].test_seeds[0]
+    assert (entry["family"], entry["seed"]) == ("city", seed)
+    folder = f"exp1/city-s{seed}"
+    inner = {}
+    for cell in ("mb-5000", "mb-50000", "perfect"):
+        results = json.loads((out / folder / cell / "results.json").read_text())
+        config = results["config"]
+        assert (config["world"], config["world_seed"], config["seed"]) == ("city", seed, seed)
+        assert config["deg_per_px"] == 7.0 and config["protocol"] == "walk"
+        inner[cell] = results["summary"]["inner"]
+        assert entry["cells"][cell]["mean"] == pytest.approx(inner[cell]["mean"])
+        assert f"{inner[cell]['mean']:.1f} ± {inner[cell]['sd']:.1f}" in markdown
+        for plot in results["plots"]:
+            assert (out / folder / cell / plot).is_file()
+            assert f"({folder}/{cell}/{plot})" in markdown
+    assert [json.loads((out / folder / c / "results.json").read_text())["config"]["n_kc"]
+            for c in ("mb-5000", "mb-50000")] == [5000, 50000]
+    ratio = inner["mb-5000"]["mean"] / inner["perfect"]["mean"]
+    assert f"| {ratio:.2f} |" in markdown
+    paper = PAPER_TABLE[5000][7.0][0]
+    assert f"{paper}" in markdown and f"{PAPER_TABLE[50000][7.0][0]}" in markdown
+    verdicts = {t["target"]: t["met"] for t in entry["targets"]}
+    assert list(verdicts.values()) == [inner["mb-5000"]["mean"] <= paper, ratio <= 1.5,
+                                       inner["mb-50000"]["mean"] <= 15.0]
+    assert markdown.count("**missed** (") == list(verdicts.values()).count(False)
+    assert "held-out" in markdown and "forest" in markdown  # the suite's roles are stated
