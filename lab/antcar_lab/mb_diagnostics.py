@@ -200,8 +200,10 @@ def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
 
     seed = config.seed * 1000 + views.index  # the MB exp1.evaluate builds for this nest
     mb = exp1.make_memory(config, views.n_pn, seed)
-    codes = mb.kc_active_batch(pns)
     learned, depressed = depression_curve(mb, pns, labels, DEPRESSION_BATCH)
+    # The codes the learned memory gives its views (with PN adaptation they depend on what it
+    # has learned): the codes a test view is compared against.
+    codes = mb.kc_active_batch(pns)
     random_depressed = random_code_depression(labels, learned, mb.k, config.n_kc)
     perfect = exp1.make_memory(config.replace(model="perfect"), views.n_pn, seed)
     perfect.learn_batch(pns, labels)
