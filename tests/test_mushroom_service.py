@@ -8,6 +8,7 @@ learned" is compared with an independent replay of what it should have learned.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -15,9 +16,11 @@ import pytest
 from helpers_bus import Collector, query, query_status, wait_until
 
 from antcar.bus import Bus, live_services, topic_key
+from antcar.config import load
 from antcar.messages import Control, DriveCommand, HomeVector, MBState, Thumbnail
 from antcar_mushroom import MBON_NAMES, memory_file
 from antcar_mushroom.model import MBConfig, MushroomBody
+from antcar_mushroom.service import MushroomSettings
 
 SIDE = 32
 MASK = np.hypot(*np.mgrid[:SIDE, :SIDE] - (SIDE - 1) / 2) <= SIDE / 2 - 0.5
@@ -40,7 +43,9 @@ def service_args(memory_path, *extra: str) -> list[str]:
 
 
 def model_config(n_pn: int = N_PN) -> MBConfig:
-    return MBConfig(n_pn=n_pn, n_kc=N_KC)
+    """The model the service runs with the repository's config and `service_args`."""
+    config = load(None, [f"mushroom.n_kc={N_KC}"])
+    return MushroomSettings.from_config(config).model_config(n_pn)
 
 
 class Client:
@@ -153,11 +158,12 @@ def test_learns_paired_home_vector_labels_once_per_step(mushroom):
 
     # What the service reports for a learned view agrees with the model's meaning.
     client.set("set_mode", "idle", "mode", "idle")
-    state = client.step(images[0], 10)
+    state = client.step(images[5], 10)  # the last view learned, under "left"
     assert state.learned == "none" and state.mode == "idle"
+    assert np.array_equal(state.unfamiliarity, expected.unfamiliarity(images[5][MASK]))
     u = dict(zip(MBON_NAMES, state.unfamiliarity, strict=True))
-    assert u["left_1"] == 0.0 and u["left_2"] == 0.0
-    assert u["right_1"] > 0.5 and u["nest"] > 0.5
+    assert u["left_1"] < u["right_1"] and u["left_2"] < u["right_2"]
+    assert u["left_1"] < u["nest"]
 
 
 def test_refuses_invalid_stale_missing_and_unlabelled_vectors(mushroom):
@@ -276,8 +282,8 @@ def test_memory_put_replaces_after_checks_and_reset_clears(mushroom):
     assert error is None and reply is not None
     assert client.memory() == wanted == memory_path.read_bytes()
 
-    for config, word in [(MBConfig(n_pn=N_PN, n_kc=N_KC, seed=7), b"seed"),
-                         (MBConfig(n_pn=N_PN - 1, n_kc=N_KC), b"n_pn")]:
+    for config, word in [(dataclasses.replace(model_config(), seed=7), b"seed"),
+                         (model_config(N_PN - 1), b"n_pn")]:
         _, error = query(client.bus, topic_key(client.bus.robot, "memory"),
                          payload=memory_file.encode(MushroomBody(config)))
         assert error is not None and word in error

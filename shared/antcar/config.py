@@ -3,7 +3,8 @@
 The file is `--config PATH`, else `$ANTCAR_CONFIG`, else `config/antcar.toml` in the
 repository. Each service reads its own table (`[camera]`, `[pi]`, ...) and the
 shared `[sim]` table. `--set table.key=value` overrides one value (the value is
-parsed as TOML, so `--set sim.seed=3` gives an int and `--set sim.world="city"` a string).
+parsed as TOML, so `--set sim.seed=3` gives an int and `--set sim.world="city"` a string);
+`--set @FILE.toml` applies a whole preset file (config/presets/paper.toml: the paper's model).
 
 Services read their tables into typed, frozen dataclasses: each field is made with `setting()`,
 which carries its allowed range, and `read_table()` builds the dataclass from a TOML table. An
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import json
 import math
 import os
 import tomllib
@@ -51,8 +53,13 @@ def load(path: str | Path | None = None, overrides: list[str] = ()) -> dict:
 
 
 def apply_overrides(config: dict, overrides: list[str]) -> dict:
+    """`table.key=value` items, in order; an item `@FILE.toml` applies every value of that
+    file (a preset such as config/presets/paper.toml)."""
     config = copy.deepcopy(config)
     for item in overrides:
+        if item.startswith("@"):
+            config = apply_overrides(config, _preset_items(Path(item[1:])))
+            continue
         dotted, sep, raw = item.partition("=")
         if not sep or not dotted:
             raise ConfigError(f"override {item!r} is not of the form table.key=value")
@@ -68,6 +75,29 @@ def apply_overrides(config: dict, overrides: list[str]) -> dict:
                 raise ConfigError(f"override {item!r}: {table} is not a table")
         node[leaf] = value
     return config
+
+
+def _preset_items(path: Path) -> list[str]:
+    """A TOML file as `table.key=value` override items (values re-encoded as TOML)."""
+    if not path.is_absolute() and not path.exists():
+        path = repo_root() / path
+    try:
+        preset = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"preset file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"preset file {path} is not valid TOML: {exc}") from None
+
+    def items(table: dict, prefix: str) -> list[str]:
+        out = []
+        for key, value in table.items():
+            if isinstance(value, dict):
+                out += items(value, f"{prefix}{key}.")
+            else:
+                out.append(f"{prefix}{key}={json.dumps(value)}")
+        return out
+
+    return items(preset, "")
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:

@@ -188,7 +188,7 @@ _HEADER_TYPES = {
     "n_pn": int, "n_kc": int, "pn_per_kc": int, "sparsity": list, "seed": int,
     "pn_transform": str, "nest_hemisphere": int, "learning_rule": str,
     "depression_rate": (float, type(None)), "depression_levels": (int, type(None)),
-    "pn_adaptation": str, "views": list,
+    "pn_adaptation": str, "nest_learning_rule": (str, type(None)), "views": list,
     "wiring_crc32": int,
 }
 HEADER_FIELDS = tuple(_HEADER_TYPES)

@@ -76,6 +76,7 @@ class MBConfig:
     depression_rate: float = 0.25
     depression_levels: int = 4
     pn_adaptation: str = "none"
+    nest_learning_rule: str | None = None  # None: the same rule as the other MBONs
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     throttle: ThrottleConfig = field(default_factory=ThrottleConfig)
 
@@ -100,6 +101,9 @@ class MBConfig:
             raise ValueError(f"mushroom.learning_rule {self.learning_rule!r} is not one of "
                              f"{', '.join(LEARNING_RULES)}")
         self.make_learning_rule()  # raises on a bad rate or number of levels
+        if self.nest_learning_rule not in (None, *LEARNING_RULES):
+            raise ValueError(f"mushroom.nest_learning_rule {self.nest_learning_rule!r} is not "
+                             f"one of {', '.join(LEARNING_RULES)}")
         if self.pn_adaptation not in PN_ADAPTATIONS:
             raise ValueError(f"mushroom.pn_adaptation {self.pn_adaptation!r} is not one of "
                              f"{', '.join(PN_ADAPTATIONS)}")
@@ -112,13 +116,14 @@ class MBConfig:
     def k(self) -> int:
         return self.sparsity.active_kcs(self.n_kc)
 
+    def make_learning_rule(self, nest: bool = False) -> LearningRule:
+        """The rule of the left/right MBONs, or with `nest` of the nest MBON."""
+        name = (self.nest_learning_rule or self.learning_rule) if nest else self.learning_rule
+        return make_learning_rule(name, self.depression_rate, self.depression_levels)
+
     @property
     def partial(self) -> bool:
-        return self.learning_rule == "partial_depression"
-
-    def make_learning_rule(self) -> LearningRule:
-        return make_learning_rule(self.learning_rule, self.depression_rate,
-                                  self.depression_levels)
+        return "partial_depression" in (self.learning_rule, self.nest_learning_rule)
 
     def memory_parameters(self) -> dict:
         """The parameters a learned memory depends on, as plain JSON-ready values."""
@@ -135,6 +140,7 @@ class MBConfig:
             "depression_rate": float(self.depression_rate) if self.partial else None,
             "depression_levels": self.depression_levels if self.partial else None,
             "pn_adaptation": self.pn_adaptation,
+            "nest_learning_rule": self.nest_learning_rule,
         }
 
     def to_dict(self) -> dict:
@@ -200,8 +206,13 @@ class MushroomBody(VisualMemory):
         self.hemisphere_views: tuple[Callable, Callable] = hemisphere_views or (identity, identity)
         self.n_pn = config.n_pn
         self.k = config.k
-        self.learning_rule = config.make_learning_rule()
-        self._gains = self.learning_rule.gains
+        # One rule per MBON row (the nest MBON may have its own): gains (5, levels) padded
+        # with each rule's last gain, so a level index reads the same weight in every row.
+        self.rules = [config.make_learning_rule(nest=row == N_MBONS - 1)
+                      for row in range(N_MBONS)]
+        self.levels = max(rule.levels for rule in self.rules)
+        self._gains = np.stack([np.pad(rule.gains, (0, self.levels - rule.levels), mode="edge")
+                                for rule in self.rules])
         # Hemisphere (0 or 1) whose KCs each MBON reads.
         self.mbon_hemisphere = np.array([0, 0, 1, 1, config.nest_hemisphere - 1])
         self.depression = np.zeros((N_MBONS, config.n_kc), dtype=np.uint8)
@@ -255,7 +266,9 @@ class MushroomBody(VisualMemory):
         offsets = (np.arange(N_MBONS) * self.depression.shape[1]).reshape(
             (N_MBONS,) + (1,) * (per_mbon.ndim - 1))
         levels = np.take(self.depression.reshape(-1), per_mbon + offsets)
-        intact = np.take(self._gains, levels).sum(axis=-1, dtype=np.float32)
+        gain_rows = (np.arange(N_MBONS) * self.levels).reshape(offsets.shape)
+        intact = np.take(self._gains.reshape(-1), levels + gain_rows).sum(axis=-1,
+                                                                          dtype=np.float32)
         return np.moveaxis(intact / np.float32(self.k), 0, -1)
 
     def unfamiliarity(self, pn: np.ndarray) -> np.ndarray:
@@ -280,7 +293,7 @@ class MushroomBody(VisualMemory):
             chosen = labels == label
             for row in LABEL_MBONS[label]:
                 views = kc_active[self.mbon_hemisphere[row], chosen]
-                self.learning_rule.update(self.depression[row], views)
+                self.rules[row].update(self.depression[row], views)
             self._n_views[label] += int(np.count_nonzero(chosen))
 
     # --- state -----------------------------------------------------------------------------
@@ -291,11 +304,11 @@ class MushroomBody(VisualMemory):
     @property
     def weights(self) -> np.ndarray:
         """float32 (5, n_kc): each synapse's weight (1 = intact)."""
-        return self._gains[self.depression]
+        return np.take_along_axis(self._gains, self.depression.astype(np.intp), axis=1)
 
     @property
     def bits_per_synapse(self) -> int:
-        return max(1, math.ceil(math.log2(self.learning_rule.levels)))
+        return max(1, math.ceil(math.log2(self.levels)))
 
     def depressed_fraction(self) -> np.ndarray:
         """float32 (5,): fraction of each MBON's synapses that learning has changed."""
@@ -319,9 +332,10 @@ class MushroomBody(VisualMemory):
         if depression.shape != self.depression.shape:
             raise ValueError(f"synapse levels must have shape {self.depression.shape}; got "
                              f"{depression.shape}")
-        if depression.size and int(depression.max()) >= self.learning_rule.levels:
-            raise ValueError(f"synapse level {int(depression.max())} does not exist: "
-                             f"{self.learning_rule.name} has {self.learning_rule.levels} levels")
+        for row, rule in zip(depression, self.rules, strict=True):
+            if row.size and int(row.max()) >= rule.levels:
+                raise ValueError(f"synapse level {int(row.max())} does not exist: {rule.name} "
+                                 f"has {rule.levels} levels")
         self.depression = depression.astype(np.uint8)
         if pn_baseline is not None:
             pn_baseline = np.asarray(pn_baseline, dtype=np.float16)

@@ -62,12 +62,15 @@ from antcar_mushroom import memory_file
 from antcar_mushroom.labels import MBON_NAMES, Label
 from antcar_mushroom.memory_file import MemoryFileError, MemoryStore
 from antcar_mushroom.model import MBConfig, MushroomBody
+from antcar_mushroom.outputs import Throttle
+from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCalibration
 
 log = logging.getLogger("antcar_mushroom")
 
 RECV_TIMEOUT_S = 0.1  # how often the loop looks at the stop flag while no thumbnail comes
 HOME_VECTORS_KEPT = 64  # recent steps kept for pairing; lockstep needs only the current one
 PLACEHOLDER_N_PN = 800  # only to check the model config at start, before a thumbnail is seen
+NEST_MBON = MBON_NAMES.index("nest")
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,9 @@ class MushroomSettings:
     staleness_s: float = 1.0
     pair_timeout_s: float = 2.0
     learn_every: float = 1.0
+    # None: the [mushroom.throttle] curve as configured; else fitted from the learning walk
+    # when homing starts (antcar_mushroom.throttle_calibration).
+    throttle_calibration: CalibrationConfig | None = None
     model: tuple[tuple[str, object], ...] = ()  # the MBConfig keys, as given
 
     @classmethod
@@ -86,6 +92,7 @@ class MushroomSettings:
         table = dict(config.get("mushroom", {}))
         own = {f.name for f in dataclasses.fields(cls)} - {"model"}
         values = {name: table.pop(name) for name in own if name in table}
+        values["throttle_calibration"] = _calibration(values.get("throttle_calibration", {}))
         path = Path(str(values.get("memory_path", "state/mushroom/memory.acmb"))).expanduser()
         values["memory_path"] = path if path.is_absolute() else repo_root() / path
         for name, kind, low in (("save_every", int, 1), ("staleness_s", float, 0.0),
@@ -105,6 +112,22 @@ class MushroomSettings:
             return MBConfig.from_dict({"n_pn": n_pn, **dict(self.model)})
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
+
+
+def _calibration(table) -> CalibrationConfig | None:
+    """The `[mushroom.throttle_calibration]` table: `enabled` and the CalibrationConfig keys."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"mushroom.throttle_calibration must be a table; got {table!r}")
+    table = dict(table)
+    enabled = table.pop("enabled", False)
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"mushroom.throttle_calibration.enabled must be true or false; got "
+                          f"{enabled!r}")
+    try:
+        config = CalibrationConfig(**table)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"mushroom.throttle_calibration: {exc}") from None
+    return config if enabled else None
 
 
 class HomeVectors:
@@ -196,6 +219,8 @@ class MushroomService:
         self.mode = "idle"
         self.labeller = Labeller(settings.staleness_s)
         self.spacing = ViewSpacing(settings.learn_every)
+        self.calibration = self._new_calibration()
+        self.calibration_result: dict | None = None
         self.home_vectors = HomeVectors()
         self.counts: Counter[str] = Counter()
         self._unsaved = 0
@@ -288,6 +313,8 @@ class MushroomService:
             learned = "none"
             first_view = step < 0 or step != self._seen_step
             self._seen_step = step
+            if self.mode == "learn" and first_view:
+                self._calibrate_on(unfamiliarity[NEST_MBON], vector)
             if self.mode == "learn" and first_view and self._learning_moment():
                 label = self.labeller.label(thumbnail, vector)
                 if label is not None:
@@ -313,6 +340,28 @@ class MushroomService:
             if generation == self._generation:
                 self._last_step, self._last_outputs = step, (state, command)
         self._publish(state, command)
+
+    def _new_calibration(self) -> ThrottleCalibration | None:
+        config = self.settings.throttle_calibration
+        return None if config is None else ThrottleCalibration(config)
+
+    def _calibrate_on(self, nest_unfamiliarity: float, vector: HomeVector | None) -> None:
+        """Record a learn-mode view for the throttle calibration (with the lock held). Walk
+        views count only once nest views exist: before, every view is unfamiliar to the nest
+        MBON whatever its distance."""
+        if self.calibration is None or self.labeller.learning_nest:
+            return
+        if vector is not None and vector.valid and self.mb.n_views[Label.NEST] > 0:
+            self.calibration.add_walk_view(nest_unfamiliarity, vector.distance)
+
+    def _fit_throttle(self) -> None:
+        """At the switch to homing: the fitted throttle curve, or the configured one."""
+        if self.calibration is None or self.mb is None:
+            return
+        result = self.calibration.fit(self.mb.config.throttle)
+        self.calibration_result = result.to_dict()
+        self.mb.throttle = Throttle.from_config(result.throttle or self.mb.config.throttle)
+        log.info("throttle calibration: %s", self.calibration_result)
 
     def _learning_moment(self) -> bool:
         """Whether this learn-mode view is learned at all (with the lock held): every nest-spin
@@ -366,6 +415,8 @@ class MushroomService:
                     raise ValueError(f"mode must be one of {', '.join(MODES)}")
                 if value == "home" and self.mb is not None:
                     self.mb.steering.reset()
+                    if self.mode != "home":
+                        self._fit_throttle()
                 self.mode = value
             elif action == "set_label":
                 if value not in Labeller.SOURCES:
@@ -380,6 +431,8 @@ class MushroomService:
                     self.mb = MushroomBody(self.mb.config)
                     self._save()
                 self.spacing = ViewSpacing(self.settings.learn_every)
+                self.calibration = self._new_calibration()
+                self.calibration_result = None
             else:
                 raise ValueError("not a mushroom control")
             self._forget_last_step()
@@ -432,6 +485,7 @@ class MushroomService:
                 "label_source": self.labeller.source,
                 "learning_nest": self.labeller.learning_nest,
                 "learn_every": self.spacing.every,
+                "throttle_calibration": self.calibration_result,
                 "last_step": self._last_step,
                 "counts": dict(self.counts),
                 "refused": dict(self.labeller.refused),

@@ -1,0 +1,112 @@
+"""A throttle curve calibrated from the learning walk itself (Experiment 4: stopping at the nest).
+
+The nest MBON's unfamiliarity at a given distance from the nest depends on the world: in open
+Seville views metres away were as familiar as nest views, so a fixed curve (midpoint 0.3) never
+let the car move. What the robot has learned tells it where its own curve should be: while it
+learns, every view comes with the nest MBON's unfamiliarity (read before the view is learned)
+and, from path integration, its distance from the nest. Walk views `far_m` to `far_max_m` away
+should be driven through at full speed; walk views within `near_m` of the nest should stop the
+car. (Views farther out are left out: unfamiliarity keeps rising with distance, so they would
+put the full-speed point, and the stop, metres out.)
+These near views are real views at the nest at any heading that were NOT learned as nest views
+(the spin's own views, once learned, are familiar by construction, and read before learning they
+are not: each turns to a heading not yet seen). The fitted logistic sits between the two groups:
+its midpoint halfway between the `quantile` of the far views from below and the `quantile` of
+the near views from above, its width such that the throttle is within 2 % of full at the
+first and of the minimum at the second (about: `Throttle` rescales its logistic to reach its limits
+at 0 and 1). Only learning-walk views are used, never a homing run's.
+
+Measured in the development worlds, the nest MBON's unfamiliarity falls only gently towards the
+nest (about 0.47 within 0.5 m against 0.55 at 2-4 m in city-10), and the two groups' tails
+overlap, so the default quantile is the median. When even the medians overlap, no curve can
+separate the groups: the fit says so and the configured curve stays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from antcar_mushroom.outputs import ThrottleConfig
+
+# A logistic is within 2 % of its limits at +-ln(49) = 3.9 widths from its midpoint.
+_SPAN_WIDTHS = 2 * np.log(49.0)
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """near_m / far_m / far_max_m: walk views closer than near_m to the nest are "near", those
+    from far_m to far_max_m away "far". quantile: the share of far views allowed below the
+    full-speed point, and of near views above the stop point. min_views: fewer near or far
+    views than this and nothing is fitted."""
+
+    near_m: float = 0.5
+    far_m: float = 1.0
+    far_max_m: float = 2.0
+    quantile: float = 0.5
+    min_views: int = 20
+
+    def __post_init__(self) -> None:
+        if not 0 < self.near_m <= self.far_m < self.far_max_m:
+            raise ValueError(f"throttle calibration needs 0 < near_m <= far_m < far_max_m; got "
+                             f"near_m={self.near_m!r}, far_m={self.far_m!r}, "
+                             f"far_max_m={self.far_max_m!r}")
+        if not 0.0 <= self.quantile <= 0.5:
+            raise ValueError(f"throttle calibration quantile must be in [0, 0.5]; got "
+                             f"{self.quantile!r}")
+        if isinstance(self.min_views, bool) or not isinstance(self.min_views, int) or \
+                self.min_views < 1:
+            raise ValueError(f"throttle calibration min_views must be a positive integer; got "
+                             f"{self.min_views!r}")
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """What a fit found: the curve (None when the groups overlap) and the evidence."""
+
+    throttle: ThrottleConfig | None
+    far_views: int
+    near_views: int
+    far_low: float | None   # the far views' `quantile` from below
+    near_high: float | None  # the nest views' `quantile` from above
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"fitted": self.throttle is not None, "far_views": self.far_views,
+                "near_views": self.near_views, "far_low": self.far_low,
+                "near_high": self.near_high, "reason": self.reason,
+                "midpoint": None if self.throttle is None else self.throttle.midpoint,
+                "width": None if self.throttle is None else self.throttle.width}
+
+
+class ThrottleCalibration:
+    """Collects (nest unfamiliarity, distance) of learning views and fits the throttle curve."""
+
+    def __init__(self, config: CalibrationConfig | None = None) -> None:
+        self.config = config or CalibrationConfig()
+        self.near: list[float] = []
+        self.far: list[float] = []
+
+    def add_walk_view(self, nest_unfamiliarity: float, distance_m: float) -> None:
+        if distance_m < self.config.near_m:
+            self.near.append(float(nest_unfamiliarity))
+        elif self.config.far_m <= distance_m < self.config.far_max_m:
+            self.far.append(float(nest_unfamiliarity))
+
+    def fit(self, base: ThrottleConfig) -> CalibrationResult:
+        """`base` with its midpoint and width fitted (its throttle limits are kept)."""
+        c = self.config
+        counts = (len(self.far), len(self.near))
+        if min(counts) < c.min_views:
+            return CalibrationResult(None, *counts, None, None,
+                                     f"needs {c.min_views} far and near views; has "
+                                     f"{counts[0]} and {counts[1]}")
+        far_low = float(np.quantile(self.far, c.quantile))
+        near_high = float(np.quantile(self.near, 1.0 - c.quantile))
+        if far_low <= near_high:
+            return CalibrationResult(None, *counts, far_low, near_high,
+                                     "near and far views overlap: no curve separates them")
+        fitted = replace(base, midpoint=(far_low + near_high) / 2.0,
+                         width=(far_low - near_high) / _SPAN_WIDTHS)
+        return CalibrationResult(fitted, *counts, far_low, near_high, "fitted")

@@ -1,0 +1,55 @@
+"""The throttle curve fitted from the learning walk (antcar_mushroom.throttle_calibration)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from antcar_mushroom import ThrottleConfig
+from antcar_mushroom.outputs import Throttle
+from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCalibration
+
+
+def walk(near: np.ndarray, far: np.ndarray, beyond: np.ndarray) -> ThrottleCalibration:
+    calibration = ThrottleCalibration(CalibrationConfig(quantile=0.1))
+    for u in near:
+        calibration.add_walk_view(u, 0.2)
+    for u in far:
+        calibration.add_walk_view(u, 1.5)
+    for u in beyond:
+        calibration.add_walk_view(u, 6.0)  # beyond far_max_m: left out
+    calibration.add_walk_view(0.0, 0.7)    # between near_m and far_m: left out
+    return calibration
+
+
+def test_fitted_curve_stops_on_near_views_and_drives_on_far_ones():
+    rng = np.random.default_rng(0)
+    near, far = rng.uniform(0.0, 0.1, 200), rng.uniform(0.3, 0.5, 200)
+    result = walk(near, far, np.full(50, 0.01)).fit(ThrottleConfig(max_throttle=0.5))
+    assert result.throttle is not None and result.reason == "fitted"
+    assert (result.near_views, result.far_views) == (200, 200)
+    assert result.far_low == pytest.approx(np.quantile(far, 0.1))
+    assert result.near_high == pytest.approx(np.quantile(near, 0.9))
+    throttle = Throttle.from_config(result.throttle)
+    assert throttle(result.far_low) >= 0.97 * 0.5  # full speed from the far quantile up
+    assert throttle(result.near_high) <= 0.03 * 0.5  # stopped from the near quantile down
+    assert result.throttle.max_throttle == 0.5  # the limits are kept
+
+
+def test_overlapping_groups_give_no_curve():
+    rng = np.random.default_rng(1)
+    same = rng.uniform(0.2, 0.4, 100)
+    result = walk(same, same, same).fit(ThrottleConfig())
+    assert result.throttle is None and "overlap" in result.reason
+
+
+def test_too_few_views_give_no_curve():
+    result = walk(np.zeros(5), np.ones(100), np.ones(3)).fit(ThrottleConfig())
+    assert result.throttle is None and "needs 20" in result.reason
+
+
+@pytest.mark.parametrize("bad", [dict(near_m=0), dict(far_m=3.0), dict(quantile=0.6),
+                                 dict(min_views=0)])
+def test_bad_settings_are_refused(bad):
+    with pytest.raises(ValueError, match="throttle calibration"):
+        CalibrationConfig(**bad)
