@@ -79,7 +79,9 @@ def test_exp1_on_a_world_file_writes_results_and_plots(box_world, tmp_path, caps
             assert error == pytest.approx(abs((estimate - true + 180) % 360 - 180), abs=2e-3)
     summary = results["summary"]
     assert summary["step_ms_single"] > 0 and summary["batch_ms_per_view"] > 0
-    assert summary["memory_file_bytes"] < 2 * 2000 * 5 / 8  # bit-packed weights + header
+    # 2-bit synapse levels (partial depression) + the float16 PN baseline + a small header.
+    # (812 PNs: a full 32 x 32 disk, more than any mask keeps.)
+    assert summary["memory_file_bytes"] < 2 * 2000 * 5 / 8 + 2 * 812 + 200
     assert [b["from_m"] for b in summary["bands"]][:5] == pytest.approx([0, 0.4, 0.8, 1.2, 1.6])
     for name in results["plots"]:
         assert (out / name).stat().st_size > 10_000
