@@ -49,8 +49,8 @@ PROTOCOL = Protocol(
 
 QUICK = Protocol(
     name="exp4",
-    title="a nest spin plus random walks; throttle from the nest MBON, then homing; quick",
-    walks=(LearningWalk("spin"), *RANDOM_WALKS),
+    title="random walks plus a nest spin; throttle from the nest MBON, then homing; quick",
+    walks=(*RANDOM_WALKS, LearningWalk("spin")),
     radius_setting="random_radius_m",
     releases=3,
     reach_m=3.0,
