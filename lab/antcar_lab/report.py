@@ -40,6 +40,8 @@ import json
 import math
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -74,7 +76,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                             f"{','.join(NAMES)})")
     parser.add_argument("--experiments", type=_names(EXPERIMENTS), default=list(EXPERIMENTS),
                         metavar="A,B", help=f"experiments (default all: {','.join(EXPERIMENTS)})")
-    parser.add_argument("--jobs", type=int, default=2, help="exp1 worker processes (2)")
+    parser.add_argument("--jobs", type=int, default=2,
+                        help="processes: exp1's nests, closed-loop runs at a time (2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -95,19 +98,25 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     units = plan(args.families, args.experiments, args.quick)
     started = time.perf_counter()
-    entries: dict = {name: [] for name in args.experiments}
-    with tqdm(units, desc="report", unit="run", file=sys.stderr,
+    done: dict[tuple, dict] = {}
+    with tqdm(total=len(units), desc="report", unit="run", file=sys.stderr,
               disable=args.no_progress) as progress:
-        for experiment, name, seed in progress:
-            progress.set_postfix_str(f"{experiment} {name} s{seed}")
-            folder = out / experiment / f"{name}-s{seed}"
-            entry = {"family": name, "role": family(name).role, "seed": seed,
-                     "folder": str(folder.relative_to(out))}
-            try:
-                entry.update(RUNNERS[experiment](name, seed, folder, args))
-            except Exception as error:  # noqa: BLE001  (a failed run is reported, not hidden)
-                entry["error"] = f"{type(error).__name__}: {error}"
-            entries[experiment].append(entry)
+        # Experiment 1 runs here, its nests in `jobs` processes; the closed-loop runs, which
+        # wait on messages between their services as much as they compute, run `jobs` at a
+        # time, each in its own process with its own stack.
+        for unit in units:
+            if unit[0] not in CLOSED_LOOP:
+                progress.set_postfix_str(" ".join(map(str, unit)))
+                done[unit] = run_unit(*unit, out, args)
+                progress.update(1)
+        loops = [unit for unit in units if unit[0] in CLOSED_LOOP]
+        with ProcessPoolExecutor(max(1, args.jobs), mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(run_unit, *unit, out, args): unit for unit in loops}
+            for future in as_completed(futures):
+                done[futures[future]] = future.result()
+                progress.set_postfix_str(" ".join(map(str, futures[future])))
+                progress.update(1)
+    entries = {name: [done[u] for u in units if u[0] == name] for name in args.experiments}
     document = {
         "quick": args.quick,
         "families": [{"name": n, "role": family(n).role, "test_seeds": list(seeds(n, args.quick))}
@@ -123,6 +132,19 @@ def run(args: argparse.Namespace) -> int:
     print(f"report: {out / 'report.md'}, {out / 'report.json'}; {len(missed)} target(s) missed, "
           f"{len(failed)} run(s) failed, {document['wall_seconds'] / 60:.1f} min")
     return 0
+
+
+def run_unit(experiment: str, name: str, seed: int, out: Path, args: argparse.Namespace
+             ) -> dict:
+    """One experiment on one family's seed: its entry of the report (its error if it fails)."""
+    folder = out / experiment / f"{name}-s{seed}"
+    entry = {"family": name, "role": family(name).role, "seed": seed,
+             "folder": str(folder.relative_to(out))}
+    try:
+        entry.update(RUNNERS[experiment](name, seed, folder, args))
+    except Exception as error:  # a failed run is reported, not hidden
+        entry["error"] = f"{type(error).__name__}: {error}"
+    return entry
 
 
 def seeds(name: str, quick: bool) -> tuple[int, ...]:
@@ -266,6 +288,8 @@ def check(target: str, measured: float, limit: float, unit: str, at_least: bool 
 def _num(value: float, unit: str = "", digits: int = 2) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "none" if value is None or math.isnan(value) else "∞"
+    if isinstance(value, int):  # a count
+        return f"{value}{unit}"
     return f"{value:.{digits}f}{unit}"
 
 
@@ -308,7 +332,8 @@ def markdown(document: dict) -> str:
     ]
     sections = {"exp1": _exp1_section, "exp1-table": _table_section}
     for experiment, entries in document["experiments"].items():
-        lines += sections.get(experiment, _closed_loop_section)(experiment, entries)
+        lines += sections.get(experiment, _closed_loop_section)(experiment, entries,
+                                                                document["quick"])
     lines.append(f"Wall time: {document['wall_seconds'] / 60:.1f} min.")
     return "\n".join(lines) + "\n"
 
@@ -317,7 +342,7 @@ def _row_head(entry: dict) -> str:
     return f"| {entry['family']} ({entry['role']}) | {entry['seed']} |"
 
 
-def _exp1_section(_: str, entries: list[dict]) -> list[str]:
+def _exp1_section(_: str, entries: list[dict], __: bool) -> list[str]:
     paper = exp1.PAPER_TABLE
     lines = ["## Experiment 1: learning-walk protocol, r = 7 (inner 5 × 5 m grid)", "",
              f"Paper (Table 1, r = 7): N = 5,000 {paper[5000][7.0][0]} ± {paper[5000][7.0][1]}°, "
@@ -340,7 +365,7 @@ def _exp1_section(_: str, entries: list[dict]) -> list[str]:
     return lines + ["", *figures, ""]
 
 
-def _table_section(_: str, entries: list[dict]) -> list[str]:
+def _table_section(_: str, entries: list[dict], __: bool) -> list[str]:
     lines = ["## Experiment 1: literal protocol (learn and test the grid), N × r", "",
              "Mean ± sd in degrees (MB with 1 % of KCs active) beside the paper's Table 1, and "
              f"the share of positions with a stable zero crossing (target ≥ "
@@ -361,11 +386,20 @@ def _table_section(_: str, entries: list[dict]) -> list[str]:
     return lines
 
 
-def _closed_loop_section(experiment: str, entries: list[dict]) -> list[str]:
+def _closed_loop_section(experiment: str, entries: list[dict], quick: bool) -> list[str]:
     module = importlib.import_module(f"antcar_lab.{experiment}")
     paper = module.PAPER
-    paper_text = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in paper.items())
-    lines = [f"## Experiment {experiment.removeprefix('exp')}: {module.PROTOCOL.title}", "",
+    said = []
+    if "successes" in paper:
+        said.append(f"{paper['successes']} reached the nest")
+    if "search_distance_m" in paper:
+        said.append("search distance {} ± {} m".format(*paper["search_distance_m"]))
+    if "stop_distances_m" in paper:
+        said.append("stops " + ", ".join(f"{d:g}" for d in paper["stop_distances_m"])
+                    + " m from the nest")
+    paper_text = "; ".join(said)
+    protocol = module.QUICK if quick else module.PROTOCOL
+    lines = [f"## Experiment {experiment.removeprefix('exp')}: {protocol.title}", "",
              f"Paper: {paper_text}. Through the real services (`closed_loop.run_protocol`).", "",
              "| family | seed | reached ≤ 1 m | search distance (m) | stop distances (m) | "
              "targets |", "|---|---|---|---|---|---|"]
