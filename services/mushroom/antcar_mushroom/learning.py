@@ -11,6 +11,7 @@ files record its name and parameters.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -70,6 +71,11 @@ class PartialDepression(LearningRule):
     @property
     def gains(self) -> np.ndarray:
         return ((1.0 - self.rate) ** np.arange(self.levels)).astype(np.float32)
+
+
+def bits_per_synapse(levels: int) -> int:
+    """Bits a memory file spends on a synapse with this many levels."""
+    return max(1, math.ceil(math.log2(levels)))
 
 
 LEARNING_RULES: dict[str, type[LearningRule]] = {

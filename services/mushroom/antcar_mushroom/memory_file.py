@@ -51,7 +51,7 @@ import numpy as np
 from antcar.files import write_atomically
 from antcar_mushroom.kc import Sparsity
 from antcar_mushroom.labels import N_MBONS, Label
-from antcar_mushroom.learning import OneShotDepression
+from antcar_mushroom.learning import OneShotDepression, bits_per_synapse
 from antcar_mushroom.model import MBConfig, MushroomBody
 
 MAGIC = b"ACMB"
@@ -170,8 +170,7 @@ def decode(data: bytes, source: str | Path = "<bytes>",
 
 
 def _file_length(header: dict, header_len: int) -> int:
-    levels = header["depression_levels"] or OneShotDepression.levels
-    bits = max(1, math.ceil(math.log2(max(levels, 2))))
+    bits = bits_per_synapse(header["depression_levels"] or OneShotDepression.levels)
     baseline = 2 * header["n_pn"] if header["pn_adaptation"] == "mean" else 0
     return (_PREFIX.size + header_len + math.ceil(N_MBONS * header["n_kc"] * bits / 8)
             + baseline + _CRC.size)

@@ -50,7 +50,12 @@ import numpy as np
 
 from antcar_mushroom.kc import DEFAULT_SPARSITY, KCLayer, Sparsity
 from antcar_mushroom.labels import LABEL_MBONS, MBON_NAMES, N_MBONS, Label, parse_labels
-from antcar_mushroom.learning import LEARNING_RULES, LearningRule, make_learning_rule
+from antcar_mushroom.learning import (
+    LEARNING_RULES,
+    LearningRule,
+    bits_per_synapse,
+    make_learning_rule,
+)
 from antcar_mushroom.memory import VisualMemory
 from antcar_mushroom.outputs import Steering, SteeringConfig, Throttle, ThrottleConfig
 from antcar_mushroom.pn_transforms import PN_TRANSFORMS, PNTransform, check_pn, identity
@@ -308,7 +313,7 @@ class MushroomBody(VisualMemory):
 
     @property
     def bits_per_synapse(self) -> int:
-        return max(1, math.ceil(math.log2(self.levels)))
+        return bits_per_synapse(self.levels)
 
     def depressed_fraction(self) -> np.ndarray:
         """float32 (5,): fraction of each MBON's synapses that learning has changed."""

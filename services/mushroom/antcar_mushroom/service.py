@@ -315,8 +315,7 @@ class MushroomService:
             self._seen_step = step
             if self.mode == "learn" and first_view:
                 self._calibrate_on(unfamiliarity[NEST_MBON], vector)
-            if self.mode == "learn" and first_view and self._learning_moment():
-                label = self.labeller.label(thumbnail, vector)
+                label = self.labeller.label(thumbnail, vector) if self._learning_moment() else None
                 if label is not None:
                     self.mb.learn(pn, label)
                     learned = label.name.lower()
