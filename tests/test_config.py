@@ -32,6 +32,32 @@ def test_bad_override_and_bad_file(tmp_path):
         load(tmp_path / "missing.toml")
 
 
+def test_a_preset_file_applies_its_values_in_order(tmp_path):
+    preset = tmp_path / "preset.toml"
+    preset.write_text('[mushroom]\nlearning_rule = "one_shot_depression"\n'
+                      '[mushroom.sparsity]\nvalue = 0.02\n')
+    base = {"mushroom": {"learning_rule": "partial_depression", "n_kc": 5000,
+                         "sparsity": {"mode": "fraction", "value": 0.01}}}
+    config = apply_overrides(base, [f"@{preset}", "mushroom.n_kc=100"])
+    assert config["mushroom"] == {"learning_rule": "one_shot_depression", "n_kc": 100,
+                                  "sparsity": {"mode": "fraction", "value": 0.02}}
+    later = apply_overrides(base, [f"@{preset}", "mushroom.learning_rule=x"])
+    assert later["mushroom"]["learning_rule"] == "x"  # a later --set wins
+    assert base["mushroom"]["learning_rule"] == "partial_depression"  # not changed in place
+    with pytest.raises(ConfigError, match="preset file not found"):
+        apply_overrides(base, [f"@{tmp_path / 'missing.toml'}"])
+    with pytest.raises(ConfigError, match="mushroom is not a table"):
+        apply_overrides({"mushroom": 3}, [f"@{preset}"])
+
+
+def test_the_paper_preset_sets_the_papers_model():
+    config = load(None, ["@config/presets/paper.toml"])
+    assert config["mushroom"]["learning_rule"] == "one_shot_depression"
+    assert config["mushroom"]["pn_adaptation"] == "none"
+    assert config["camera"]["normalisation"] == "none"
+    assert config["mushroom"]["n_kc"] == load()["mushroom"]["n_kc"]  # the rest is kept
+
+
 @dataclass(frozen=True)
 class Example:
     """Settings exercising every kind of check `read_table` makes."""

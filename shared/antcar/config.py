@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
-import json
 import math
 import os
 import tomllib
@@ -43,13 +42,16 @@ def default_path() -> Path:
 
 def load(path: str | Path | None = None, overrides: list[str] = ()) -> dict:
     path = Path(path) if path else default_path()
+    return apply_overrides(_read_toml(path, "config file"), overrides)
+
+
+def _read_toml(path: Path, what: str) -> dict:
     try:
-        config = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except FileNotFoundError as exc:
-        raise ConfigError(f"config file not found: {path}") from exc
+        raise ConfigError(f"{what} not found: {path}") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
-    return apply_overrides(config, overrides)
+        raise ConfigError(f"{what} {path} is not valid TOML: {exc}") from exc
 
 
 def apply_overrides(config: dict, overrides: list[str]) -> dict:
@@ -58,7 +60,10 @@ def apply_overrides(config: dict, overrides: list[str]) -> dict:
     config = copy.deepcopy(config)
     for item in overrides:
         if item.startswith("@"):
-            config = apply_overrides(config, _preset_items(Path(item[1:])))
+            path = Path(item[1:])
+            if not path.is_absolute() and not path.exists():
+                path = repo_root() / path
+            _merge(config, _read_toml(path, "preset file"), item)
             continue
         dotted, sep, raw = item.partition("=")
         if not sep or not dotted:
@@ -77,27 +82,16 @@ def apply_overrides(config: dict, overrides: list[str]) -> dict:
     return config
 
 
-def _preset_items(path: Path) -> list[str]:
-    """A TOML file as `table.key=value` override items (values re-encoded as TOML)."""
-    if not path.is_absolute() and not path.exists():
-        path = repo_root() / path
-    try:
-        preset = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"preset file not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"preset file {path} is not valid TOML: {exc}") from None
-
-    def items(table: dict, prefix: str) -> list[str]:
-        out = []
-        for key, value in table.items():
-            if isinstance(value, dict):
-                out += items(value, f"{prefix}{key}.")
-            else:
-                out.append(f"{prefix}{key}={json.dumps(value)}")
-        return out
-
-    return items(preset, "")
+def _merge(config: dict, preset: dict, item: str) -> None:
+    """Every value of `preset` into `config`, tables merged key by key."""
+    for key, value in preset.items():
+        if isinstance(value, dict):
+            node = config.setdefault(key, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {item!r}: {key} is not a table")
+            _merge(node, value, item)
+        else:
+            config[key] = copy.deepcopy(value)
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
