@@ -84,6 +84,13 @@ def _tree(mesh: MeshBuilder, rng, x, y, height, crown_subdivisions=1) -> None:
     mesh.add(crown, green)
 
 
+def _square_arena(mesh: MeshBuilder, arena_half: float, ground: GroundModel) -> Layout:
+    """The built mesh in a square arena centred on the origin, under the default sky."""
+    triangles, colors = mesh.build()
+    return Layout(triangles, colors, (-arena_half, -arena_half, arena_half, arena_half), ground,
+                  SkyModel())
+
+
 def city(rng: np.random.Generator, arena_half: float = ARENA_HALF,
          open_r: float = OPEN_R) -> Layout:
     """A town square with street clutter round an open plaza, ringed by blocks of buildings and a
@@ -145,12 +152,8 @@ def city(rng: np.random.Generator, arena_half: float = ARENA_HALF,
             shade = rng.uniform(0.4, 0.75)
             mesh.add(box(*spot, *rng.uniform(10, 22, 2), rng.uniform(8, 35), rng.uniform(0, 1.6)),
                      (shade, shade, shade * 1.05))
-    triangles, colors = mesh.build()
-    return Layout(
-        triangles, colors, (-arena_half, -arena_half, arena_half, arena_half),
-        GroundModel(rgb=(0.36, 0.36, 0.38), contrast=0.25, cell_m=0.3, fade_m=15.0),
-        SkyModel(),
-    )
+    ground = GroundModel(rgb=(0.36, 0.36, 0.38), contrast=0.25, cell_m=0.3, fade_m=15.0)
+    return _square_arena(mesh, arena_half, ground)
 
 
 def field(rng: np.random.Generator, arena_half: float = ARENA_HALF,
@@ -187,12 +190,8 @@ def field(rng: np.random.Generator, arena_half: float = ARENA_HALF,
         if spot:
             _tree(mesh, rng, *spot, rng.uniform(5, 14))
     _treeline(mesh, rng, arena_half + 70, arena_half + 115, 170)
-    triangles, colors = mesh.build()
-    return Layout(
-        triangles, colors, (-arena_half, -arena_half, arena_half, arena_half),
-        GroundModel(rgb=(0.36, 0.42, 0.22), contrast=0.35, cell_m=0.2, fade_m=12.0),
-        SkyModel(),
-    )
+    ground = GroundModel(rgb=(0.36, 0.42, 0.22), contrast=0.35, cell_m=0.2, fade_m=12.0)
+    return _square_arena(mesh, arena_half, ground)
 
 
 def _treeline(mesh: MeshBuilder, rng, r_min: float, r_max: float, count: int) -> None:
@@ -232,13 +231,9 @@ def woodland(rng: np.random.Generator, arena_half: float = ARENA_HALF,
     _scatter(mesh, rng, placer, "grass", 30, floor, 0.6, (0.25, 0.6))
     _scatter(mesh, rng, placer, "rock", 25, floor, 0.8, (0.3, 0.8))
     _treeline(mesh, rng, arena_half + 60, arena_half + 110, 120)
-    triangles, colors = mesh.build()
-    return Layout(
-        triangles, colors, (-arena_half, -arena_half, arena_half, arena_half),
-        # Leaf litter: browner and coarser than the field's grass.
-        GroundModel(rgb=(0.38, 0.33, 0.22), contrast=0.4, cell_m=0.3, fade_m=12.0),
-        SkyModel(),
-    )
+    # Leaf litter: browner and coarser than the field's grass.
+    ground = GroundModel(rgb=(0.38, 0.33, 0.22), contrast=0.4, cell_m=0.3, fade_m=12.0)
+    return _square_arena(mesh, arena_half, ground)
 
 
 PRESETS: dict[str, Callable[..., Layout]] = {"city": city, "field": field, "woodland": woodland}
