@@ -16,9 +16,9 @@ the near views from above, its width such that the throttle is within 2 % of ful
 first and of the minimum at the second (about: `Throttle` rescales its logistic to reach its limits
 at 0 and 1). Only learning-walk views are used, never a homing run's.
 
-Measured in the development worlds, the nest MBON's unfamiliarity falls only gently towards the
-nest (about 0.47 within 0.5 m against 0.55 at 2-4 m in city-10), and the two groups' tails
-overlap, so the default quantile is the median. When even the medians overlap, no curve can
+Measured in a development world (city, seed 10, one-shot nest MBON), the nest MBON's
+unfamiliarity falls only gently over the last metres (median 0.06 within 0.5 m against 0.10 at
+1-2 m) and the two groups' tails overlap, so the default quantile is the median. When even the medians overlap, no curve can
 separate the groups: the fit says so and the configured curve stays.
 """
 
