@@ -17,6 +17,7 @@ from antcar_lab.mb_diagnostics import (
     mean_overlap,
     nearest_distance,
     random_code_depression,
+    shared_pattern,
     top_share,
 )
 from antcar_mushroom import MBConfig, MushroomBody
@@ -119,6 +120,21 @@ def test_nearest_distance_and_bins():
     assert bins["n"] == [2, 1, 1]
 
 
+def test_shared_pattern_of_views_with_and_without_a_fixed_part():
+    rng = np.random.default_rng(7)
+    fixed = 2.0 * rng.standard_normal(300)
+    views = fixed + rng.standard_normal((400, 300))
+    turn = fixed + rng.standard_normal((36, 300))
+    shared = shared_pattern(views, turn)
+    assert shared["power_share"] == pytest.approx(4.0 / 5.0, abs=0.05)  # fixed² / (fixed² + 1)
+    assert shared["mean_rms"] == pytest.approx(2.0, abs=0.2)
+    assert shared["view_rms"] == pytest.approx(np.sqrt(5.0), abs=0.2)
+    assert shared["turn_correlation"] > 0.95
+    plain = shared_pattern(rng.standard_normal((400, 300)), rng.standard_normal((36, 300)))
+    assert plain["power_share"] < 0.01  # 1 / 400 views: only sampling noise is shared
+    assert abs(plain["turn_correlation"]) < 0.3
+
+
 def test_diagnose_end_to_end_writes_json_and_figures(tmp_path, capsys):
     out = tmp_path / "diagnose"
     code = main(["diagnose", "--world", "seville", "--nests", "1", "--quick", "--kc", "1000",
@@ -143,4 +159,8 @@ def test_diagnose_end_to_end_writes_json_and_figures(tmp_path, capsys):
     # as many independent random codes would.
     assert all(f <= r + 1e-9 for f, r in zip(depression["fraction"][-1],
                                               depression["random"][-1], strict=True))
-    assert "homing error" in capsys.readouterr().out
+    assert set(summary["shared_pattern"]) == {"mean_rms", "view_rms", "power_share",
+                                              "turn_correlation"}
+    assert summary["shared_pattern"] == pytest.approx(nest["shared"])  # one nest: its numbers
+    printed = capsys.readouterr().out
+    assert "homing error" in printed and "mean view" in printed

@@ -21,6 +21,11 @@ memories) for each nest, measured four ways:
    is an image difference / `perfect_scale`, so compare the shapes, not the levels).
 4. **Homing.** Experiment 1's homing-direction error (`exp1.evaluate`) for the MB and for
    perfect memory on the same nests, and their ratio.
+5. **What every view shares.** The mean PN vector of the walk's views (before any PN
+   adaptation): its RMS beside the views' own, the share of the PN power it holds, and its
+   correlation with the mean of one full turn (the 36 headings of the test view nearest the
+   nest). A mean that one turn already gives is the same at every place and heading: it belongs
+   to the camera and the optic lobes, not the place, and picks the same KCs in every view.
 
 Writes `diagnostics.json` (every summary number, per nest and pooled) and the figures
 kc_activity.png, depression.png, familiarity_vs_distance.png and homing_error.png to --out.
@@ -108,6 +113,18 @@ def code_statistics(codes: np.ndarray, positions: np.ndarray, n_kc: int) -> dict
         "far_overlap": overlap,
         "far_overlap_random": random_overlap,
         "far_overlap_ratio": overlap / random_overlap,
+    }
+
+
+def shared_pattern(walk_pns: np.ndarray, turn_pns: np.ndarray) -> dict:
+    """Section 5's numbers from walk views (V, n_pn) and the views of one full turn (H, n_pn)."""
+    walk_pns = np.asarray(walk_pns, np.float64)
+    mean = walk_pns.mean(axis=0)
+    return {
+        "mean_rms": float(np.sqrt(np.mean(mean**2))),
+        "view_rms": float(np.sqrt(np.mean(walk_pns**2))),
+        "power_share": float(np.sum(mean**2) / np.sum(np.mean(walk_pns**2, axis=0))),
+        "turn_correlation": correlation(np.asarray(turn_pns, np.float64).mean(axis=0), mean),
     }
 
 
@@ -210,6 +227,8 @@ def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
 
     tested = np.flatnonzero(views.tested)
     test_xy = views.nest + views.offsets[tested]
+    nearest = tested[np.argmin(np.hypot(*views.offsets[tested].T))]
+    shared = shared_pattern(views.walk_pns[: len(views.walk_poses)], views.scans[nearest])
     side = labels != int(Label.NEST)
     distance = {"sides": nearest_distance(test_xy, positions[side]),
                 "nest": nearest_distance(test_xy, positions[~side]) if (~side).any() else None}
@@ -235,6 +254,7 @@ def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
         "depression": {"learned": learned, "fraction": depressed, "random": random_depressed},
         "familiarity": curves,
         "homing": homing,
+        "shared": shared,
     }
 
 
@@ -307,6 +327,7 @@ def nest_record(result: dict) -> dict:
         "depression": {key: np.round(value, 5).tolist()
                        for key, value in result["depression"].items()},
         "familiarity": result["familiarity"],
+        "shared": result["shared"],
         "homing_inner_mean_deg": {model: float(np.degrees(r["error"][r["inner"]].mean()))
                                   for model, r in result["homing"].items()},
     }
@@ -326,6 +347,7 @@ def summarize(config: exp1.Exp1Config, per_nest: list[dict]) -> dict:
                                                  for r in per_nest], axis=0).tolist()}
     familiarity = {name: mean_of(lambda r, name=name: r["familiarity"][name]["correlation"])
                    for name in per_nest[0]["familiarity"]}
+    shared = {key: mean_of(lambda r, key=key: r["shared"][key]) for key in per_nest[0]["shared"]}
     homing = {model: exp1.summarize(config.replace(model=model),
                                     [r["homing"][model] for r in per_nest])
               for model in exp1.MODELS}
@@ -334,6 +356,7 @@ def summarize(config: exp1.Exp1Config, per_nest: list[dict]) -> dict:
         "codes_per_hemisphere": codes,
         "depressed_fraction": depression,
         "familiarity_distance_correlation": familiarity,
+        "shared_pattern": shared,
         "homing": {model: {"inner": h["inner"], "all": h["all"], "bands": h["bands"]}
                    for model, h in homing.items()},
         "mb_perfect_ratio": mb / pm,
@@ -352,6 +375,7 @@ def summary_text(document: dict) -> str:
         mbons, s["depressed_fraction"]["final"], s["depressed_fraction"]["final_random_codes"],
         strict=True))
     corr = s["familiarity_distance_correlation"]
+    shared = s["shared_pattern"]
     homing = s["homing"]
     return "\n".join([
         f"{document['world']['name']} MB N={config['n_kc']}, {len(document['nests'])} nest(s) "
@@ -365,6 +389,9 @@ def summary_text(document: dict) -> str:
         f"{corr.get('mb/sides/best', math.nan):.2f} nest {corr.get('mb/nest/best', math.nan):.2f}"
         f"; perfect sides {corr.get('perfect/sides/best', math.nan):.2f} nest "
         f"{corr.get('perfect/nest/best', math.nan):.2f}",
+        f"  mean view: RMS {shared['mean_rms']:.2f} (views {shared['view_rms']:.2f}), "
+        f"{shared['power_share']:.0%} of the PN power; correlation with one turn's mean "
+        f"{shared['turn_correlation']:.2f}",
         f"  homing error (inner grid): MB {homing['mb']['inner']['mean']:.1f}°, perfect memory "
         f"{homing['perfect']['inner']['mean']:.1f}°, ratio {s['mb_perfect_ratio']:.2f}",
     ])
