@@ -54,8 +54,14 @@ PROTOCOL_TITLES = {
 # The straightforward reading of the paper that the ablation starts from.
 BASELINE = {"normalisation": "none", "augment_deg": (), "side_copies_deg": (), "novelty": 0.0,
             "pn_transform": "none", "k": None, "sparsity": 0.01, "pn_per_kc": 4,
-            "walk": {"shape": "loops", "n_loops": 5}}
+            "learning_rule": "one_shot_depression", "depression_levels": 4,
+            "pn_adaptation": "none", "walk": {"shape": "loops", "n_loops": 5}}
 TURNS = (-60.0, -30.0, 30.0, 60.0)
+# The configuration chosen on Seville before the world suite, and the two changes chosen on the
+# development worlds after it (docs/exp1.md).
+SEVILLE_CHOICE = {"normalisation": "ring", "side_copies_deg": (45.0,), "pn_per_kc": 8}
+PARTIAL = {"learning_rule": "partial_depression"}
+ADAPTATION = {"pn_adaptation": "mean"}
 ABLATION_ROWS: tuple[tuple[str, dict], ...] = (
     ("baseline (raw Sobel PNs, loops walk, every view once)", {}),
     ("ring normalisation (optic lobes)", {"normalisation": "ring"}),
@@ -76,8 +82,14 @@ ABLATION_ROWS: tuple[tuple[str, dict], ...] = (
     ("ring + side copies 45 deg", {"normalisation": "ring", "side_copies_deg": (45.0,)}),
     ("ring + side copies 45 deg + fixed k = 50", {"normalisation": "ring",
                                                   "side_copies_deg": (45.0,), "k": 50}),
-    ("ring + side copies 45 deg + 8 PNs per KC", {"normalisation": "ring",
-                                                  "side_copies_deg": (45.0,), "pn_per_kc": 8}),
+    ("ring + side copies 45 deg + 8 PNs per KC", SEVILLE_CHOICE),
+    ("partial depression (4 levels)", PARTIAL),
+    ("PN adaptation (mean of learned views)", ADAPTATION),
+    ("Seville choice + partial depression", {**SEVILLE_CHOICE, **PARTIAL}),
+    ("Seville choice + PN adaptation", {**SEVILLE_CHOICE, **ADAPTATION}),
+    ("Seville choice + both", {**SEVILLE_CHOICE, **PARTIAL, **ADAPTATION}),
+    ("Seville choice + both, 8 levels (3 bits)", {**SEVILLE_CHOICE, **PARTIAL, **ADAPTATION,
+                                                  "depression_levels": 8}),
 )
 ABLATION_CELLS = (
     ("MB N=5,000", {"model": "mb", "n_kc": 5000}),
@@ -95,6 +107,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the fixed k of the table's fixed-k cells (50)")
     parser.add_argument("--ablation", action="store_true",
                         help="run the ablation instead of the table")
+    parser.add_argument("--rows", metavar="TEXT[,TEXT]",
+                        help="ablation: only the rows whose name contains one of these texts "
+                             "(the chosen configuration is always run)")
     parser.add_argument("--stride", type=int, default=2,
                         help="test every n-th grid position per axis (default 2)")
 
@@ -153,7 +168,15 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     if args.ablation:
-        document = run_ablation(base, args.jobs, not args.no_progress)
+        rows = ABLATION_ROWS
+        if args.rows:
+            texts = [text.strip() for text in args.rows.split(",")]
+            rows = tuple(row for row in rows if any(text in row[0] for text in texts))
+            if not rows:
+                print(f"antcar exp1-table: --rows {args.rows!r} matches no ablation row; "
+                      f"rows: {'; '.join(name for name, _ in ABLATION_ROWS)}", file=sys.stderr)
+                return 2
+        document = run_ablation(base, rows, args.jobs, not args.no_progress)
         name = "ablation"
         text = ablation_markdown(document)
     else:
@@ -180,9 +203,10 @@ def run_table(base: Exp1Config, k: int, jobs: int, show_progress: bool) -> dict:
     return document
 
 
-def run_ablation(base: Exp1Config, jobs: int, show_progress: bool) -> dict:
+def run_ablation(base: Exp1Config, rows: tuple[tuple[str, dict], ...], jobs: int,
+                 show_progress: bool) -> dict:
     baseline = base.replace(protocol="walk", deg_per_px=7.0, **BASELINE)
-    variants = [(name, change) for name, change in ABLATION_ROWS]
+    variants = list(rows)
     chosen = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)
               if f.name in BASELINE}
     chosen["walk"] = dataclasses.asdict(base.walk)
