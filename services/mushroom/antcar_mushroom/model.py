@@ -34,8 +34,8 @@ Sobel response of the smooth sky near the zenith and of the image rim, which rin
 normalisation turns into a fixed unit-variance pattern; on a robot the chassis or lens
 vignetting would add to it. Left in, it picks many of the same KCs in every view; the mean of
 one 360° turn is 0.99-1.00 correlated with that of a whole walk (`antcar diagnose`), so a short
-stretch of learning already finds it (docs/exp1.md). The baseline is kept as float16, so a memory reloaded from its file codes
-views exactly as before.
+stretch of learning already finds it (docs/exp1.md). The baseline is kept as float16, so a
+memory reloaded from its file codes views exactly as before.
 """
 
 from __future__ import annotations

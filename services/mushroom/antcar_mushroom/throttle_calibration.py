@@ -18,8 +18,9 @@ at 0 and 1). Only learning-walk views are used, never a homing run's.
 
 Measured in a development world (city, seed 10, one-shot nest MBON), the nest MBON's
 unfamiliarity falls only gently over the last metres (median 0.06 within 0.5 m against 0.10 at
-1-2 m) and the two groups' tails overlap, so the default quantile is the median. When even the medians overlap, no curve can
-separate the groups: the fit says so and the configured curve stays.
+1-2 m) and the two groups' tails overlap, so the default quantile is the median. When even
+the medians overlap, no curve can separate the groups: the fit says so and the configured
+curve stays.
 """
 
 from __future__ import annotations
