@@ -12,10 +12,10 @@ import pytest
 
 from antcar.messages import Header, Pose
 from antcar_camera.sim.world import get_world
-from antcar_lab.closed_loop import (
+from antcar_lab.closed_loop.protocol import release_points
+from antcar_lab.homing_metrics import (
     HomingRules,
     homing_end,
-    release_points,
     run_metrics,
     search_phase,
     stop_index,

@@ -22,7 +22,7 @@ from antcar_camera.sim.world import get_world
 from antcar_drive.bicycle import BicycleModel, BicycleState
 from antcar_drive.settings import drive_settings, sim_clock, teleop_settings
 from antcar_lab import demo, exp2, exp3, exp4
-from antcar_lab.closed_loop import choose_nest, learning_script, release_points
+from antcar_lab.closed_loop.protocol import choose_nest, learning_script, release_points
 from antcar_lab.stack import override_strings
 from antcar_mushroom.service import MushroomSettings, ViewSpacing
 

@@ -23,7 +23,7 @@ from antcar_camera.sim.world import (
     load_obj,
     world_from_file,
 )
-from antcar_lab.closed_loop import choose_nest, release_points
+from antcar_lab.closed_loop.protocol import choose_nest, release_points
 
 WALK_RADIUS, REACH = 8.0, 18.0  # the paper-scale protocols
 

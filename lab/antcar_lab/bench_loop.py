@@ -39,7 +39,7 @@ from antcar.bus import Bus
 from antcar.config import load
 from antcar.messages import Control, DriveCommand, Pose, Thumbnail
 from antcar_lab.bench import machine
-from antcar_lab.closed_loop import service_status
+from antcar_lab.closed_loop.harness import service_status
 from antcar_lab.stack import Stack, override_strings
 
 TARGETS = {"latency_p50_ms": 2.0, "latency_p99_ms": 10.0, "lockstep_steps_per_s": 300.0}

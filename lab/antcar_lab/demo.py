@@ -10,8 +10,8 @@ release points up to twice the walk radius, the mushroom service alone steering.
 (results.json, summary.txt, the learning-walk, homing and polar plots) goes to `--out` and a
 summary is printed. Without `--attach` the world is the config's (Seville by default) and the
 optic lobes use the "ring" normalisation as every closed-loop experiment does
-(`antcar_lab.closed_loop.OPTIC_LOBES`); with `--attach` the running services' config decides
-both, and its [sim] nest is the nest. The full experiments are `antcar exp2|exp3|exp4`;
+(`antcar_lab.closed_loop.protocol.OPTIC_LOBES`); with `--attach` the running services' config
+decides both, and its [sim] nest is the nest. The full experiments are `antcar exp2|exp3|exp4`;
 Experiment 1 (offline) is `antcar exp1`.
 """
 
@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import argparse
 
-from antcar_lab import closed_loop
-from antcar_lab.closed_loop import HomingRules, LearningWalk, Protocol, constant_throttle
+from antcar_lab.closed_loop import cli
+from antcar_lab.closed_loop.protocol import LearningWalk, Protocol, constant_throttle
+from antcar_lab.homing_metrics import HomingRules
 
 PROTOCOL = Protocol(
     name="demo",
@@ -37,8 +38,8 @@ PROTOCOL = Protocol(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    closed_loop.add_arguments(parser, PROTOCOL)
+    cli.add_arguments(parser, PROTOCOL)
 
 
 def run(args: argparse.Namespace) -> int:
-    return closed_loop.run(PROTOCOL, args)
+    return cli.run(PROTOCOL, args)

@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import argparse
 
-from antcar_lab import closed_loop
-from antcar_lab.closed_loop import HomingRules, LearningWalk, Protocol, constant_throttle
+from antcar_lab.closed_loop import cli
+from antcar_lab.closed_loop.protocol import LearningWalk, Protocol, constant_throttle
+from antcar_lab.homing_metrics import HomingRules
 
 PAPER_WALK_LENGTHS_M = (75.0, 103.0)  # counter-clockwise, clockwise
 # At 5 cm per step the walks offer 1,500 and 2,060 views; one in 1.35 learned gives 1,112 and
@@ -59,8 +60,8 @@ QUICK = Protocol(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    closed_loop.add_arguments(parser, PROTOCOL, QUICK)
+    cli.add_arguments(parser, PROTOCOL, QUICK)
 
 
 def run(args: argparse.Namespace) -> int:
-    return closed_loop.run(QUICK if args.quick else PROTOCOL, args)
+    return cli.run(QUICK if args.quick else PROTOCOL, args)

@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import argparse
 
-from antcar_lab import closed_loop
-from antcar_lab.closed_loop import HomingRules, LearningWalk, Protocol
+from antcar_lab.closed_loop import cli
+from antcar_lab.closed_loop.protocol import LearningWalk, Protocol
 from antcar_lab.exp3 import RANDOM_WALKS
+from antcar_lab.homing_metrics import HomingRules
 
 STOP_SPEED_MPS = 0.05  # below this the car counts as stopped (top speed 0.8 m/s)
 # The paper's 163 m as three walks at 5 cm per step: 3,261 offered views, one in 4 learned: 816.
@@ -61,8 +62,8 @@ QUICK = Protocol(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    closed_loop.add_arguments(parser, PROTOCOL, QUICK)
+    cli.add_arguments(parser, PROTOCOL, QUICK)
 
 
 def run(args: argparse.Namespace) -> int:
-    return closed_loop.run(QUICK if args.quick else PROTOCOL, args)
+    return cli.run(QUICK if args.quick else PROTOCOL, args)

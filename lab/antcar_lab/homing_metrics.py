@@ -31,14 +31,35 @@ Errors are absolute wrapped angle differences in [0, pi]; a uniformly random est
 expected error of pi/2 (90 degrees). `error_summary` gives mean, sd (sample, ddof=1), median and
 the number of positions without an estimate; `distance_bands` splits errors by distance from
 the nest.
+
+The metrics of one closed-loop homing run (`run_metrics`, `summarise`) are pure functions of the
+recorded poses. Definitions (the paper does not spell these out; each is a choice, documented
+here and in docs/closed_loop.md, and configurable through `HomingRules`):
+
+- **Success**: the car comes within `success_m` (1 m) of the nest within `reach_timeout_s`.
+- **Search phase**: from that first entry for `search_s` more seconds (the car keeps homing;
+  the paper's robot then circles round the nest: its "nest search").
+- **Search distance**: the distance to the nest of every pose of the search phase, pooled over
+  the successful runs: reported as mean ± sd (sample sd). The mean of each run is reported too.
+- **Stop** (Experiment 4, `stop_speed_mps` set): the car has stopped when its speed stays below
+  `stop_speed_mps` for `stop_hold_s` (counted from the first commanded step: the car is placed
+  at rest); the run ends there and the **stop distance** is its distance to the nest at the
+  start of that standstill. A run that never stops ends after its time budget and reports its
+  final distance with `stopped: false`.
+
+Time is simulated time from the Pose stamps (lockstep: `step * dt`), so the rules mean the same
+with `--realtime`, where the stamps are wall time.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
+
+from antcar.messages import MBState, Pose
 
 ESTIMATE_RULES = ("area", "slope")
 
@@ -195,3 +216,125 @@ def _check_scan(steering: np.ndarray) -> np.ndarray:
     if not np.isfinite(s).all():
         raise ValueError("rotational scan contains NaN or infinite steering values")
     return s
+
+
+# --- one closed-loop homing run (pure functions of the recorded poses) -----------------------
+@dataclass(frozen=True)
+class HomingRules:
+    """When a homing run ends and what counts (see the module docstring)."""
+
+    success_m: float = 1.0
+    reach_timeout_s: float = 120.0
+    search_s: float = 30.0
+    stop_speed_mps: float | None = None
+    stop_hold_s: float = 2.0
+
+
+
+def track_arrays(track: Sequence[Pose], nest: tuple[float, float]) -> dict[str, np.ndarray]:
+    """Time (s from the first pose), x, y, speed and distance to the nest of each pose."""
+    stamps = np.array([p.header.stamp_ns for p in track], dtype=np.int64)
+    x = np.array([p.x for p in track])
+    y = np.array([p.y for p in track])
+    return {"t": (stamps - stamps[0]) / 1e9 if len(track) else np.zeros(0), "x": x, "y": y,
+            "speed": np.array([p.speed for p in track]),
+            "distance": np.hypot(x - nest[0], y - nest[1])}
+
+
+def stop_index(t: np.ndarray, speed: np.ndarray, rules: HomingRules) -> tuple[int, int] | None:
+    """(start, end) indices of the first standstill lasting `stop_hold_s`, or None.
+
+    The release pose itself (index 0) is skipped: the car is placed there at rest.
+    """
+    if rules.stop_speed_mps is None:
+        return None
+    start = None
+    for i in range(1, len(t)):
+        if abs(speed[i]) >= rules.stop_speed_mps:
+            start = None
+        elif start is None:
+            start = i
+        elif t[i] - t[start] >= rules.stop_hold_s:
+            return start, i
+    return None
+
+
+def homing_end(track: Sequence[Pose], nest: tuple[float, float], rules: HomingRules
+               ) -> int | None:
+    """The index of the pose that ends the run, or None while it goes on."""
+    if not track:
+        return None
+    a = track_arrays(track, nest)
+    t, distance = a["t"], a["distance"]
+    stop = stop_index(t, a["speed"], rules)
+    if stop is not None:
+        return stop[1]
+    inside = np.flatnonzero(distance <= rules.success_m)
+    if inside.size:
+        over = np.flatnonzero(t >= t[inside[0]] + rules.search_s)
+        return int(over[0]) if over.size else None
+    over = np.flatnonzero(t >= rules.reach_timeout_s)
+    return int(over[0]) if over.size else None
+
+
+def search_phase(distance: np.ndarray, success_m: float) -> np.ndarray:
+    """The distances from the first one within `success_m` on (empty if never within)."""
+    inside = np.flatnonzero(distance <= success_m)
+    return distance[inside[0]:] if inside.size else distance[:0]
+
+
+def run_metrics(track: Sequence[Pose], nest: tuple[float, float], rules: HomingRules) -> dict:
+    """What one homing run measured (see the module docstring for the definitions)."""
+    a = track_arrays(track, nest)
+    t, distance = a["t"], a["distance"]
+    steps = np.hypot(np.diff(a["x"]), np.diff(a["y"]))
+    path = np.concatenate([[0.0], np.cumsum(steps)])
+    inside = np.flatnonzero(distance <= rules.success_m)
+    reached = bool(inside.size)
+    out = {
+        "start_m": float(distance[0]), "closest_m": float(distance.min()),
+        "final_m": float(distance[-1]), "duration_s": float(t[-1]),
+        "path_length_m": float(path[-1]), "reached": reached,
+        "time_to_nest_s": float(t[inside[0]]) if reached else None,
+        "path_to_nest_m": float(path[inside[0]]) if reached else None,
+        "search": None,
+    }
+    if reached:
+        search = search_phase(distance, rules.success_m)
+        out["search"] = {"n": int(search.size), "mean_m": float(search.mean()),
+                         "sd_m": float(search.std(ddof=1)) if search.size > 1 else 0.0,
+                         "max_m": float(search.max())}
+    if rules.stop_speed_mps is not None:
+        stop = stop_index(t, a["speed"], rules)
+        at = stop[0] if stop is not None else len(t) - 1
+        out["stop"] = {"stopped": stop is not None, "distance_m": float(distance[at]),
+                       "time_s": float(t[at])}
+    return out
+
+
+def mb_outputs(states: Sequence[MBState | None]) -> dict[str, list]:
+    """Per pose: the mushroom's steering, throttle and nest-MBON unfamiliarity (None where
+    no answer was recorded)."""
+    def column(get) -> list:
+        return [None if s is None else round(float(get(s)), 4) for s in states]
+
+    return {"steering": column(lambda s: s.steering), "throttle": column(lambda s: s.throttle),
+            "nest_unfamiliarity": column(lambda s: s.unfamiliarity[-1])}
+
+
+def summarise(runs: list[dict], rules: HomingRules) -> dict:
+    """Successes, the pooled search distance and (Experiment 4) the stop distances."""
+    reached = [r for r in runs if r["metrics"]["reached"]]
+    pooled = np.concatenate([r["search_distances_m"] for r in reached]) if reached else None
+    summary = {
+        "releases": len(runs), "successes": len(reached),
+        "search_distance_m": None if pooled is None or pooled.size < 2 else {
+            "mean": float(pooled.mean()), "sd": float(pooled.std(ddof=1)),
+            "n_poses": int(pooled.size)},
+        "search_distance_per_run_m": [r["metrics"]["search"]["mean_m"] for r in reached],
+        "time_to_nest_s": [r["metrics"]["time_to_nest_s"] for r in reached],
+    }
+    if rules.stop_speed_mps is not None:
+        summary["stop_distances_m"] = [r["metrics"]["stop"]["distance_m"] for r in runs]
+        summary["stopped"] = [r["metrics"]["stop"]["stopped"] for r in runs]
+    return summary

@@ -14,7 +14,7 @@ results.json and figures under ``DIR/<experiment>/<family>-s<seed>/``:
   N = 50,000 and perfect memory (one folder each);
 - ``exp1-table``: `exp1_table.run_table`, the N x r table with the literal (grid) protocol
   (with ``--quick`` only for the first family asked for: it is the slowest part);
-- ``exp2``, ``exp3``, ``exp4``: `closed_loop.run_protocol` with each experiment's protocol
+- ``exp2``, ``exp3``, ``exp4``: `closed_loop.harness.run_protocol` with each experiment's protocol
   (its `QUICK` one with ``--quick``), through the real services.
 
 The numbers are then read back from those files (never from the running experiment's memory),
@@ -232,12 +232,12 @@ def run_exp1_table(name: str, seed: int, folder: Path, args: argparse.Namespace)
 
 def run_closed_loop(experiment: str, name: str, seed: int, folder: Path,
                     args: argparse.Namespace) -> dict:
-    from antcar_lab import closed_loop
+    from antcar_lab.closed_loop import harness
 
     module = importlib.import_module(f"antcar_lab.{experiment}")
     argv = ["--world", name, "--seed", str(seed), "--out", str(folder), "-q"]
-    closed_loop.run_protocol(module.QUICK if args.quick else module.PROTOCOL,
-                             _parse(module, argv + (["--quick"] if args.quick else [])))
+    harness.run_protocol(module.QUICK if args.quick else module.PROTOCOL,
+                         _parse(module, argv + (["--quick"] if args.quick else [])))
     results = _read(folder / "results.json")
     s, paper = results["summary"], results["paper"]
     entry = {"releases": s["releases"], "successes": s["successes"],
@@ -400,7 +400,8 @@ def _closed_loop_section(experiment: str, entries: list[dict], quick: bool) -> l
     paper_text = "; ".join(said)
     protocol = module.QUICK if quick else module.PROTOCOL
     lines = [f"## Experiment {experiment.removeprefix('exp')}: {protocol.title}", "",
-             f"Paper: {paper_text}. Through the real services (`closed_loop.run_protocol`).", "",
+             f"Paper: {paper_text}. Through the real services "
+             "(`closed_loop.harness.run_protocol`).", "",
              "| family | seed | reached ≤ 1 m | search distance (m) | stop distances (m) | "
              "targets |", "|---|---|---|---|---|---|"]
     figures = []

@@ -8,7 +8,7 @@ held-out: never used for choosing), development and test seeds, triangles and bo
 first test seed's world, and a description with the source (`antcar_camera.sim.suite`).
 
 ``--render DIR`` writes, per family, for the world of ``--seed`` (default: its first test
-seed) and its nest (`closed_loop.choose_nest` with the paper-scale 8 m learning walks and
+seed) and its nest (`closed_loop.protocol.choose_nest` with the paper-scale 8 m learning walks and
 releases out to 18 m):
 
 - ``NAME_view.png``: the unwrapped 360-degree panorama seen by the lens 0.3 m up at the nest
@@ -94,7 +94,7 @@ def render_family(family: suite.Family, seed: int, out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
 
-    from antcar_lab.closed_loop import choose_nest
+    from antcar_lab.closed_loop.protocol import choose_nest
 
     world = family.build(seed, None)
     nest = choose_nest(world, WALK_RADIUS_M, REACH_M, seed)

@@ -1,0 +1,80 @@
+"""The options every closed-loop experiment command takes, and the command itself."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from antcar.config import ConfigError
+from antcar_camera.sim.suite import NAMES as WORLD_NAMES
+from antcar_drive.teleop import WalkTimeout
+from antcar_lab.closed_loop.harness import Interrupted, run_protocol, summary_text
+from antcar_lab.closed_loop.protocol import Protocol
+from antcar_lab.stack import StackError
+
+
+def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
+                  quick: Protocol | None = None) -> None:
+    """The options every closed-loop experiment takes (`--quick` where it has a `quick`
+    protocol)."""
+    parser.add_argument("--world", choices=WORLD_NAMES,
+                        help="a family of the world suite, see `antcar worlds` (default: the "
+                        "config file's [sim] world)")
+    parser.add_argument("--world-file", help="a world file (.mat or .obj) instead of --world")
+    parser.add_argument("--world-scale", type=float, help="scale of the world (default: its own)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seeds the world, the nest spot, the releases and the walks")
+    parser.add_argument("--out", type=Path, default=Path("out") / protocol.name,
+                        help=f"results.json, plots and logs go here (default out/{protocol.name})")
+    parser.add_argument("--realtime", action="store_true",
+                        help="run on wall time at the paper's rates (default: lockstep)")
+    parser.add_argument("--nest", type=_point, metavar="X,Y",
+                        help="the nest in world metres (default: a seeded open spot of the "
+                             "world; with --attach the config's [sim] nest_x, nest_y)")
+    parser.add_argument("--releases", type=int,
+                        help=f"number of release points (default {protocol.releases})")
+    if quick is not None:
+        parser.add_argument("--quick", action="store_true",
+                            help=f"the short protocol ({quick.title}) instead of the paper's "
+                                 "scale")
+    parser.add_argument("--attach", action="store_true",
+                        help="use the stack already running at $ANTCAR_ROUTER (its config "
+                             "file's [sim] world and nest) instead of starting one")
+    parser.add_argument("--config", help="TOML config file (default: config/antcar.toml)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+
+
+def _point(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in metres, got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"X,Y must be finite, got {text!r}")
+    return x, y
+
+
+def run(protocol: Protocol, args: argparse.Namespace) -> int:
+    """The command: Ctrl-C or SIGTERM ends the run and stops the stack it started."""
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+                        stream=sys.stderr, format="%(asctime)s %(name)s: %(message)s")
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    try:
+        results = run_protocol(protocol, args, stop)
+    except Interrupted as exc:
+        print(f"antcar {protocol.name}: {exc}", file=sys.stderr)
+        return 130
+    except (ConfigError, ValueError, FileNotFoundError, StackError, WalkTimeout) as exc:
+        print(f"antcar {protocol.name}: {exc}", file=sys.stderr)
+        return 1
+    print(summary_text(results))
+    return 0

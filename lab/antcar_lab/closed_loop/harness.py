@@ -1,0 +1,329 @@
+"""The harness that runs a closed-loop `Protocol` over the bus: walks, releases, results.json."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import logging
+import math
+import shlex
+import shutil
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from antcar.bus import Bus, BusConfig
+from antcar.config import load
+from antcar.files import write_atomically
+from antcar.messages import Pose
+from antcar_drive.settings import sim_clock, teleop_settings
+from antcar_drive.teleop import TeleopLink, WalkTimeout
+from antcar_lab.closed_loop.protocol import (
+    OPTIC_LOBES,
+    LearningWalk,
+    Protocol,
+    choose_nest,
+    learning_script,
+    release_points,
+)
+from antcar_lab.closed_loop.recorder import Recorder
+from antcar_lab.homing_metrics import (
+    HomingRules,
+    homing_end,
+    mb_outputs,
+    run_metrics,
+    search_phase,
+    summarise,
+    track_arrays,
+)
+from antcar_lab.stack import Stack, StackError, override_strings
+
+log = logging.getLogger("antcar_lab.closed_loop")
+
+POLL_S = 0.02  # how often the harness looks at the pose stream during a homing run
+READY_TIMEOUT_S = 180.0  # for the camera to load its world and compile the renderer
+STALL_S = 15.0  # wall seconds without a new step before a run is declared stalled
+
+
+class Interrupted(RuntimeError):
+    """The run was stopped by a signal (Ctrl-C, SIGTERM)."""
+
+
+def service_status(bus: Bus, service: str, timeout: float = 2.0) -> dict | None:
+    """A service's JSON status (its status queryable), or None when it does not answer."""
+    for reply in bus.session.get(f"antcar/{bus.robot}/{service}/status", timeout=timeout):
+        if reply.ok is not None:
+            return json.loads(reply.ok.payload.to_bytes())
+    return None
+
+
+class ClosedLoop:
+    """Runs a protocol's learning walks and homing runs over an open bus."""
+
+    def __init__(self, bus: Bus, config: dict, nest: tuple[float, float], seed: int,
+                 stop: threading.Event | None = None):
+        clock = sim_clock(config)
+        self.teleop, _ = teleop_settings(config)
+        self.dt, self.lockstep = clock.dt, clock.lockstep
+        self.config, self.nest, self.seed = config, nest, seed
+        self.bus = bus
+        self.link = TeleopLink(bus, self.lockstep, self.dt, self.teleop.step_timeout_s)
+        self.recorder = Recorder(bus, self.lockstep)
+        self.rng = np.random.default_rng(seed)
+        self.stop = stop or threading.Event()  # set by a signal: end at the next check
+
+    def _wait(self, done: Callable[[], bool], timeout: float) -> bool:
+        """Poll `done` until it is true (True) or `timeout` passes (False)."""
+        deadline = time.monotonic() + timeout
+        while not done():
+            self._check_stop()
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(POLL_S)
+        return True
+
+    def _check_stop(self) -> None:
+        if self.stop.is_set():
+            raise Interrupted("stopped by a signal")
+
+    def wait_ready(self, timeout: float) -> None:
+        """Wait until the mushroom answers a view: liveliness tokens come up before the camera
+        has loaded its world and compiled its renderer."""
+        if not self._wait(self.recorder.answering.is_set, timeout):
+            raise WalkTimeout(f"no MBState within {timeout:.0f} s: the camera or the mushroom "
+                              "service is not answering the drive's poses")
+
+    # --- learning ----------------------------------------------------------------------
+    def learn(self, walk: LearningWalk, index: int) -> dict:
+        """Place the car where the walk starts, run it with learning on, return its record.
+
+        In lockstep the controls wait for the mushroom's answer to the step before (the view at
+        the start pose is never learned) and after the walk (the view the last command leads
+        to always is), so which views are learned never depends on message timing.
+        """
+        script, start, steps = learning_script(walk, index, self.config, self.nest, self.seed,
+                                               self.rng)
+        self.link.mushroom("set_mode", "idle")
+        self._settle(self._place(start).step)
+        self.link.mushroom("set_mode", "learn")
+        if script.label is not None:
+            self.link.mushroom("set_label", script.label)
+        if script.nest_views:
+            self.link.mushroom("learn_nest", "start")
+        result = self.link.run_walk(script, steps, learn=False, stop=self.stop)
+        self._check_stop()
+        if result.poses:
+            self._settle(result.poses[-1].step + 1)
+        if script.nest_views:
+            self.link.mushroom("learn_nest", "stop")
+        self.link.mushroom("set_mode", "idle")
+        log.info("learning walk %d (%s): %d steps", index, walk.kind, result.steps)
+        return {"kind": walk.kind, "steps": result.steps,
+                "path": [[p.x, p.y] for p in result.poses]}
+
+    def _settle(self, step: int) -> None:
+        if self.lockstep and not self._wait(lambda: self.recorder.answered(step),
+                                            self.teleop.step_timeout_s):
+            raise WalkTimeout(f"the mushroom did not answer the view of step {step} within "
+                              f"{self.teleop.step_timeout_s} s")
+
+    def _place(self, pose: tuple[float, float, float]) -> Pose:
+        """Put the car at `pose` at rest; returns the first Pose published there."""
+        if not self.lockstep:
+            # On wall time the walk's last teleop command still drives the car for the drive's
+            # teleop timeout: a neutral one stops it, so it rests where it is placed.
+            self.link.drive(0.0, 0.0)
+        return self.link.place(*pose)
+
+    # --- homing --------------------------------------------------------------------------
+    def home(self, release: tuple[float, float, float], rules: HomingRules) -> list[Pose]:
+        """One homing run from `release`; returns its poses, ended by `rules`."""
+        self.link.mushroom("set_mode", "idle")  # hold the car while it is placed
+        self.recorder.forget()
+        placed = self._place(release)
+        self.link.mushroom("set_mode", "home")
+        ended: list[int] = []
+
+        def done() -> bool:
+            end = homing_end(self.recorder.track_since(placed), self.nest, rules)
+            if end is not None:
+                ended.append(end)
+            return end is not None or time.monotonic() - self.recorder.last_step_wall > STALL_S
+
+        try:
+            self._wait(done, math.inf)
+            if not ended:
+                raise WalkTimeout(
+                    f"homing from {release}: the loop made no step for {STALL_S:.0f} s; "
+                    f"drive status {service_status(self.bus, 'drive')}, mushroom status "
+                    f"{service_status(self.bus, 'mushroom')}")
+            track = self.recorder.track_since(placed)[:ended[0] + 1]
+            self._settle(track[-1].step)  # the answer to the last view is recorded too
+            return track
+        finally:
+            self.link.mushroom("set_mode", "idle")
+
+
+def experiment_overrides(protocol: Protocol, args: argparse.Namespace) -> list[str]:
+    """The protocol's `--set` values, those the command-line options stand for, then the
+    user's own (the last one given for a key wins)."""
+    chosen: dict[str, object] = {**OPTIC_LOBES, **protocol.config, "sim.seed": args.seed}
+    if args.world:
+        chosen["sim.world"] = args.world
+    if args.world_file:
+        chosen["sim.world_file"] = str(Path(args.world_file).resolve())
+    if args.world_scale is not None:
+        chosen["sim.world_scale"] = args.world_scale
+    if args.realtime:
+        chosen["sim.lockstep"] = False
+    return override_strings(chosen) + list(args.overrides)
+
+
+def run_protocol(protocol: Protocol, args: argparse.Namespace,
+                 stop: threading.Event | None = None) -> dict:
+    """Run `protocol` end to end; writes results.json and the plots to `args.out`. Setting
+    `stop` ends it with `Interrupted` (and stops the stack it started)."""
+    from antcar_camera.sim_source import load_world
+
+    n_releases = protocol.releases if args.releases is None else args.releases
+    if n_releases < 1:
+        raise ValueError(f"--releases {n_releases} must be at least 1")
+    started = time.monotonic()
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    overrides = [] if args.attach else experiment_overrides(protocol, args)
+    config = load(args.config, overrides)
+    world = load_world(config.get("sim", {}))
+    walk_radius = float(getattr(teleop_settings(config)[0], protocol.radius_setting))
+    reach = protocol.reach_m
+    if args.attach:
+        if args.nest is not None:
+            raise ValueError("--nest cannot move the nest of an attached stack: its services "
+                             "read [sim] nest_x, nest_y from their config file")
+        clock = sim_clock(config)
+        nest = (clock.nest_x, clock.nest_y)
+    else:
+        nest = args.nest or choose_nest(world, walk_radius, reach, args.seed)
+        state = out / "state"
+        shutil.rmtree(state, ignore_errors=True)  # a fresh memory and nest for every run
+        overrides += override_strings({
+            "sim.nest_x": nest[0], "sim.nest_y": nest[1],
+            "mushroom.memory_path": str((state / "memory.acmb").resolve()),
+            "pi.state_dir": str((state / "pi").resolve())})
+        config = load(args.config, overrides)
+    releases = release_points(world, nest, n_releases, protocol.homing.success_m, reach,
+                              args.seed)
+
+    stop = stop or threading.Event()
+    make_loop = functools.partial(ClosedLoop, config=config, nest=nest, seed=args.seed,
+                                  stop=stop)
+    if args.attach:
+        results = _run_on_bus(protocol, BusConfig.from_env(), releases, make_loop)
+    else:
+        with Stack(overrides, log_dir=out / "logs", config_path=args.config,
+                   services=protocol.services) as stack:
+            try:
+                stack.wait_live(120, cancel=stop)
+            except StackError:
+                if stop.is_set():
+                    raise Interrupted("stopped by a signal") from None
+                raise
+            results = _run_on_bus(protocol, stack.bus_config(), releases, make_loop)
+    clock = sim_clock(config)
+    results["setup"] = {
+        "command": "antcar " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        "world": getattr(world, "name", "?"), "seed": args.seed, "nest": list(nest),
+        "scale": protocol.scale, "walk_radius_m": walk_radius, "reach_m": reach,
+        "dt_s": clock.dt, "lockstep": clock.lockstep,
+        "attach": bool(args.attach), "n_kc": config.get("mushroom", {}).get("n_kc"),
+        "homing_rules": asdict(protocol.homing), "overrides": overrides,
+    }
+    results["wall_s"] = round(time.monotonic() - started, 2)
+    results["out"] = str(out)
+    write_atomically(out / "results.json", json.dumps(results, indent=2) + "\n")
+    from antcar_lab import plots
+
+    results["plots"] = plots.closed_loop_figures(results, out)
+    write_atomically(out / "results.json", json.dumps(results, indent=2) + "\n")
+    write_atomically(out / "summary.txt", summary_text(results) + "\n")
+    return results
+
+
+def _run_on_bus(protocol: Protocol, bus_config: BusConfig,
+                releases: list[tuple[float, float, float]],
+                make_loop: Callable[[Bus], ClosedLoop]) -> dict:
+    """The learning walks and homing runs over a bus to the running services."""
+    with Bus("experiment", bus_config) as bus:
+        loop = make_loop(bus)
+        nest = loop.nest
+        loop.wait_ready(READY_TIMEOUT_S)
+        loop.link.mushroom("reset_memory")  # an attached stack may remember an older run
+        learn_started = time.monotonic()
+        walks = [loop.learn(walk, i) for i, walk in enumerate(protocol.walks)]
+        learn_wall = time.monotonic() - learn_started
+        views = loop.recorder.learned_views()
+        runs, home_started, home_steps = [], time.monotonic(), 0
+        for i, release in enumerate(releases):
+            track = loop.home(release, protocol.homing)
+            answers = mb_outputs(loop.recorder.states_of(track))
+            home_steps += len(track)
+            metrics = run_metrics(track, nest, protocol.homing)
+            a = track_arrays(track, nest)
+            log.info("release %d/%d at %.1f m: %s, closest %.2f m", i + 1, len(releases),
+                     metrics["start_m"], "reached" if metrics["reached"] else "not reached",
+                     metrics["closest_m"])
+            runs.append({
+                "release": {"x": release[0], "y": release[1], "yaw": release[2]},
+                "metrics": metrics,
+                "search_distances_m": search_phase(a["distance"],
+                                                   protocol.homing.success_m).tolist(),
+                "track": {**{k: np.round(a[k], 4).tolist() for k in ("t", "x", "y", "speed")},
+                          **answers},
+            })
+        home_wall = time.monotonic() - home_started
+        mushroom = service_status(bus, "mushroom") or {}
+    summary = summarise(runs, protocol.homing)
+    return {
+        "experiment": protocol.name, "title": protocol.title, "paper": protocol.paper,
+        "summary": summary,
+        "learning": {"walks": walks, "views": views,
+                     "memory": mushroom.get("memory"), "refused": mushroom.get("refused"),
+                     "view_counts": {label: sum(v["label"] == label for v in views)
+                                     for label in ("left", "right", "nest")}},
+        "runs": runs,
+        "timing": {"learning_wall_s": round(learn_wall, 2), "homing_wall_s": round(home_wall, 2),
+                   "homing_steps": home_steps,
+                   "homing_steps_per_s": round(home_steps / max(home_wall, 1e-9), 1)},
+    }
+
+
+def summary_text(results: dict) -> str:
+    """A few lines for the terminal: ours beside the paper's."""
+    s, paper = results["summary"], results["paper"]
+    lines = [f"{results['experiment']}: {results['title']}",
+             f"  views learned: {results['learning']['view_counts']}",
+             f"  reached the nest (<= 1 m): {s['successes']}/{s['releases']}"
+             + (f"   paper: {paper['successes']}" if "successes" in paper else "")]
+    search = s["search_distance_m"]
+    if search is not None:
+        line = f"  search distance: {search['mean']:.2f} ± {search['sd']:.2f} m"
+        if "search_distance_m" in paper:
+            line += "   paper: {:.1f} ± {:.1f} m".format(*paper["search_distance_m"])
+        lines.append(line)
+    if "stop_distances_m" in s:
+        stops = ", ".join(f"{d:.2f}{'' if ok else ' (no stop)'}"
+                          for d, ok in zip(s["stop_distances_m"], s["stopped"], strict=True))
+        line = f"  stop distances: {stops} m"
+        if "stop_distances_m" in paper:
+            line += "   paper: " + ", ".join(f"{d:g}" for d in paper["stop_distances_m"]) + " m"
+        lines.append(line)
+    t = results["timing"]
+    lines.append(f"  wall time {results['wall_s']:.0f} s (homing {t['homing_steps']} steps at "
+                 f"{t['homing_steps_per_s']:.0f} steps/s); results in {results.get('out', '')}")
+    return "\n".join(lines)
