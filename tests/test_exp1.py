@@ -10,16 +10,9 @@ import pytest
 
 from antcar.cli import main
 from antcar.config import ConfigError
-from antcar_lab.exp1 import (
-    Exp1Config,
-    config_world,
-    draw_nests,
-    evaluate,
-    grid_offsets,
-    load_config,
-    prepare_views,
-    summarize,
-)
+from antcar_lab.exp1_config import Exp1Config, load_config
+from antcar_lab.exp1_evaluation import evaluate, summarize
+from antcar_lab.exp1_views import config_world, draw_nests, grid_offsets, prepare_views
 from antcar_lab.learning_walks import WalkConfig
 
 

@@ -10,8 +10,9 @@ import sys
 import pytest
 
 from antcar_camera.sim.suite import FAMILIES, NAMES
-from antcar_lab.exp1 import PAPER_TABLE
-from antcar_lab.report import check, plan
+from antcar_lab.exp1_config import PAPER_TABLE
+from antcar_lab.report import plan
+from antcar_lab.report_runs import check
 
 
 def test_plan_uses_only_test_seeds_and_one_per_family_when_quick():

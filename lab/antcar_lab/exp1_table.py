@@ -30,19 +30,10 @@ import time
 from pathlib import Path
 
 from antcar.config import ConfigError
-from antcar_lab.exp1 import (
-    PAPER_TABLE,
-    Exp1Config,
-    add_common_arguments,
-    config_from_args,
-    config_world,
-    draw_nests,
-    nest_tasks,
-    run_tasks,
-    summarize,
-    view_config,
-    write_json,
-)
+from antcar_lab.exp1 import add_common_arguments, config_from_args, write_json
+from antcar_lab.exp1_config import PAPER_TABLE, Exp1Config
+from antcar_lab.exp1_evaluation import nest_tasks, run_tasks, summarize
+from antcar_lab.exp1_views import config_world, draw_nests, view_config
 
 N_VALUES = (5000, 10000, 50000)
 RESOLUTIONS = (7.0, 5.0)

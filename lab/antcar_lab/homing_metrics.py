@@ -230,7 +230,6 @@ class HomingRules:
     stop_hold_s: float = 2.0
 
 
-
 def track_arrays(track: Sequence[Pose], nest: tuple[float, float]) -> dict[str, np.ndarray]:
     """Time (s from the first pose), x, y, speed and distance to the nest of each pose."""
     stamps = np.array([p.header.stamp_ns for p in track], dtype=np.int64)

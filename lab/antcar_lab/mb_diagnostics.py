@@ -19,7 +19,7 @@ memories) for each nest, measured four ways:
    at its best (most familiar) heading and averaged over all headings, MB and perfect memory on
    the same axes; the Pearson correlation summarises each curve (perfect memory's unfamiliarity
    is an image difference / `perfect_scale`, so compare the shapes, not the levels).
-4. **Homing.** Experiment 1's homing-direction error (`exp1.evaluate`) for the MB and for
+4. **Homing.** Experiment 1's homing-direction error (`exp1_evaluation.evaluate`) for the MB and for
    perfect memory on the same nests, and their ratio.
 5. **What every view shares.** The mean PN vector of the walk's views (before any PN
    adaptation): its RMS beside the views' own, the share of the PN power it holds, and its
@@ -44,7 +44,10 @@ from pathlib import Path
 import numpy as np
 
 from antcar.config import ConfigError
-from antcar_lab import exp1
+from antcar_lab import exp1, exp1_evaluation, mb_diagnostics_figures
+from antcar_lab.exp1_config import MODELS, Exp1Config
+from antcar_lab.exp1_evaluation import evaluate, learning_set, make_memory
+from antcar_lab.exp1_views import NestViews, config_world, draw_nests, prepare_views
 
 FAR_M = 1.0  # views this far apart are different places: their codes should not overlap
 TOP_FRACTION = 0.01
@@ -166,10 +169,10 @@ def correlation(x: np.ndarray, y: np.ndarray) -> float:
 
 # --- one nest -------------------------------------------------------------------------------
 
-def walk_source(config: exp1.Exp1Config, views: exp1.NestViews) -> np.ndarray:
+def walk_source(config: Exp1Config, views: NestViews) -> np.ndarray:
     """The walk view each learning-set row comes from: the walk's views come first, then one
     block per turned copy (every view) and two per side-copy angle (the views outside the nest
-    circle), as `exp1.prepare_views` lays them out."""
+    circle), as `exp1_views.prepare_views` lays them out."""
     n = len(views.walk_poses)
     away = np.flatnonzero(np.hypot(*(views.walk_poses[:, :2] - views.nest).T)
                           > config.nest_radius_m)
@@ -177,7 +180,7 @@ def walk_source(config: exp1.Exp1Config, views: exp1.NestViews) -> np.ndarray:
     blocks += [away] * (2 * len(config.side_copies_deg))
     source = np.concatenate(blocks)
     if len(source) != len(views.walk_pns):
-        raise RuntimeError(f"exp1.prepare_views made {len(views.walk_pns)} learning views, "
+        raise RuntimeError(f"prepare_views made {len(views.walk_pns)} learning views, "
                            f"not the {len(source)} its layout gives: update walk_source")
     return source
 
@@ -194,7 +197,7 @@ def depression_curve(memory, pns: np.ndarray, labels: np.ndarray, batch: int
     return np.array(learned), np.array(fractions, dtype=float)
 
 
-def familiarity(memory, views: exp1.NestViews, tested: np.ndarray) -> tuple[np.ndarray, ...]:
+def familiarity(memory, views: NestViews, tested: np.ndarray) -> tuple[np.ndarray, ...]:
     """(best, mean): per tested position and MBON (P, 5), the unfamiliarity at the most familiar
     heading and averaged over the scan's headings."""
     scans = views.scans[tested]
@@ -207,22 +210,22 @@ def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
     """Every measurement of one nest (a worker's job: plain arguments so it pickles)."""
     from antcar_mushroom import Label
 
-    config = exp1.Exp1Config.from_dict(base)
-    views = exp1.prepare_views(config, index, np.asarray(nest, float))
-    pns, labels = exp1.learning_set(config, views)
+    config = Exp1Config.from_dict(base)
+    views = prepare_views(config, index, np.asarray(nest, float))
+    pns, labels = learning_set(config, views)
     source = walk_source(config, views)
     order = np.argsort(source, kind="stable")  # walk order, each copy right after its view
     pns, labels, source = pns[order], labels[order], source[order]
     positions = views.walk_poses[source, :2]
 
-    seed = config.seed * 1000 + views.index  # the MB exp1.evaluate builds for this nest
-    mb = exp1.make_memory(config, views.n_pn, seed)
+    seed = config.seed * 1000 + views.index  # the MB exp1_evaluation.evaluate builds for this nest
+    mb = make_memory(config, views.n_pn, seed)
     learned, depressed = depression_curve(mb, pns, labels, DEPRESSION_BATCH)
     # The codes the learned memory gives its views (with PN adaptation they depend on what it
     # has learned): the codes a test view is compared against.
     codes = mb.kc_active_batch(pns)
     random_depressed = random_code_depression(labels, learned, mb.k, config.n_kc)
-    perfect = exp1.make_memory(config.replace(model="perfect"), views.n_pn, seed)
+    perfect = make_memory(config.replace(model="perfect"), views.n_pn, seed)
     perfect.learn_batch(pns, labels)
 
     tested = np.flatnonzero(views.tested)
@@ -244,8 +247,8 @@ def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
                     "correlation": correlation(distance[group], value),
                     **binned_means(distance[group], value)}
 
-    homing = {model: exp1.evaluate(config.replace(model=model), views)
-              for model in exp1.MODELS}
+    homing = {model: evaluate(config.replace(model=model), views)
+              for model in MODELS}
     return {
         "nest": list(nest),
         "codes": [code_statistics(codes[h], positions, config.n_kc) for h in (0, 1)],
@@ -282,14 +285,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_diagnostics(config: exp1.Exp1Config, out: Path, jobs: int = 1,
+def run_diagnostics(config: Exp1Config, out: Path, jobs: int = 1,
                     show_progress: bool = True) -> dict:
     """Diagnose every nest of the config; writes diagnostics.json and the figures."""
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)
-    world = exp1.config_world(config)
-    nests = exp1.draw_nests(world, config)
+    world = config_world(config)
+    nests = draw_nests(world, config)
     started = time.perf_counter()
     tasks = [(config.to_dict(), i, nest.tolist()) for i, nest in enumerate(nests)]
     with tqdm(total=len(tasks), desc="diagnose nests", unit="nest", file=sys.stderr,
@@ -314,7 +317,7 @@ def run_diagnostics(config: exp1.Exp1Config, out: Path, jobs: int = 1,
         "per_nest": [nest_record(r) for r in per_nest],
         "wall_seconds": time.perf_counter() - started,
     }
-    document["plots"] = figures(document, per_nest, out)
+    document["plots"] = mb_diagnostics_figures.figures(document, per_nest, out)
     exp1.write_json(out / "diagnostics.json", document)
     return document
 
@@ -333,7 +336,7 @@ def nest_record(result: dict) -> dict:
     }
 
 
-def summarize(config: exp1.Exp1Config, per_nest: list[dict]) -> dict:
+def summarize(config: Exp1Config, per_nest: list[dict]) -> dict:
     """Means over nests of every scalar, and Experiment 1's statistics pooled over nests."""
     def mean_of(get) -> float:
         return float(np.mean([get(r) for r in per_nest]))
@@ -348,9 +351,9 @@ def summarize(config: exp1.Exp1Config, per_nest: list[dict]) -> dict:
     familiarity = {name: mean_of(lambda r, name=name: r["familiarity"][name]["correlation"])
                    for name in per_nest[0]["familiarity"]}
     shared = {key: mean_of(lambda r, key=key: r["shared"][key]) for key in per_nest[0]["shared"]}
-    homing = {model: exp1.summarize(config.replace(model=model),
+    homing = {model: exp1_evaluation.summarize(config.replace(model=model),
                                     [r["homing"][model] for r in per_nest])
-              for model in exp1.MODELS}
+              for model in MODELS}
     mb, pm = homing["mb"]["inner"]["mean"], homing["perfect"]["inner"]["mean"]
     return {
         "codes_per_hemisphere": codes,
@@ -395,79 +398,3 @@ def summary_text(document: dict) -> str:
         f"  homing error (inner grid): MB {homing['mb']['inner']['mean']:.1f}°, perfect memory "
         f"{homing['perfect']['inner']['mean']:.1f}°, ratio {s['mb_perfect_ratio']:.2f}",
     ])
-
-
-# --- figures --------------------------------------------------------------------------------
-
-def figures(document: dict, per_nest: list[dict], out: Path) -> list[str]:
-    """The four figures (every nest on each)."""
-    import matplotlib.pyplot as plt
-
-    from antcar_lab.plots import save_figure
-
-    config = document["config"]
-    title = f"{document['world']['name']}, MB N={config['n_kc']}"
-    names = []
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-    for h, ax in enumerate(axes):
-        for i, r in enumerate(per_nest):
-            ax.plot(np.arange(1, len(r["activity"][h]) + 1), r["activity"][h],
-                    label=f"nest {i + 1}")
-        k = per_nest[0]["codes"][h]["k"]
-        ax.axhline(k / config["n_kc"], linestyle=":", color="black", label="every KC alike")
-        ax.set_xscale("log")
-        ax.set_yscale("symlog", linthresh=1e-3)
-        ax.set_xlabel("KC rank (most active first)")
-        ax.set_title(f"hemisphere {h + 1}")
-    axes[0].set_ylabel("fraction of learned views the KC is active in")
-    axes[0].legend(fontsize=7)
-    fig.suptitle(f"KC activity: {title}", fontsize=10)
-    names.append(save_figure(fig, out / "kc_activity.png"))
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    mbons = ("left_1", "right_1", "left_2", "right_2", "nest")
-    r = per_nest[0]
-    for m, name in enumerate(mbons):
-        line, = ax.plot(r["depression"]["learned"], r["depression"]["fraction"][:, m],
-                        label=name)
-        ax.plot(r["depression"]["learned"], r["depression"]["random"][:, m], linestyle=":",
-                color=line.get_color())
-    ax.set_xlabel("views learned (walk order)")
-    ax.set_ylabel("depressed fraction of synapses")
-    ax.set_title(f"depression (nest 1; dotted: independent random codes): {title}",
-                 fontsize=9)
-    ax.legend(fontsize=7)
-    names.append(save_figure(fig, out / "depression.png"))
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    styles = {"mb": "tab:red", "perfect": "tab:blue"}
-    for ax, group in zip(axes, ("sides", "nest"), strict=True):
-        for key, curve in per_nest[0]["familiarity"].items():
-            model, g, heading = key.split("/")
-            if g == group:
-                ax.plot(curve["centre_m"], curve["mean"], "o-" if heading == "best" else "s--",
-                        color=styles[model], markersize=3,
-                        label=f"{'MB' if model == 'mb' else 'perfect'}, "
-                              f"{'best heading' if heading == 'best' else 'all headings'}")
-        ax.set_xlabel("distance to the nearest learned view of the label (m)")
-        ax.set_ylabel("unfamiliarity")
-        ax.set_title("left/right MBONs" if group == "sides" else "nest MBON")
-        ax.legend(fontsize=7)
-    fig.suptitle(f"familiarity vs distance (nest 1): {title}", fontsize=10)
-    names.append(save_figure(fig, out / "familiarity_vs_distance.png"))
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for model, colour in styles.items():
-        bands = [b for b in document["summary"]["homing"][model]["bands"] if b["n"]]
-        ax.errorbar([(b["from_m"] + b["to_m"]) / 2 for b in bands], [b["mean"] for b in bands],
-                    yerr=[b["sd"] for b in bands], fmt="o-", capsize=3, color=colour,
-                    label="MB" if model == "mb" else "perfect memory")
-    ax.axhline(90.0, linestyle=":", color="black", label="chance")
-    ax.set_xlabel("distance from nest (m)")
-    ax.set_ylabel("homing-direction error (deg)")
-    ax.set_title(f"Experiment 1 error, MB / perfect = {document['summary']['mb_perfect_ratio']:.2f}"
-                 f": {title}", fontsize=9)
-    ax.legend(fontsize=7)
-    names.append(save_figure(fig, out / "homing_error.png"))
-    return names

@@ -14,7 +14,7 @@ Closed loop (Experiments 2-4, `antcar demo`), from a results dict of `antcar_lab
 - `plot_speed`: speed over time of each homing run (Experiment 4's stopping at the nest);
 - `closed_loop_figures`: all of them as PNG files in a folder.
 
-Experiment 1 (`antcar exp1`), from the per-nest results of `antcar_lab.exp1.evaluate`:
+Experiment 1 (`antcar exp1`), from the per-nest results of `antcar_lab.exp1_evaluation.evaluate`:
 
 - `plot_bearing_map`: the estimated homing direction at every test position as an arrow
   coloured by its angular error, over the learning walk (paper Fig. 2B);

@@ -83,7 +83,6 @@ def constant_throttle(throttle: float = 0.5) -> dict[str, float]:
     return {"mushroom.throttle.min_throttle": throttle, "mushroom.throttle.max_throttle": throttle}
 
 
-
 # --- release points and the nest ------------------------------------------------------------
 def choose_nest(world, walk_radius: float, reach: float, seed: int) -> tuple[float, float]:
     """The world's own nest if its file has one, else a seeded open spot with room for the walk
