@@ -1,0 +1,21 @@
+"""The `antcar` commands of the lab, found by `antcar.cli` through the `antcar.commands` entry
+point in lab/pyproject.toml. This module imports nothing: each command's module is imported only
+when the command runs."""
+
+# name -> (module, one-line help), in the order `antcar --help` lists them.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("antcar_lab.demo", "run the main demo (what `make demo` runs)"),
+    "exp1": ("antcar_lab.exp1", "Experiment 1: homing-direction map on a test grid (offline)"),
+    "exp1-table": ("antcar_lab.exp1_table", "Experiment 1 table over N and resolution"),
+    "diagnose": ("antcar_lab.mb_diagnostics", "why the MB loses information: KC codes, depression, "
+                 "familiarity vs distance"),
+    "report": ("antcar_lab.report", "Experiments 1-4 across the world suite beside the paper "
+               "(report.md)"),
+    "exp2": ("antcar_lab.exp2", "Experiment 2: operator-labelled circular walks, then homing"),
+    "exp3": ("antcar_lab.exp3", "Experiment 3: random walks labelled by path integration"),
+    "exp4": ("antcar_lab.exp4", "Experiment 4: nest views and throttle from the nest MBON"),
+    "worlds": ("antcar_lab.worlds", "the world suite: families, roles, seeds; --render draws them"),
+    "bench": ("antcar_lab.bench", "benchmark the MB model and the renderer (JSON)"),
+    "bench-loop": ("antcar_lab.bench_loop", "benchmark the closed loop over Zenoh (JSON)"),
+    "up": ("antcar_lab.up", "start a zenoh router and the four services (no Docker)"),
+}
