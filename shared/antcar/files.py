@@ -33,3 +33,19 @@ def write_atomically(path: str | Path, data: bytes | str) -> None:
         os.fsync(directory)
     finally:
         os.close(directory)
+
+
+def check_writable(folder: str | Path) -> None:
+    """Raise PermissionError, naming the folder, its owner and the fix, when this process cannot
+    create files in `folder`. A run that writes its results at the end checks this first, so
+    that it fails at once rather than after the work."""
+    folder = Path(folder)
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        uid = os.getuid()
+        raise PermissionError(
+            f"cannot write in {folder} ({exc.strerror}): it belongs to uid "
+            f"{folder.stat().st_uid} and this process runs as uid {uid}; make it writable for "
+            f"uid {uid} (e.g. `chown {uid} {folder}`) or choose another output folder") from None

@@ -73,7 +73,7 @@ def run(protocol: Protocol, args: argparse.Namespace) -> int:
     except Interrupted as exc:
         print(f"antcar {protocol.name}: {exc}", file=sys.stderr)
         return 130
-    except (ConfigError, ValueError, FileNotFoundError, StackError, WalkTimeout) as exc:
+    except (ConfigError, ValueError, OSError, StackError, WalkTimeout) as exc:
         print(f"antcar {protocol.name}: {exc}", file=sys.stderr)
         return 1
     print(summary_text(results))

@@ -20,7 +20,7 @@ import numpy as np
 
 from antcar.bus import Bus, BusConfig
 from antcar.config import load
-from antcar.files import write_atomically
+from antcar.files import check_writable, write_atomically
 from antcar.messages import Pose
 from antcar_drive.settings import sim_clock, teleop_settings
 from antcar_drive.teleop import TeleopLink, WalkTimeout
@@ -197,6 +197,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     started = time.monotonic()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    check_writable(out)  # now, not when results.json is written at the end
     overrides = [] if args.attach else experiment_overrides(protocol, args)
     config = load(args.config, overrides)
     world = load_world(config.get("sim", {}))

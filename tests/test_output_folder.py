@@ -1,0 +1,64 @@
+"""An output folder the run cannot write is a clear error at the start, not after the run.
+
+Root may write anywhere: as root the tests give the folder to the `nobody` user and run the
+check as root without the capabilities that override file permissions (setpriv, util-linux); as
+another user they take the write permission away from the folder.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from antcar.files import check_writable
+
+NOBODY = 65534
+NO_OVERRIDE = ["setpriv", "--inh-caps=-dac_override,-dac_read_search",
+               "--bounding-set=-dac_override,-dac_read_search", "--"]
+
+
+@pytest.fixture()
+def unwritable(tmp_path):
+    """(folder, the uid that cannot write it, the command prefix that runs as that uid)."""
+    folder = tmp_path / "out"
+    folder.mkdir()
+    if os.getuid() == 0:
+        os.chown(folder, NOBODY, NOBODY)
+        yield folder, 0, NO_OVERRIDE
+    else:
+        folder.chmod(0o555)
+        yield folder, os.getuid(), []
+        folder.chmod(0o755)
+
+
+def test_a_writable_folder_passes_and_keeps_nothing(tmp_path):
+    check_writable(tmp_path)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unwritable_folder_names_its_owner_the_uid_and_the_fix(unwritable):
+    folder, uid, prefix = unwritable
+    code = ("import sys\nfrom antcar.files import check_writable\n"
+            "try:\n    check_writable(sys.argv[1])\n"
+            "except PermissionError as exc:\n    print(exc)\n    sys.exit(3)\n")
+    done = subprocess.run([*prefix, sys.executable, "-c", code, str(folder)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 3, (done.stdout, done.stderr)
+    message = done.stdout
+    assert str(folder) in message
+    assert f"belongs to uid {folder.stat().st_uid}" in message
+    assert f"runs as uid {uid}" in message and f"chown {uid} {folder}" in message
+
+
+def test_the_demo_stops_before_its_stack_starts_when_out_is_unwritable(unwritable):
+    folder, uid, prefix = unwritable
+    done = subprocess.run([*prefix, sys.executable, "-m", "antcar.cli", "demo", "--out",
+                           str(folder), "-q"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1, done.stderr
+    assert f"antcar demo: cannot write in {folder}" in done.stderr
+    assert f"runs as uid {uid}" in done.stderr
+    # Nothing was started: no logs of a stack, no memory, no results.
+    assert list(folder.iterdir()) == []
