@@ -5,14 +5,16 @@ every thumbnail accounted for, the lockstep loop advancing, per-service CPU time
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
 import pytest
 
-pytestmark = pytest.mark.slow
+from antcar_lab.bench_loop import meets_targets
 
 
+@pytest.mark.slow
 def test_bench_loop_quick_prints_its_json_document():
     done = subprocess.run([sys.executable, "-m", "antcar.cli", "bench-loop", "--quick", "--json"],
                           capture_output=True, text=True, timeout=400)
@@ -37,7 +39,16 @@ def test_bench_loop_quick_prints_its_json_document():
     assert all(ms > 0.0 for ms in loop["cpu_ms_per_step"].values())
     assert loop["camera"]["render_ms"] > 0.0
 
-    assert doc["meets_targets"] == {
-        "latency_p50": latency["p50_ms"] <= 2.0, "latency_p99": latency["p99_ms"] <= 10.0,
-        "lockstep": loop["steps_per_s"] >= 300.0}
-    assert doc["machine"]["cpu_count"] >= 1
+    assert set(doc["meets_targets"]) == {"latency_p50", "latency_p99", "lockstep"}
+    assert doc["machine"]["cpu_count"] == os.cpu_count()
+
+
+def test_a_target_is_met_at_its_limit_and_missed_beyond_it():
+    targets = {"latency_p50_ms": 2.0, "latency_p99_ms": 10.0, "lockstep_steps_per_s": 300.0}
+    at_limits = meets_targets({"p50_ms": 2.0, "p99_ms": 10.0}, {"steps_per_s": 300.0}, targets)
+    assert at_limits == {"latency_p50": True, "latency_p99": True, "lockstep": True}
+    beyond = meets_targets({"p50_ms": 2.01, "p99_ms": 10.5}, {"steps_per_s": 299.0}, targets)
+    assert beyond == {"latency_p50": False, "latency_p99": False, "lockstep": False}
+    # Each verdict reads its own figure only.
+    mixed = meets_targets({"p50_ms": 1.0, "p99_ms": 11.0}, {"steps_per_s": 301.0}, targets)
+    assert mixed == {"latency_p50": True, "latency_p99": False, "lockstep": True}

@@ -60,11 +60,15 @@ def test_exp1_on_a_world_file_writes_results_and_plots(box_world, tmp_path, caps
     assert results["nests"] == [[0.3, -0.2]]
     inner = results["summary"]["inner"]
     assert inner["n"] == 36  # 6 x 6 inner positions, none blocked
-    assert 0.0 <= inner["median"] <= 180.0 and inner["sd"] >= 0.0
     position = results["positions"][0]
     errors = [e for e in position["error_deg"] if e is not None]
     assert len(position["dx_m"]) == 64 and len(errors) == 64
-    assert all(0.0 <= e <= 180.0 for e in errors)
+    # The inner-grid summary is that of the recorded inner positions' errors.
+    inner_errors = [e for e, i in zip(position["error_deg"], position["inner"], strict=True) if i]
+    assert len(inner_errors) == inner["n"]
+    assert inner["mean"] == pytest.approx(np.mean(inner_errors), abs=1e-2)
+    assert inner["median"] == pytest.approx(np.median(inner_errors), abs=1e-2)
+    assert inner["sd"] == pytest.approx(np.std(inner_errors, ddof=1), abs=1e-2)
     # The recorded errors are the wrapped difference of the recorded angles.
     for true, estimate, error in zip(position["true_deg"], position["zero_crossing_deg"],
                                      position["error_deg"], strict=True):

@@ -1,4 +1,5 @@
-"""Mushroom-body model: KC wiring and k-WTA, hemispheres, MBON learning, steering and throttle.
+"""Mushroom-body model: KC wiring and k-WTA, PN transforms, hemispheres and MBON learning.
+(Steering and throttle: test_mb_outputs.py; learning rules: test_mb_learning_rules.py.)
 
 PN inputs are random vectors; where the gather must agree exactly with a dense matrix product,
 PN values are small integers so float32 sums are exact whatever the summation order.
@@ -6,13 +7,11 @@ PN values are small integers so float32 sums are exact whatever the summation or
 
 from __future__ import annotations
 
-import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from helpers_mb import N_PN, PARTIAL_ADAPTING, grey_level_views, random_views
 
 from antcar_mushroom import (
     LABEL_MBONS,
@@ -23,26 +22,11 @@ from antcar_mushroom import (
     MBConfig,
     MushroomBody,
     Sparsity,
-    Steering,
     SteeringConfig,
-    Throttle,
-    steering_signal,
     top_k_indices,
 )
 from antcar_mushroom.kc import random_wiring
 from antcar_mushroom.reference import DenseKCLayer, dense_mushroom_body, dense_wiring_matrix
-
-N_PN = 800
-
-
-def random_views(count: int, seed: int = 0, n_pn: int = N_PN) -> np.ndarray:
-    return np.random.default_rng(seed).random((count, n_pn), dtype=np.float32)
-
-
-def grey_level_views(count: int, seed: int = 0, n_pn: int = N_PN, levels: int = 16) -> np.ndarray:
-    """Integer-valued views with few levels: exact float32 sums and many tied KC drives."""
-    rng = np.random.default_rng(seed)
-    return rng.integers(0, levels, size=(count, n_pn)).astype(np.float32)
 
 
 def reference_top_k(values: np.ndarray, k: int) -> np.ndarray:
@@ -248,9 +232,6 @@ def test_nest_mbon_reads_the_configured_hemisphere():
         assert np.array_equal(depressed, mb.kc_active(view)[hemisphere - 1])
 
 
-PARTIAL_ADAPTING = MBConfig(learning_rule="partial_depression", depression_rate=0.25,
-                            depression_levels=4, pn_adaptation="mean")
-
 
 @pytest.mark.parametrize("config", [MBConfig(), PARTIAL_ADAPTING])
 def test_learn_batch_equals_sequential_learning(config):
@@ -321,160 +302,3 @@ def test_config_round_trips_and_rejects_unknown_keys():
         MBConfig(nest_hemisphere=3)
     with pytest.raises(ValueError, match="steering"):
         MBConfig.from_dict({"steering": {"gian": 1.0}})
-
-
-# --- steering and throttle ------------------------------------------------------------------
-
-def test_steering_turns_towards_the_side_of_the_learned_views():
-    mb = MushroomBody()
-    left_views, right_views = random_views(10, seed=1), random_views(10, seed=2)
-    mb.learn_batch(left_views, [Label.LEFT] * 10)
-    mb.learn_batch(right_views, [Label.RIGHT] * 10)
-    assert (steering_signal(mb.unfamiliarity_batch(left_views)) > 0).all()
-    assert (steering_signal(mb.unfamiliarity_batch(right_views)) < 0).all()
-    _, steer_left, _ = mb.step(left_views[0])
-    mb.steering.reset()
-    _, steer_right, _ = mb.step(right_views[0])
-    assert steer_left > 0 > steer_right
-
-
-def test_steering_signal_formula_and_clipping():
-    u = np.array([0.25, 0.75, 0.5, 0.75, 0.5], np.float32)  # left familiar
-    assert steering_signal(u) == (0.75 + 0.75) - (0.25 + 0.5)
-    assert Steering(gain=1.0).update(u) == 0.75
-    assert Steering(gain=0.25).update(u) == 0.1875
-    assert Steering(gain=2.0).update(u) == 1.0  # clipped
-    assert Steering(gain=10.0).update(u[[1, 0, 3, 2, 4]]) == -1.0
-
-
-def test_steering_smoothing_follows_a_step_gradually():
-    step = np.array([0.0, 0.5, 0.0, 0.5, 0.0], np.float32)  # raw signal +1
-    rest = np.full(5, 0.5, np.float32)  # raw signal 0
-    smooth = Steering(gain=0.5, smoothing=0.3)
-    smooth.update(rest)
-    outputs = [smooth.update(step) for _ in range(40)]
-    assert 0 < outputs[0] < 0.5 and np.all(np.diff(outputs) > 0)
-    assert outputs[-1] == pytest.approx(0.5, abs=1e-4)
-    smooth.reset()
-    assert smooth.update(step) == pytest.approx(0.5)  # no memory of the old state
-
-
-def test_steering_derivative_gain_reacts_to_change():
-    step = np.array([0.0, 0.25, 0.0, 0.25, 0.0], np.float32)  # raw +0.5
-    rest = np.full(5, 0.5, np.float32)
-    plain, damped = Steering(smoothing=0.5), Steering(smoothing=0.5, derivative_gain=1.0)
-    for steering in (plain, damped):
-        steering.update(rest)
-    assert damped.update(step) > plain.update(step)
-    for _ in range(60):
-        a, b = plain.update(step), damped.update(step)
-    assert a == pytest.approx(b, abs=1e-6)  # the derivative vanishes in steady state
-
-
-def test_throttle_falls_smoothly_as_the_nest_becomes_familiar():
-    throttle = Throttle(max_throttle=0.8, min_throttle=0.1, midpoint=0.3, width=0.1)
-    u = np.linspace(0.0, 1.0, 2001)  # nest unfamiliarity; familiarity = 1 - u
-    values = throttle(u)
-    assert values[0] == pytest.approx(0.1) and values[-1] == pytest.approx(0.8)
-    assert np.all(np.diff(values) > 0)  # strictly more throttle as the nest is less familiar
-    assert np.abs(np.diff(values)).max() < 0.01  # no jump anywhere: no stop rule
-    assert throttle(-0.5) == pytest.approx(0.1) and throttle(1.5) == pytest.approx(0.8)
-    with pytest.raises(ValueError, match="max_throttle"):
-        Throttle(max_throttle=0.1, min_throttle=0.5)
-
-
-def test_step_slows_down_on_familiar_nest_views():
-    mb = MushroomBody()
-    nest_views = random_views(5, seed=3)
-    mb.learn_batch(nest_views, [Label.NEST] * 5)
-    _, _, at_nest = mb.step(nest_views[0])
-    _, _, away = mb.step(random_views(1, seed=4)[0])
-    assert at_nest == pytest.approx(mb.throttle.config.min_throttle)
-    assert away > at_nest
-
-
-# --- benchmark command ----------------------------------------------------------------------
-
-def test_bench_prints_one_json_document():
-    result = subprocess.run(
-        [sys.executable, "-m", "antcar.cli", "bench", "--json", "--quick", "--sizes", "1000",
-         "--batch", "16"],
-        capture_output=True, text=True, timeout=300, check=True,
-    )
-    doc = json.loads(result.stdout)
-    (row,) = doc["mb"]
-    assert row["n_kc"] == 1000 and row["dense_identical"] is True
-    for key in ("step_single_ms", "kc_layer_single_ms", "batch_ms_per_view"):
-        timing = row[key]
-        assert timing["gather"] > 0 and timing["speedup"] == timing["dense"] / timing["gather"]
-    sizes = doc["memory"]["by_views"]
-    assert all(r["weights_bytes"] == 3125 and r["file_bytes"] > 3125 for r in sizes)
-    assert doc["machine"]["cpu_count"] >= 1 and doc["machine"]["numpy"] == np.__version__
-    assert ("error" in doc["renders"]) != ("renders_per_second" in doc["renders"])
-    assert "[bench" in result.stderr
-
-
-def test_partial_depression_weights_fall_by_the_rate_per_learning_event():
-    """A view learned n times leaves its active KCs' synapses at (1 - rate)^n, down to the last
-    level, so its unfamiliarity under its MBON is (1 - rate)^n too."""
-    view = random_views(1, seed=11)[0]
-    mb = MushroomBody(MBConfig(learning_rule="partial_depression", depression_rate=0.4,
-                               depression_levels=3))
-    left = MBON_NAMES.index("left_1")
-    expected = [1.0, 0.6, 0.36, 0.36, 0.36]
-    for n, weight in enumerate(expected):
-        assert mb.unfamiliarity(view)[left] == pytest.approx(weight, abs=1e-6), n
-        mb.learn(view, Label.LEFT)
-    active = mb.kc_active(view)[0]
-    assert np.allclose(mb.weights[left, active], 0.36)
-    others = np.setdiff1d(np.arange(mb.config.n_kc), active)
-    assert (mb.weights[left, others] == 1).all()
-    assert mb.depressed_fraction()[left] == pytest.approx(active.size / mb.config.n_kc)
-
-
-def test_partial_depression_keeps_counting_where_one_shot_saturates():
-    """The left MBON learns view A eight times and view B once, the right MBON the reverse.
-    One-shot depression cannot tell which side A belongs to (its KCs are depressed on both
-    sides); partial depression can."""
-    base_a, base_b = np.random.default_rng(12).random((2, N_PN), dtype=np.float32)
-    a, b = np.repeat(base_a[None], 8, axis=0), np.repeat(base_b[None], 8, axis=0)
-    signal = {}
-    for rule in ("one_shot_depression", "partial_depression"):
-        mb = MushroomBody(MBConfig(learning_rule=rule, depression_levels=8))
-        mb.learn_batch(np.concatenate([a, b[:1]]), ["left"] * 8 + ["left"])
-        mb.learn_batch(np.concatenate([b, a[:1]]), ["right"] * 8 + ["right"])
-        signal[rule] = float(steering_signal(mb.unfamiliarity(base_a)))
-    assert signal["one_shot_depression"] == 0.0
-    assert signal["partial_depression"] > 1.0  # A is familiar on the left: turn left
-
-
-def test_pn_adaptation_removes_what_every_view_shares():
-    """Views = a strong fixed pattern (the same in every view) + a weak view-specific part.
-    Without adaptation the fixed pattern picks most of the same KCs in every view; with it the
-    codes of unrelated views overlap about as little as random codes (k^2 / n_kc)."""
-    rng = np.random.default_rng(13)
-    fixed = 3.0 * rng.standard_normal(N_PN).astype(np.float32)
-    views = fixed + rng.standard_normal((40, N_PN)).astype(np.float32)
-    overlaps = {}
-    for adaptation in ("none", "mean"):
-        mb = MushroomBody(MBConfig(pn_adaptation=adaptation))
-        mb.learn_batch(views[:30], ["left"] * 30)
-        codes = mb.kc_active_batch(views[30:])[0]
-        overlaps[adaptation] = np.mean([np.intersect1d(codes[i], codes[j]).size
-                                        for i in range(10) for j in range(i)])
-    k = MBConfig().k
-    assert overlaps["none"] > 0.5 * k
-    assert overlaps["mean"] < 5 * k * k / MBConfig().n_kc + 2
-
-
-def test_pn_adaptation_baseline_is_the_running_mean_of_learned_views():
-    views = random_views(25, seed=14)
-    mb = MushroomBody(PARTIAL_ADAPTING)
-    mb.learn_batch(views[:10], ["left"] * 10)
-    assert np.allclose(mb.pn_baseline, views[:10].mean(axis=0), atol=2e-3)
-    frozen = mb.pn_baseline.copy()
-    mb.unfamiliarity_batch(views[10:])  # reading never moves it
-    mb.step(views[11])
-    assert np.array_equal(mb.pn_baseline, frozen)
-    mb.learn(views[10], "nest")
-    assert np.allclose(mb.pn_baseline, views[:11].mean(axis=0), atol=2e-3)

@@ -261,12 +261,17 @@ def benchmark(quick: bool = False, rate_hz: float = 30.0, world: str = "seville"
     return {
         "note": "figures measured on this machine only (see machine); loopback, real services",
         "quick": quick, "targets": TARGETS, "latency": latency, "lockstep": lockstep,
-        "meets_targets": {
-            "latency_p50": latency["p50_ms"] <= TARGETS["latency_p50_ms"],
-            "latency_p99": latency["p99_ms"] <= TARGETS["latency_p99_ms"],
-            "lockstep": lockstep["steps_per_s"] >= TARGETS["lockstep_steps_per_s"],
-        },
+        "meets_targets": meets_targets(latency, lockstep),
         "machine": machine(),
+    }
+
+
+def meets_targets(latency: dict, lockstep: dict, targets: dict = TARGETS) -> dict[str, bool]:
+    """Each target met or not: latencies at most their limit, the lockstep rate at least its."""
+    return {
+        "latency_p50": latency["p50_ms"] <= targets["latency_p50_ms"],
+        "latency_p99": latency["p99_ms"] <= targets["latency_p99_ms"],
+        "lockstep": lockstep["steps_per_s"] >= targets["lockstep_steps_per_s"],
     }
 
 

@@ -1,0 +1,83 @@
+"""Mushroom-body outputs: the steering signal and stage, and the throttle from the nest MBON."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers_mb import random_views
+
+from antcar_mushroom import (
+    Label,
+    MushroomBody,
+    Steering,
+    Throttle,
+    steering_signal,
+)
+
+
+def test_steering_turns_towards_the_side_of_the_learned_views():
+    mb = MushroomBody()
+    left_views, right_views = random_views(10, seed=1), random_views(10, seed=2)
+    mb.learn_batch(left_views, [Label.LEFT] * 10)
+    mb.learn_batch(right_views, [Label.RIGHT] * 10)
+    assert (steering_signal(mb.unfamiliarity_batch(left_views)) > 0).all()
+    assert (steering_signal(mb.unfamiliarity_batch(right_views)) < 0).all()
+    _, steer_left, _ = mb.step(left_views[0])
+    mb.steering.reset()
+    _, steer_right, _ = mb.step(right_views[0])
+    assert steer_left > 0 > steer_right
+
+
+def test_steering_signal_formula_and_clipping():
+    u = np.array([0.25, 0.75, 0.5, 0.75, 0.5], np.float32)  # left familiar
+    assert steering_signal(u) == (0.75 + 0.75) - (0.25 + 0.5)
+    assert Steering(gain=1.0).update(u) == 0.75
+    assert Steering(gain=0.25).update(u) == 0.1875
+    assert Steering(gain=2.0).update(u) == 1.0  # clipped
+    assert Steering(gain=10.0).update(u[[1, 0, 3, 2, 4]]) == -1.0
+
+
+def test_steering_smoothing_follows_a_step_gradually():
+    step = np.array([0.0, 0.5, 0.0, 0.5, 0.0], np.float32)  # raw signal +1
+    rest = np.full(5, 0.5, np.float32)  # raw signal 0
+    smooth = Steering(gain=0.5, smoothing=0.3)
+    smooth.update(rest)
+    outputs = [smooth.update(step) for _ in range(40)]
+    assert 0 < outputs[0] < 0.5 and np.all(np.diff(outputs) > 0)
+    assert outputs[-1] == pytest.approx(0.5, abs=1e-4)
+    smooth.reset()
+    assert smooth.update(step) == pytest.approx(0.5)  # no memory of the old state
+
+
+def test_steering_derivative_gain_reacts_to_change():
+    step = np.array([0.0, 0.25, 0.0, 0.25, 0.0], np.float32)  # raw +0.5
+    rest = np.full(5, 0.5, np.float32)
+    plain, damped = Steering(smoothing=0.5), Steering(smoothing=0.5, derivative_gain=1.0)
+    for steering in (plain, damped):
+        steering.update(rest)
+    assert damped.update(step) > plain.update(step)
+    for _ in range(60):
+        a, b = plain.update(step), damped.update(step)
+    assert a == pytest.approx(b, abs=1e-6)  # the derivative vanishes in steady state
+
+
+def test_throttle_falls_smoothly_as_the_nest_becomes_familiar():
+    throttle = Throttle(max_throttle=0.8, min_throttle=0.1, midpoint=0.3, width=0.1)
+    u = np.linspace(0.0, 1.0, 2001)  # nest unfamiliarity; familiarity = 1 - u
+    values = throttle(u)
+    assert values[0] == pytest.approx(0.1) and values[-1] == pytest.approx(0.8)
+    assert np.all(np.diff(values) > 0)  # strictly more throttle as the nest is less familiar
+    assert np.abs(np.diff(values)).max() < 0.01  # no jump anywhere: no stop rule
+    assert throttle(-0.5) == pytest.approx(0.1) and throttle(1.5) == pytest.approx(0.8)
+    with pytest.raises(ValueError, match="max_throttle"):
+        Throttle(max_throttle=0.1, min_throttle=0.5)
+
+
+def test_step_slows_down_on_familiar_nest_views():
+    mb = MushroomBody()
+    nest_views = random_views(5, seed=3)
+    mb.learn_batch(nest_views, [Label.NEST] * 5)
+    _, _, at_nest = mb.step(nest_views[0])
+    _, _, away = mb.step(random_views(1, seed=4)[0])
+    assert at_nest == pytest.approx(mb.throttle.config.min_throttle)
+    assert away > at_nest
