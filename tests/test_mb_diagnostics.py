@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from antcar.cli import main
-from antcar_lab.mb_diagnostics import (
+from antcar_lab.mb_diagnostics import depression_curve
+from antcar_lab.mb_statistics import (
     activation_counts,
     binned_means,
     code_statistics,
-    depression_curve,
     gini,
     mean_overlap,
     nearest_distance,
