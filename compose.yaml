@@ -6,14 +6,16 @@
 #                                    on the robot, with the hardware mapped
 #   compose.offboard.yaml            the mushroom service alone on another machine
 #
-# Every container uses the host's network: zenoh endpoints are explicit (no multicast scouting),
-# and the build machines have no bridge network. Settings come from the environment (or an
+# Every image is a target of the one Dockerfile at the root. Every container uses the host's
+# network: zenoh endpoints are explicit (no multicast scouting), and the build machines have no
+# bridge network. Settings come from the environment (or an
 # .env file beside this one):
 #   ANTCAR_ROBOT  robot name in every key expression (default antcar)
 #   ANTCAR_PORT   the router's TCP port (default 7447)
 #   ANTCAR_TAG    image tag (default dev)
 #   ANTCAR_OUT    where the mission writes its report (default ./out; must exist)
-#   ANTCAR_UID, ANTCAR_GID   who the mission runs as, so that ./out stays yours (default 1000)
+#   ANTCAR_UID, ANTCAR_GID   who the mission runs as (default: the owner of ANTCAR_OUT, so
+#                            that the results are written there and stay theirs)
 #   ANTCAR_DATA_DIR          the data kit with the simulated worlds (default ../shared/data)
 name: antcar
 
@@ -54,7 +56,7 @@ services:
 
   camera:
     <<: *client
-    build: {context: ., dockerfile: services/camera/Dockerfile, network: host}
+    build: {context: ., target: camera, network: host}
     image: antcar/camera:${ANTCAR_TAG:-dev}
     environment:
       <<: *client-env
@@ -65,7 +67,7 @@ services:
 
   pi:
     <<: *client
-    build: {context: ., dockerfile: services/pi/Dockerfile, network: host}
+    build: {context: ., target: pi, network: host}
     image: antcar/pi:${ANTCAR_TAG:-dev}
     environment: *client-env
     volumes:
@@ -74,7 +76,7 @@ services:
 
   mushroom:
     <<: *client
-    build: {context: ., dockerfile: services/mushroom/Dockerfile, network: host}
+    build: {context: ., target: mushroom, network: host}
     image: antcar/mushroom:${ANTCAR_TAG:-dev}
     environment: *client-env
     volumes:
@@ -83,7 +85,7 @@ services:
 
   drive:
     <<: *client
-    build: {context: ., dockerfile: services/drive/Dockerfile, network: host}
+    build: {context: ., target: drive, network: host}
     image: antcar/drive:${ANTCAR_TAG:-dev}
     environment: *client-env
     volumes:
@@ -92,9 +94,10 @@ services:
   mission:
     network_mode: host
     init: true
-    build: {context: ., dockerfile: lab/Dockerfile, network: host}
+    build: {context: ., target: lab, network: host}
     image: antcar/lab:${ANTCAR_TAG:-dev}
-    user: "${ANTCAR_UID:-1000}:${ANTCAR_GID:-1000}"
+    # Root by default: the image's entry point then runs the mission as the owner of ANTCAR_OUT.
+    user: "${ANTCAR_UID:-0}:${ANTCAR_GID:-0}"
     command: ["antcar", "demo", "--attach", "--out", "/out"]
     environment:
       <<: *client-env

@@ -1,6 +1,7 @@
 """End to end with Docker Compose: the images, the simulated stack of compose.yaml running the
 demo mission, `docker compose stop` bringing the drive to neutral, the learned memory surviving
-into a second `up`, and compose.offboard.yaml's mushroom service joining a robot's router.
+into a second `up`, compose.offboard.yaml's mushroom service joining a robot's router, and the
+mission writing its results as the owner of ./out (or saying at once that it cannot).
 
 Without a Docker engine these tests skip, except when the environment variable `CI` is set:
 then they fail (.ci/run runs ../shared/docker/bootstrap, which installs an engine, and sets
@@ -113,9 +114,12 @@ class Compose:
 
 
 def stack_env(robot: str, port: int, out: Path) -> dict[str, str]:
-    return {**os.environ, "ANTCAR_TAG": "dev", "ANTCAR_ROBOT": robot, "ANTCAR_PORT": str(port),
-            "ANTCAR_OUT": str(out), "ANTCAR_UID": str(os.getuid()),
-            "ANTCAR_GID": str(os.getgid())}
+    """The README's steps: no ANTCAR_UID, so the mission runs as the owner of `out`."""
+    env = {**os.environ, "ANTCAR_TAG": "dev", "ANTCAR_ROBOT": robot, "ANTCAR_PORT": str(port),
+           "ANTCAR_OUT": str(out)}
+    for name in ("ANTCAR_UID", "ANTCAR_GID"):
+        env.pop(name, None)
+    return env
 
 
 @pytest.fixture(scope="module")
@@ -146,8 +150,18 @@ def test_mushroom_image_has_neither_opencv_nor_pyproj_nor_filterpy(images):
 
 
 def test_services_run_as_a_non_root_user(images):
-    for name in SERVICES:
+    for name in (*SERVICES, "mission"):  # the mission as the owner of its /out, here the image's
         assert run_in_image(images[name], "id", "-u").strip() != "0", name
+
+
+def test_each_image_holds_its_own_packages_only(images):
+    listing = ("import importlib.metadata as m; print(' '.join(sorted(d.metadata['Name'] for d "
+               "in m.distributions() if d.metadata['Name'].startswith('antcar'))))")
+    for name in SERVICES:
+        found = run_in_image(images[name], "python", "-c", listing).split()
+        assert found == sorted(["antcar-shared", f"antcar-{name}"]), (name, found)
+    found = run_in_image(images["mission"], "python", "-c", listing).split()
+    assert found == sorted(["antcar-shared", "antcar-lab", *(f"antcar-{s}" for s in SERVICES)])
 
 
 def test_robot_override_maps_the_hardware_and_leaves_out_the_mission(docker):
@@ -202,6 +216,8 @@ def test_compose_stack_runs_the_demo_stops_at_neutral_and_keeps_its_memory(proje
     report = out / "results.json"
     assert report.is_file(), f"no report in {out}: {sorted(out.rglob('*'))}\n{mission_log}"
     assert json.loads(report.read_text()), "the report is empty"
+    # Written as the owner of the folder (root on a fresh machine), so it stays theirs.
+    assert report.stat().st_uid == out.stat().st_uid
 
     # 2. `antcar status` inside a container lists the four services of this robot.
     status = compose("exec", "-T", "mushroom", "antcar", "status", "--timeout", "3")
@@ -245,6 +261,56 @@ def test_compose_stack_runs_the_demo_stops_at_neutral_and_keeps_its_memory(proje
         reloaded, error = query(bus, topic_key(robot, "memory"), timeout=5)
     assert reloaded == memory, (f"memory after restart differs ({error}):\n"
                                 + compose.logs("mushroom")[-3000:])
+
+
+@pytest.fixture()
+def mission(images, tmp_path):
+    """`docker compose run` of the mission alone (no stack) on a fresh out folder: a function
+    of (the folder's owner uid, extra environment, the command) -> the finished process."""
+    out = tmp_path / "out"
+    out.mkdir()
+    compose = Compose(f"antcar-e2e-mission-{uuid.uuid4().hex[:8]}",
+                      stack_env("mission", free_port(), out))
+
+    def run(owner: int, env: dict[str, str], *command: str) -> subprocess.CompletedProcess:
+        os.chown(out, owner, owner)
+        argv = [*compose.base, "run", "--rm", "--no-deps", "-T", "mission", *command]
+        return subprocess.run(argv, cwd=REPO, env={**compose.env, **env}, capture_output=True,
+                              text=True, timeout=120)
+
+    try:
+        yield run, out
+    finally:
+        compose.down()
+
+
+OTHER_UID = 4242  # a developer's uid that the images do not know
+
+
+def test_the_mission_writes_as_the_owner_of_out(mission):
+    """Whoever owns ./out (root on a fresh machine, a developer), the mission can write there,
+    and what it writes stays the owner's."""
+    run, out = mission
+    if os.getuid() != 0:
+        pytest.skip("giving the folder to another uid needs root")
+    for owner in (0, OTHER_UID):
+        done = run(owner, {}, "sh", "-c", "id -u && touch /out/written")
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.split()[-1] == str(owner)
+        assert (out / "written").stat().st_uid == owner
+        (out / "written").unlink()
+
+
+def test_an_out_the_mission_cannot_write_is_an_error_before_the_run(mission):
+    """ANTCAR_UID set to a uid that cannot write ./out: the mission stops at once, naming the
+    fix, before it attaches to any stack (none runs here) or writes anything."""
+    run, out = mission
+    if os.getuid() != 0:
+        pytest.skip("a folder this uid cannot write, owned by root, needs root")
+    done = run(0, {"ANTCAR_UID": str(OTHER_UID), "ANTCAR_GID": str(OTHER_UID)})
+    assert done.returncode == 1, (done.stdout, done.stderr)
+    assert f"not writable by uid {OTHER_UID}" in done.stderr and "ANTCAR_UID" in done.stderr
+    assert list(out.iterdir()) == []
 
 
 def test_offboard_mushroom_joins_the_robots_router(images, tmp_path):
