@@ -116,3 +116,4 @@ def test_an_unknown_command_names_the_installed_ones():
     assert done.returncode == 2
     assert "unknown command 'no-such-command'" in done.stderr
     assert "status" in done.stderr and "exp1" in done.stderr
+    assert "make install" in done.stderr

@@ -75,8 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     if name not in commands:
         top.print_usage(sys.stderr)
-        print(f"antcar: unknown command {name!r}; choose from {', '.join(commands)} (the other "
-              "antcar packages add more: see the README)", file=sys.stderr)
+        print(f"antcar: unknown command {name!r}; choose from {', '.join(commands)}. The "
+              "installed antcar packages register the commands (their antcar.commands entry "
+              "points): install the package that has it, or, where a pyproject.toml changed, "
+              "reinstall (`make install`)", file=sys.stderr)
         return 2
     command = commands[name]
     try:
