@@ -11,11 +11,12 @@ from helpers_drive import DriveProbe, is_neutral
 
 from antcar.bus import Bus
 from antcar.config import load
-from antcar_drive.settings import drive_settings, sim_clock
+from antcar.sim_settings import sim_settings
+from antcar_drive.settings import drive_settings
 
 CONFIG = load()
-DT = sim_clock(CONFIG).dt
-NEST = (sim_clock(CONFIG).nest_x, sim_clock(CONFIG).nest_y)
+DT = sim_settings(CONFIG).dt
+NEST = (sim_settings(CONFIG).nest_x, sim_settings(CONFIG).nest_y)
 TOP_SPEED = drive_settings(CONFIG)[1].top_speed_mps
 
 

@@ -18,9 +18,10 @@ import pytest
 
 from antcar.config import load
 from antcar.messages import Header, Pose
+from antcar.sim_settings import sim_settings
 from antcar_camera.sim.world import get_world
 from antcar_drive.bicycle import BicycleModel, BicycleState
-from antcar_drive.settings import drive_settings, sim_clock, teleop_settings
+from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_lab import demo, exp2, exp3, exp4
 from antcar_lab.closed_loop.protocol import choose_nest, learning_script, release_points
 from antcar_lab.stack import override_strings
@@ -38,7 +39,7 @@ def drive_walks(protocol) -> list[dict]:
     operator label and whether its views are nest views."""
     config = protocol_config(protocol)
     params = drive_settings(config)[1].bicycle_params()
-    dt = sim_clock(config).dt
+    dt = sim_settings(config).dt
     rng = np.random.default_rng(0)
     walks = []
     for index, walk in enumerate(protocol.walks):

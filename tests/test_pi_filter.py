@@ -204,4 +204,4 @@ def test_lambert93_outside_france_is_refused():
 ])
 def test_bad_settings_name_the_key(table, message):
     with pytest.raises(ConfigError, match=message):
-        PiSettings.from_table(table)
+        PiSettings.from_config({"pi": table})

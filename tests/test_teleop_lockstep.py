@@ -17,10 +17,10 @@ from helpers_bus import Collector, router, spawn_service  # noqa: F401
 from antcar.bus import Bus
 from antcar.config import load
 from antcar.messages import Control, DriveCommand, MBState, Pose
-from antcar_drive.settings import sim_clock
+from antcar.sim_settings import sim_settings
 from antcar_drive.teleop import NestSpin, Orbit, TeleopLink, WalkTimeout
 
-CLOCK = sim_clock(load())
+CLOCK = sim_settings(load())
 NEST = (CLOCK.nest_x, CLOCK.nest_y)
 
 

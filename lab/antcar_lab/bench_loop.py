@@ -38,6 +38,7 @@ import numpy as np
 from antcar.bus import Bus
 from antcar.config import load
 from antcar.messages import Control, DriveCommand, Pose, Thumbnail
+from antcar.sim_settings import sim_settings
 from antcar_lab.bench import machine
 from antcar_lab.closed_loop.harness import service_status
 from antcar_lab.stack import Stack, override_strings
@@ -214,11 +215,10 @@ def bench_lockstep(config_overrides: list[str], steps: int, window: int, state: 
         with Bus("bench", stack.bus_config()) as bus:
             clock = StepClock(bus)
             controls = bus.publisher("mushroom_control", command=True)
-            sim = config.get("sim", {})
+            sim = sim_settings(config)
             place = bus.publisher("drive_control", command=True)
             place.put(Control(header=bus.header("drive_control"), action="set_pose",
-                              value=f"{float(sim.get('nest_x', 0.0))!r} "
-                                    f"{float(sim.get('nest_y', 0.0))!r} 0.0"))
+                              value=f"{sim.nest_x!r} {sim.nest_y!r} 0.0"))
             _control(bus, controls, "set_mode", "home")
             deadline = time.monotonic() + 120 + steps / 20
             while len(clock.steps()) < window and time.monotonic() < deadline:

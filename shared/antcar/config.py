@@ -2,14 +2,18 @@
 
 The file is `--config PATH`, else `$ANTCAR_CONFIG`, else `config/antcar.toml` in the
 repository. Each service reads its own table (`[camera]`, `[pi]`, ...) and the
-shared `[sim]` table. `--set table.key=value` overrides one value (the value is
-parsed as TOML, so `--set sim.seed=3` gives an int and `--set sim.world="city"` a string);
-`--set @FILE.toml` applies a whole preset file (config/presets/paper.toml: the paper's model).
+shared `[sim]` table (`antcar.sim_settings`). `--set table.key=value` overrides one value (the
+value is parsed as TOML, so `--set sim.seed=3` gives an int and `--set sim.world="city"` a
+string); `--set @FILE.toml` applies a whole preset file (config/presets/paper.toml: the paper's
+model).
 
-Services read their tables into typed, frozen dataclasses: each field is made with `setting()`,
-which carries its allowed range, and `read_table()` builds the dataclass from a TOML table. An
-unknown key (a typo), a wrong type or a value out of range raises `ConfigError` naming
-`table.key` and the value, so a service refuses to start rather than run with a nonsense value.
+Every settings type is a frozen dataclass read by the one reader here, `read_settings(cls,
+config, "table.sub")`: each field's annotation is its type, `setting()` carries its allowed
+range, a field whose type is itself a settings dataclass is read from the sub-table of that
+name, and the dataclass's own `__post_init__` checks what ranges cannot say. An unknown key (a
+typo), a wrong type or a value out of range raises `ConfigError` naming `table.key`, the value
+and the file, so a service refuses to start rather than run with a nonsense value. A missing
+key takes its field's default.
 """
 
 from __future__ import annotations
@@ -40,9 +44,19 @@ def default_path() -> Path:
     return Path(env) if env else repo_root() / "config" / "antcar.toml"
 
 
-def load(path: str | Path | None = None, overrides: list[str] = ()) -> dict:
+class Config(dict):
+    """A loaded configuration: its TOML tables, and `source`, the file (and overrides) they
+    came from, which the reader's errors name."""
+
+    def __init__(self, tables: dict, source: str) -> None:
+        super().__init__(tables)
+        self.source = source
+
+
+def load(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
     path = Path(path) if path else default_path()
-    return apply_overrides(_read_toml(path, "config file"), overrides)
+    source = f"{path} with --set {' '.join(overrides)}" if overrides else str(path)
+    return Config(apply_overrides(_read_toml(path, "config file"), overrides), source)
 
 
 def _read_toml(path: Path, what: str) -> dict:
@@ -104,7 +118,7 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: $ANTCAR_ROUTER or tcp/127.0.0.1:7447)")
 
 
-def from_args(args: argparse.Namespace) -> dict:
+def from_args(args: argparse.Namespace) -> Config:
     return load(args.config, args.overrides)
 
 
@@ -120,36 +134,72 @@ def setting(default, *, lo: float | None = None, hi: float | None = None,
                                                         "choices": choices})
 
 
-def read_table(cls: type[T], table: dict | None, where: str, skip: tuple[str, ...] = ()) -> T:
-    """Build settings dataclass `cls` from a TOML table named `where` (e.g. "drive.hw").
+def read_settings(cls: type[T], config: dict, where: str, skip: tuple[str, ...] = ()) -> T:
+    """Build settings dataclass `cls` from the table `where` ("drive", "drive.hw") of a loaded
+    config; errors name the key and `config.source`. See `read_table`."""
+    table = config
+    for name in where.split("."):
+        table = table.get(name) if isinstance(table, dict) else table
+    return read_table(cls, table, where, skip, getattr(config, "source", "the configuration"))
+
+
+def read_table(cls: type[T], table: dict | None, where: str, skip: tuple[str, ...] = (),
+               source: str = "the configuration") -> T:
+    """Build settings dataclass `cls` from a TOML table named `where` (e.g. "drive.hw") read
+    from `source` (a file name, for errors).
 
     The type of each key is its field's annotation (`float` also takes a TOML integer; a union
     such as `int | str` takes either; `float | None` is a number whose default None means "not
-    set"). Keys in `skip` are read by the caller (nested tables, values that need more than a
-    type and range check): they are valid keys, and not read here. A missing table (None) is
-    an empty one: every key takes its default.
+    set"); a field whose type is a dataclass (or a dataclass | None) is read from the
+    sub-table of its name, and keeps its default when that is missing. Keys in `skip` are read
+    by the caller (values that need more than a type and range check, or another dataclass's
+    keys in the same table): they are valid keys, and not read here. A missing table (None) is
+    an empty one: every key takes its default. A ValueError from the dataclass's own checks
+    becomes a ConfigError naming the table and the file.
     """
     table = {} if table is None else table
     if not isinstance(table, dict):
-        raise ConfigError(f"[{where}] must be a table, got {type(table).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip}
+        raise ConfigError(f"{source}: [{where}] must be a table, got {type(table).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip and f.init}
     known = [*fields, *skip]
     unknown = sorted(set(table) - set(known))
     if unknown:
         raise ConfigError(
-            f"unknown key(s) {', '.join(f'{where}.{k}' for k in unknown)}; "
+            f"{source}: unknown key(s) {', '.join(f'{where}.{k}' for k in unknown)}; "
             f"known keys: {', '.join(known)}"
         )
     hints = typing.get_type_hints(cls)
-    values = {name: _checked(fields[name], hints[name], table[name], f"{where}.{name}")
-              for name in fields if name in table}
-    return cls(**values)
+    values = {}
+    for name in fields.keys() & table.keys():
+        sub = _settings_type(hints[name])
+        key = f"{where}.{name}"
+        values[name] = (read_table(sub, table[name], key, source=source) if sub
+                        else _checked(fields[name], hints[name], table[name], key, source))
+    try:
+        return cls(**values)
+    except ConfigError as exc:  # the dataclass's own check, already naming its key
+        raise ConfigError(f"{source}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{source}: [{where}] {exc}") from None
+
+
+def _settings_type(hint) -> type | None:
+    """The dataclass a field holds (a sub-table), or None for a plain value."""
+    kinds = [t for t in _types(hint) if dataclasses.is_dataclass(t)]
+    return kinds[0] if kinds else None
 
 
 _TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
 
 
-def _checked(f: dataclasses.Field, hint, value, where: str):
+def _checked(f: dataclasses.Field, hint, value, where: str, source: str):
+    try:
+        return _checked_value(f, hint, value, where)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def _checked_value(f: dataclasses.Field, hint, value, where: str):
     allowed = _types(hint)
     if float in allowed and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)  # TOML's 2 for 2.0

@@ -22,7 +22,8 @@ from antcar.bus import Bus, BusConfig
 from antcar.config import load
 from antcar.files import check_writable, write_atomically
 from antcar.messages import Pose
-from antcar_drive.settings import sim_clock, teleop_settings
+from antcar.sim_settings import sim_settings
+from antcar_drive.settings import teleop_settings
 from antcar_drive.teleop import TeleopLink, WalkTimeout
 from antcar_lab.closed_loop.protocol import (
     OPTIC_LOBES,
@@ -68,7 +69,7 @@ class ClosedLoop:
 
     def __init__(self, bus: Bus, config: dict, nest: tuple[float, float], seed: int,
                  stop: threading.Event | None = None):
-        clock = sim_clock(config)
+        clock = sim_settings(config)
         self.teleop, _ = teleop_settings(config)
         self.dt, self.lockstep = clock.dt, clock.lockstep
         self.config, self.nest, self.seed = config, nest, seed
@@ -200,14 +201,14 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     check_writable(out)  # now, not when results.json is written at the end
     overrides = [] if args.attach else experiment_overrides(protocol, args)
     config = load(args.config, overrides)
-    world = load_world(config.get("sim", {}))
+    world = load_world(sim_settings(config))
     walk_radius = float(getattr(teleop_settings(config)[0], protocol.radius_setting))
     reach = protocol.reach_m
     if args.attach:
         if args.nest is not None:
             raise ValueError("--nest cannot move the nest of an attached stack: its services "
                              "read [sim] nest_x, nest_y from their config file")
-        clock = sim_clock(config)
+        clock = sim_settings(config)
         nest = (clock.nest_x, clock.nest_y)
     else:
         nest = args.nest or choose_nest(world, walk_radius, reach, args.seed)
@@ -236,7 +237,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
                     raise Interrupted("stopped by a signal") from None
                 raise
             results = _run_on_bus(protocol, stack.bus_config(), releases, make_loop)
-    clock = sim_clock(config)
+    clock = sim_settings(config)
     results["setup"] = {
         "command": "antcar " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
         "world": getattr(world, "name", "?"), "seed": args.seed, "nest": list(nest),

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from antcar_drive.settings import drive_settings, sim_clock, teleop_settings
+from antcar.sim_settings import sim_settings
+from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_drive.teleop import NestSpin, Orbit, RandomWalk, Spiral
 from antcar_lab.homing_metrics import HomingRules
 from antcar_lab.stack import SERVICES
@@ -128,7 +129,7 @@ def learning_script(walk: LearningWalk, index: int, config: dict, nest: tuple[fl
     """
     t = teleop_settings(config)[0]
     params = drive_settings(config)[1].bicycle_params()
-    dt = sim_clock(config).dt
+    dt = sim_settings(config).dt
     nx, ny = nest
     if walk.kind.startswith("orbit"):
         direction = walk.kind.removeprefix("orbit-")

@@ -26,6 +26,7 @@ import numpy as np
 
 from antcar.bus import Bus
 from antcar.messages import Thumbnail
+from antcar.sim_settings import sim_settings
 from antcar_camera.optic_lobes import OpticLobes
 from antcar_camera.settings import BACKENDS, CameraSettings, camera_settings
 from antcar_camera.source import Frame, FrameSource
@@ -145,7 +146,7 @@ def make_source(backend: str, settings: CameraSettings, config: dict):
         from antcar_camera.sim_source import SimSource
 
         without_circle = dataclasses.replace(lobes, circle=None)
-        return SimSource(settings.sim, config.get("sim", {}), lobes.fov_deg), without_circle, None
+        return SimSource(settings.sim, sim_settings(config), lobes.fov_deg), without_circle, None
     if backend == "replay":
         from antcar_camera.replay import ReplaySource
 

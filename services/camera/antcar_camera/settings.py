@@ -15,7 +15,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from antcar.config import ConfigError, read_table, setting
+from antcar.config import ConfigError, read_settings, setting
 from antcar_camera.optic_lobes import OpticLobeConfig
 
 BACKENDS = ("sim", "replay", "hw")
@@ -56,7 +56,7 @@ class ReplaySettings:
 
 
 @dataclass(frozen=True)
-class SimSettings:
+class RendererSettings:
     """The fisheye renderer of the simulated camera (the world comes from `[sim]`)."""
 
     size: int = setting(64, above=0)
@@ -71,7 +71,7 @@ class CameraSettings:
     circle_size: tuple[int, int] | None  # (width, height) of the frames the circle was found on
     hw: HwSettings
     replay: ReplaySettings
-    sim: SimSettings
+    sim: RendererSettings
 
 
 def camera_settings(config: dict) -> CameraSettings:
@@ -79,28 +79,25 @@ def camera_settings(config: dict) -> CameraSettings:
     table = config.get("camera", {})
     if not isinstance(table, dict):
         raise ConfigError("[camera] must be a table")
+    source = getattr(config, "source", "the configuration")
     backend = table.get("backend", "sim")
     if backend not in BACKENDS:
-        raise ConfigError(f"camera.backend={backend!r}; choose {', '.join(BACKENDS)}")
+        raise ConfigError(f"{source}: camera.backend={backend!r}; choose {', '.join(BACKENDS)}")
     circle = _number_list(table.get("circle", []), "camera.circle", (0, 3))
     size = _number_list(table.get("circle_size", []), "camera.circle_size", (0, 2))
     if circle and not circle[2] > 0:
-        raise ConfigError(f"camera.circle radius must be > 0, got {circle[2]}")
+        raise ConfigError(f"{source}: camera.circle radius must be > 0, got {circle[2]}")
     if size and not all(n > 0 and float(n).is_integer() for n in size):
-        raise ConfigError(f"camera.circle_size={size} must be two positive integers")
-    try:
-        lobes = read_table(OpticLobeConfig, table, "camera", skip=(
-            "backend", "circle", "circle_size", "hw", "replay", "sim"))
-        lobes = dataclasses.replace(lobes, circle=tuple(circle) if circle else None)
-    except ValueError as exc:  # OpticLobeConfig's own range checks
-        raise ConfigError(str(exc)) from exc
+        raise ConfigError(f"{source}: camera.circle_size={size} must be two positive integers")
+    lobes = read_settings(OpticLobeConfig, config, "camera", skip=(
+        "backend", "circle", "circle_size", "hw", "replay", "sim"))
     return CameraSettings(
         backend=backend,
-        optic_lobes=lobes,
+        optic_lobes=dataclasses.replace(lobes, circle=tuple(circle) if circle else None),
         circle_size=(int(size[0]), int(size[1])) if size and circle else None,
-        hw=read_table(HwSettings, table.get("hw"), "camera.hw"),
-        replay=read_table(ReplaySettings, table.get("replay"), "camera.replay"),
-        sim=read_table(SimSettings, table.get("sim"), "camera.sim"),
+        hw=read_settings(HwSettings, config, "camera.hw"),
+        replay=read_settings(ReplaySettings, config, "camera.replay"),
+        sim=read_settings(RendererSettings, config, "camera.sim"),
     )
 
 

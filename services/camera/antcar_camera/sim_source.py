@@ -20,25 +20,25 @@ import time
 
 from antcar.bus import Bus
 from antcar.messages import Pose
-from antcar_camera.settings import SimSettings
+from antcar.sim_settings import SimSettings
+from antcar_camera.settings import RendererSettings
 from antcar_camera.source import Frame
 
 log = logging.getLogger("antcar_camera.sim")
 
 
-def load_world(sim: dict):
+def load_world(sim: SimSettings):
     """The world the `[sim]` table names."""
     from antcar_camera.sim.world import get_world, world_from_file
 
-    scale = sim.get("world_scale")
-    if sim.get("world_file"):
-        nest = (sim["nest_x"], sim["nest_y"]) if "nest_x" in sim and "nest_y" in sim else None
-        return world_from_file(sim["world_file"], 1.0 if scale is None else scale, nest)
-    return get_world(sim.get("world", "seville"), int(sim.get("seed", 0)), scale)
+    if sim.world_file:
+        scale = 1.0 if sim.world_scale is None else sim.world_scale
+        return world_from_file(sim.world_file, scale, (sim.nest_x, sim.nest_y))
+    return get_world(sim.world, sim.seed, sim.world_scale)
 
 
 class SimSource:
-    def __init__(self, settings: SimSettings, sim: dict, fov_deg: float):
+    def __init__(self, settings: RendererSettings, sim: SimSettings, fov_deg: float):
         self.settings = settings
         self.sim = sim
         self.fov_deg = fov_deg
@@ -56,8 +56,8 @@ class SimSource:
         self.renderer = FisheyeRenderer(
             world, size=self.settings.size, supersample=self.settings.supersample,
             fov_deg=self.fov_deg, camera_height=self.settings.camera_height)
-        nest = self.sim.get("nest_x", 0.0), self.sim.get("nest_y", 0.0)
-        self.renderer.render(*nest, 0.0)  # compile now rather than at the first pose
+        # Compile now rather than at the first pose.
+        self.renderer.render(self.sim.nest_x, self.sim.nest_y, 0.0)
         log.info("world %s ready in %.1f s", getattr(world, "name", "?"), time.monotonic() - t0)
         self._poses = bus.latest("pose", Pose)
 

@@ -34,10 +34,11 @@ from collections import Counter
 
 from antcar.bus import Bus
 from antcar.messages import Control, DriveCommand, Pose
+from antcar.sim_settings import sim_settings
 from antcar_drive.arbiter import WATCHDOG, CommandArbiter, Decision
 from antcar_drive.bicycle import BicycleModel, BicycleState
 from antcar_drive.motors import Motors, SimMotors
-from antcar_drive.settings import BACKENDS, DriveSettings, drive_settings, sim_clock
+from antcar_drive.settings import BACKENDS, DriveSettings, drive_settings
 
 log = logging.getLogger("antcar_drive")
 
@@ -281,7 +282,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def make_part(args: argparse.Namespace, config: dict) -> DriveService:
     drive, sim, hw = drive_settings(config)
-    clock = sim_clock(config)
+    clock = sim_settings(config)
     backend = args.backend or drive.backend
     arbiter = CommandArbiter(drive.watchdog_s, drive.teleop_timeout_s, drive.speed_cap)
     if backend == "sim":

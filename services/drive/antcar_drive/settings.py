@@ -8,9 +8,10 @@
     [teleop.gamepad]  the evdev gamepad mapping (see docs/robot.md)
 
 Each setting is a dataclass field made with `antcar.config.setting()`, which carries its
-allowed range; `antcar.config.read_table()` builds the dataclass from a TOML table, and an
+allowed range; `antcar.config.read_settings()` builds the dataclass from a TOML table, and an
 unknown key (a typo), a wrong type or a value out of range raises `ConfigError` naming
-`table.key` and the value.
+`table.key`, the value and the file. The shared `[sim]` table (clock, nest) is
+`antcar.sim_settings`.
 `config/antcar.toml` documents every key; a missing key takes the default here.
 """
 
@@ -19,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from antcar.config import ConfigError, read_table, setting
+from antcar.config import read_settings, setting
 from antcar_drive.bicycle import BicycleParams
 
 BACKENDS = ("sim", "hw")
@@ -159,51 +160,16 @@ class GamepadSettings:
 
 def drive_settings(config: dict) -> tuple[DriveSettings, SimSettings, HwSettings]:
     """The `[drive]`, `[drive.sim]` and `[drive.hw]` tables of a loaded config."""
-    table = config.get("drive", {})
-    if not isinstance(table, dict):
-        raise ConfigError("[drive] must be a table")
     return (
-        read_table(DriveSettings, table, "drive", skip=("sim", "hw")),
-        read_table(SimSettings, table.get("sim"), "drive.sim"),
-        read_table(HwSettings, table.get("hw"), "drive.hw"),
+        read_settings(DriveSettings, config, "drive", skip=("sim", "hw")),
+        read_settings(SimSettings, config, "drive.sim"),
+        read_settings(HwSettings, config, "drive.hw"),
     )
 
 
 def teleop_settings(config: dict) -> tuple[TeleopSettings, GamepadSettings]:
     """The `[teleop]` and `[teleop.gamepad]` tables of a loaded config."""
-    table = config.get("teleop", {})
-    if not isinstance(table, dict):
-        raise ConfigError("[teleop] must be a table")
     return (
-        read_table(TeleopSettings, table, "teleop", skip=("gamepad",)),
-        read_table(GamepadSettings, table.get("gamepad"), "teleop.gamepad"),
+        read_settings(TeleopSettings, config, "teleop", skip=("gamepad",)),
+        read_settings(GamepadSettings, config, "teleop.gamepad"),
     )
-
-
-@dataclass(frozen=True)
-class SimClock:
-    """The shared `[sim]` values the drive and teleop need."""
-
-    dt: float
-    lockstep: bool
-    nest_x: float
-    nest_y: float
-
-
-def sim_clock(config: dict) -> SimClock:
-    table = config.get("sim", {})
-
-    def number(key: str, default: float) -> float:
-        value = table.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(
-                value):
-            raise ConfigError(f"sim.{key}={value!r} must be a finite number")
-        return float(value)
-
-    dt = number("dt", 0.125)
-    if not 0.001 <= dt <= 10.0:
-        raise ConfigError(f"sim.dt={dt} must be between 0.001 and 10 s")
-    lockstep = table.get("lockstep", True)
-    if not isinstance(lockstep, bool):
-        raise ConfigError(f"sim.lockstep={lockstep!r} must be true or false")
-    return SimClock(dt, lockstep, number("nest_x", 0.0), number("nest_y", 0.0))

@@ -23,8 +23,9 @@ import threading
 from antcar.bus import Bus, BusConfig
 from antcar.config import ConfigError, add_config_arguments, from_args
 from antcar.service import setup_logging
+from antcar.sim_settings import sim_settings
 from antcar_drive.bicycle import BicycleParams
-from antcar_drive.settings import drive_settings, sim_clock, teleop_settings
+from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_drive.teleop.link import TeleopLink, WalkTimeout
 from antcar_drive.teleop.walks import NestSpin, Orbit, RandomWalk
 
@@ -60,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         config = from_args(args)
         teleop, pad = teleop_settings(config)
         _, sim, _ = drive_settings(config)
-        clock = sim_clock(config)
+        clock = sim_settings(config)
         params = sim.bicycle_params()
         lockstep = clock.lockstep and not args.realtime and args.backend == "scripted"
         walk, n_steps = None, None

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from antcar.service import main
+from antcar.sim_settings import sim_settings
 from antcar_pi.service import BACKENDS, PiService
 from antcar_pi.settings import PiSettings
 from antcar_pi.sim_receiver import SimReceiver
@@ -27,12 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def make_part(args: argparse.Namespace, config: dict) -> PiService:
     settings = PiSettings.from_config(config)
     if args.backend == "sim":
-        sim_table = config.get("sim", {})
-        sim = SimReceiver(settings, seed=int(sim_table.get("seed", 0)))
-        nest = sim.geodetic(float(sim_table.get("nest_x", 0.0)),
-                            float(sim_table.get("nest_y", 0.0)))
-        return PiService(settings, "sim", sim=sim, sim_nest=nest,
-                         lockstep=bool(sim_table.get("lockstep", False)))
+        world = sim_settings(config)
+        sim = SimReceiver(settings, seed=world.seed)
+        nest = sim.geodetic(world.nest_x, world.nest_y)
+        return PiService(settings, "sim", sim=sim, sim_nest=nest, lockstep=world.lockstep)
     if args.backend == "hw":
         port = args.port or settings.serial_port
         baudrate = args.baudrate or settings.baudrate

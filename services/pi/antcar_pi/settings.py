@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from antcar.config import ConfigError, read_table, setting
+from antcar.config import ConfigError, read_settings, setting
 from antcar.paths import repo_root
 
 PROJECTIONS = ("aeqd", "lambert93")
@@ -120,16 +120,13 @@ class PiSettings:
             return None
         return (self.nest_lat, self.nest_lon)
 
-    @classmethod
-    def from_config(cls, config: dict) -> PiSettings:
-        return cls.from_table(config.get("pi"))
+    def __post_init__(self) -> None:
+        if (self.nest_lat is None) != (self.nest_lon is None):
+            raise ConfigError("pi.nest_lat and nest_lon: give both or neither")
 
     @classmethod
-    def from_table(cls, table: dict | None) -> PiSettings:
-        settings = read_table(cls, table, "pi")
-        if (settings.nest_lat is None) != (settings.nest_lon is None):
-            raise ConfigError("pi.nest_lat and nest_lon: give both or neither")
-        return settings
+    def from_config(cls, config: dict) -> PiSettings:
+        return read_settings(cls, config, "pi")
 
 
 def _quality_name(quality: int) -> str:
