@@ -8,6 +8,12 @@ from dataclasses import dataclass
 import pytest
 
 from antcar.config import ConfigError, apply_overrides, load, read_table, setting
+from antcar.sim_settings import SimSettings, sim_settings
+from antcar_camera.settings import camera_settings
+from antcar_drive.settings import drive_settings
+from antcar_mushroom.outputs import SteeringConfig
+from antcar_mushroom.settings import MushroomSettings
+from antcar_mushroom.throttle_calibration import CalibrationConfig
 
 
 def test_default_config_loads_with_sim_table():
@@ -119,3 +125,67 @@ def test_read_table_refuses_a_non_table():
     with pytest.raises(ConfigError, match=r"\[ex\.sub\] must be a table, got int"):
         read_table(Example, 3, "ex.sub")
 
+
+
+# --- the one reader on real files -----------------------------------------------------------
+
+def config_file(tmp_path, text: str):
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    return path, load(path)
+
+
+@pytest.mark.parametrize("text, read, message", [
+    ("[sim]\nlockstpe = true\n", sim_settings, "unknown key(s) sim.lockstpe"),
+    ("[sim]\ndt = 'fast'\n", sim_settings, "sim.dt='fast' must be a number"),
+    ("[mushroom]\nn_kcc = 10\n", MushroomSettings.from_config, "unknown key(s) mushroom.n_kcc"),
+    ("[mushroom.steering]\ngian = 4.0\n", MushroomSettings.from_config,
+     "unknown key(s) mushroom.steering.gian"),
+    ("[mushroom]\nn_pn = 700\n", MushroomSettings.from_config, "unknown key(s) mushroom.n_pn"),
+    ("[mushroom]\nsave_every = 0\n", MushroomSettings.from_config,
+     "mushroom.save_every=0 is below the minimum 1"),
+    # a dataclass's own check (MBConfig.__post_init__) also names the file
+    ("[mushroom]\nlearning_rule = 'forget'\n", MushroomSettings.from_config,
+     "mushroom.learning_rule 'forget' is not one of"),
+    ("[mushroom.throttle_calibration]\nenabled = 1\n", MushroomSettings.from_config,
+     "mushroom.throttle_calibration.enabled=1 must be true or false"),
+    ("[drive.sim]\nwheelbase = 0.2\n", lambda c: drive_settings(c),
+     "unknown key(s) drive.sim.wheelbase"),
+    ("[camera]\nnormalization = 'ring'\n", camera_settings, "unknown key(s) camera.normalization"),
+    ("[camera]\nnormalisation = 'rings'\n", camera_settings, "normalisation='rings'"),
+])
+def test_errors_name_the_key_and_the_file(tmp_path, text, read, message):
+    path, config = config_file(tmp_path, text)
+    with pytest.raises(ConfigError) as error:
+        read(config)
+    assert message in str(error.value) and str(path) in str(error.value)
+
+
+def test_overrides_are_named_with_the_file():
+    config = load(None, ["sim.dt=-1"])
+    with pytest.raises(ConfigError, match=r"antcar\.toml with --set sim\.dt=-1: sim\.dt=-1\.0"):
+        sim_settings(config)
+
+
+def test_the_repository_config_reads_into_the_model():
+    config = load()
+    settings = MushroomSettings.from_config(config)
+    table = config["mushroom"]
+    assert settings.model.n_kc == table["n_kc"] and settings.model.seed == table["seed"]
+    assert settings.model.sparsity.value == table["sparsity"]["value"]
+    assert settings.save_every == table["save_every"]
+    assert settings.throttle_calibration.enabled == table["throttle_calibration"]["enabled"]
+    changed = MushroomSettings.from_config(load(None, ["mushroom.n_kc=300",
+                                                       "@config/presets/paper.toml"]))
+    assert changed.model.n_kc == 300 and changed.model.learning_rule == "one_shot_depression"
+    assert not changed.throttle_calibration.enabled
+
+
+def test_one_default_per_parameter():
+    """The code's defaults and config/antcar.toml agree where the TOML restates them."""
+    config = load()
+    assert SteeringConfig().gain == config["mushroom"]["steering"]["gain"]
+    assert CalibrationConfig().enabled == config["mushroom"]["throttle_calibration"]["enabled"]
+    defaults = SimSettings()
+    assert {key: getattr(defaults, key) for key in ("world", "dt", "lockstep", "seed")} == {
+        key: config["sim"][key] for key in ("world", "dt", "lockstep", "seed")}

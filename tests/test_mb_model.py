@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from helpers_mb import N_PN, PARTIAL_ADAPTING, grey_level_views, random_views
 
+from antcar.config import ConfigError, read_table
 from antcar_mushroom import (
     LABEL_MBONS,
     MBON_NAMES,
@@ -292,13 +293,17 @@ def test_rejected_input_leaves_the_memory_unchanged():
     assert np.array_equal(mb.weights, before) and sum(mb.n_views.values()) == 0
 
 
-def test_config_round_trips_and_rejects_unknown_keys():
+def test_config_is_read_from_a_table_and_rejects_unknown_keys():
     config = MBConfig(n_kc=10_000, sparsity=Sparsity.fixed(80), seed=4, pn_transform="zscore",
                       steering=SteeringConfig(gain=0.5, smoothing=0.3))
-    assert MBConfig.from_dict(config.to_dict()) == config
-    with pytest.raises(ValueError, match="n_kcs"):
-        MBConfig.from_dict({"n_kcs": 10})
+    table = {"n_kc": 10_000, "sparsity": {"mode": "fixed", "value": 80}, "seed": 4,
+             "pn_transform": "zscore", "steering": {"gain": 0.5, "smoothing": 0.3}}
+    assert read_table(MBConfig, table, "mushroom") == config
+    with pytest.raises(ConfigError, match="mushroom.n_kcs"):
+        read_table(MBConfig, {"n_kcs": 10}, "mushroom")
+    with pytest.raises(ConfigError, match="mushroom.n_pn"):  # from the thumbnails, not a file
+        read_table(MBConfig, {"n_pn": 10}, "mushroom")
     with pytest.raises(ValueError, match="nest_hemisphere"):
         MBConfig(nest_hemisphere=3)
-    with pytest.raises(ValueError, match="steering"):
-        MBConfig.from_dict({"steering": {"gian": 1.0}})
+    with pytest.raises(ConfigError, match="mushroom.steering.gian"):
+        read_table(MBConfig, {"steering": {"gian": 1.0}}, "mushroom")

@@ -52,7 +52,8 @@ def test_steering_smoothing_follows_a_step_gradually():
 def test_steering_derivative_gain_reacts_to_change():
     step = np.array([0.0, 0.25, 0.0, 0.25, 0.0], np.float32)  # raw +0.5
     rest = np.full(5, 0.5, np.float32)
-    plain, damped = Steering(smoothing=0.5), Steering(smoothing=0.5, derivative_gain=1.0)
+    plain = Steering(gain=1.0, smoothing=0.5)
+    damped = Steering(gain=1.0, smoothing=0.5, derivative_gain=1.0)
     for steering in (plain, damped):
         steering.update(rest)
     assert damped.update(step) > plain.update(step)

@@ -7,15 +7,19 @@ import math
 import os
 import struct
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from antcar_mushroom import Label, MBConfig, MushroomBody, Sparsity
+from antcar.messages import PNCode
+from antcar_mushroom import Label, MBConfig, MushroomBody, Sparsity, SteeringConfig
 from antcar_mushroom import memory_file as mf
 from antcar_mushroom.memory_file import MemoryFileError, MemoryStore
 
 N_PN = 800
+FIXTURES = Path(__file__).parent / "fixtures"
+CODE = PNCode(32, "green", "ring", 0.97, 0.0)
 
 
 def trained(config: MBConfig | None = None, views: int = 60) -> MushroomBody:
@@ -27,10 +31,10 @@ def trained(config: MBConfig | None = None, views: int = 60) -> MushroomBody:
 
 def with_header(data: bytes, **changes) -> bytes:
     """The file with header fields changed and a valid CRC (damage the CRC cannot see)."""
-    (header_len,) = struct.unpack_from("<H", data, 5)
-    header = mf.unpack_header(data[7 : 7 + header_len], "test")
+    version, (header_len,) = data[4], struct.unpack_from("<H", data, 5)
+    header = mf.unpack_header(data[7 : 7 + header_len], "test", version)
     header.update(changes)
-    raw = mf.pack_header(header)
+    raw = mf.pack_header(header, version)
     body = data[:5] + struct.pack("<H", len(raw)) + raw + data[7 + header_len : -4]
     return body + struct.pack("<I", zlib.crc32(body))
 
@@ -126,8 +130,8 @@ def test_wrong_magic_and_version():
     data = mf.encode(trained())
     with pytest.raises(MemoryFileError, match="bad magic"):
         mf.decode(b"PK\x03\x04" + data[4:], "zip")
-    body = data[:4] + bytes([4]) + data[5:-4]
-    with pytest.raises(MemoryFileError, match="version 4"):
+    body = data[:4] + bytes([mf.FORMAT_VERSION + 1]) + data[5:-4]
+    with pytest.raises(MemoryFileError, match=f"version {mf.FORMAT_VERSION + 1}"):
         mf.decode(body + struct.pack("<I", zlib.crc32(body)), "future")
 
 
@@ -148,7 +152,7 @@ def test_parameter_and_wiring_mismatches(tmp_path):
     with pytest.raises(MemoryFileError, match="invalid parameters"):
         mf.decode(with_header(data, pn_transform="sharpen"), "unknown")
     # A steering change is not a memory mismatch.
-    other_outputs = MBConfig.from_dict({"steering": {"gain": 0.3}})
+    other_outputs = MBConfig(steering=SteeringConfig(gain=0.3))
     assert mf.load(path, expected_config=other_outputs).steering.config.gain == 0.3
     with pytest.raises(MemoryFileError, match="cannot be read"):
         mf.load(tmp_path / "missing.acmb")
@@ -212,3 +216,37 @@ def test_describe_prints_the_size(tmp_path, capsys):
     path.write_bytes(path.read_bytes()[:50])
     assert mf.main([str(path)]) == 1
     assert "truncated" in capsys.readouterr().err
+
+
+# --- the PN code (format 4) and format 3 files --------------------------------------------
+
+@pytest.mark.parametrize("name", ["memory-v3-partial-mean.acmb", "memory-v3-one-shot.acmb"])
+def test_a_format_3_file_loads_and_saves_byte_identical(tmp_path, name):
+    """The fixtures were written by the format-3 code (before the PN code existed), with
+    tests/fixtures/make_v3_memory.py."""
+    data = (FIXTURES / name).read_bytes()
+    assert data[4] == mf.WITHOUT_PN_CODE
+    mb = mf.decode(data, name)
+    assert mb.config.pn_code is None and sum(mb.n_views.values()) == 40
+    assert mf.encode(mb) == data
+    # A config that knows its code accepts the file (its code is unknown) and keeps it unknown.
+    again = mf.decode(data, name, mb.config.for_views(mb.n_pn, CODE))
+    assert again.config.pn_code is None and mf.encode(again) == data
+    mf.save(again, tmp_path / name)
+    assert (tmp_path / name).read_bytes() == data
+
+
+def test_the_pn_code_is_stored_and_a_mismatch_names_both(tmp_path):
+    mb = trained(MBConfig(pn_code=CODE))
+    path = tmp_path / "memory.acmb"
+    mf.save(mb, path)
+    assert path.read_bytes()[4] == mf.FORMAT_VERSION
+    assert mf.load(path).config.pn_code == CODE
+    assert mf.load(path, expected_config=MBConfig()).config.pn_code == CODE  # unknown: taken
+    other = PNCode(32, "green", "none", 0.97, 0.0)
+    with pytest.raises(MemoryFileError, match="PN code") as error:
+        mf.load(path, expected_config=MBConfig(pn_code=other))
+    assert str(CODE) in str(error.value) and str(other) in str(error.value)
+    assert "normalisation=ring" in str(error.value)
+    with pytest.raises(MemoryFileError, match="pn_code"):
+        mf.decode(with_header(path.read_bytes(), pn_code=[32, "green"]), "short code")

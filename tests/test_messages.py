@@ -18,7 +18,8 @@ def header(seq=0):
 def examples():
     return [
         m.Thumbnail(header(), image=np.arange(16, dtype=np.float32).reshape(4, 4),
-                    mask=np.eye(4, dtype=bool), deg_per_px=7.0, fov_deg=220.0, step=3),
+                    mask=np.eye(4, dtype=bool), deg_per_px=7.0, fov_deg=220.0,
+                    normalisation="ring", mask_outer=0.97, mask_inner=0.0, step=3),
         m.GnssFix(header(), latitude=43.2, longitude=5.4, altitude=80.0, status=2, quality=4,
                   satellites=14, position_covariance=np.diag([2e-4, 2e-4, 5e-4]).ravel(),
                   covariance_type=2, receiver_time_s=1.7e9),

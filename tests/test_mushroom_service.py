@@ -17,15 +17,16 @@ from helpers_bus import Collector, query, query_status, wait_until
 
 from antcar.bus import Bus, live_services, topic_key
 from antcar.config import load
-from antcar.messages import Control, DriveCommand, HomeVector, MBState, Thumbnail
+from antcar.messages import Control, DriveCommand, HomeVector, MBState, PNCode, Thumbnail
 from antcar_mushroom import MBON_NAMES, memory_file
 from antcar_mushroom.model import MBConfig, MushroomBody
-from antcar_mushroom.service import MushroomSettings
+from antcar_mushroom.settings import MushroomSettings
 
 SIDE = 32
 MASK = np.hypot(*np.mgrid[:SIDE, :SIDE] - (SIDE - 1) / 2) <= SIDE / 2 - 0.5
 N_PN = int(MASK.sum())
 N_KC = 2000  # smaller than the default to keep the processes quick; same code path
+CODE = PNCode(SIDE, "green", "ring", 0.97, 0.0)  # what the test's thumbnails say they are
 DT_NS = 125_000_000
 
 
@@ -45,7 +46,7 @@ def service_args(memory_path, *extra: str) -> list[str]:
 def model_config(n_pn: int = N_PN) -> MBConfig:
     """The model the service runs with the repository's config and `service_args`."""
     config = load(None, [f"mushroom.n_kc={N_KC}"])
-    return MushroomSettings.from_config(config).model_config(n_pn)
+    return MushroomSettings.from_config(config).model.for_views(n_pn, CODE)
 
 
 class Client:
@@ -59,10 +60,13 @@ class Client:
         self.states = Collector(bus, "mb_state", MBState)
         self.commands = Collector(bus, "autonomous_cmd", DriveCommand)
 
-    def thumbnail(self, image: np.ndarray, step: int, mask=MASK) -> None:
+    def thumbnail(self, image: np.ndarray, step: int, mask=MASK, code: PNCode = CODE) -> None:
         header = self.bus.header("thumbnail", stamp_ns=max(step, 0) * DT_NS)
         self.thumbnails.put(Thumbnail(header, image=image, mask=mask, deg_per_px=7.0,
-                                      fov_deg=220.0, step=step))
+                                      fov_deg=220.0, channel=code.channel,
+                                      normalisation=code.normalisation,
+                                      mask_outer=code.mask_outer, mask_inner=code.mask_inner,
+                                      step=step))
 
     def vector(self, step: int, label: str, valid: bool = True, stamp_ns: int | None = None):
         header = self.bus.header("home_vector",
@@ -243,6 +247,19 @@ def test_thumbnail_with_another_pn_count_is_rejected_and_not_acted_on(mushroom):
     status = client.status()
     assert status["counts"]["rejected_thumbnails"] == 1
     assert status["rejected"][topic_key(client.bus.robot, "thumbnail")] == 1
+
+
+def test_thumbnail_with_another_pn_code_is_rejected_naming_both(mushroom):
+    client, proc, _ = mushroom
+    image = views(1, seed=6)[0]
+    assert client.step(image, 0).step == 0  # the memory is made for CODE
+    unnormalised = PNCode(SIDE, "green", "none", 0.97, 0.0)
+    client.thumbnail(image, 1, code=unnormalised)
+    time.sleep(0.5)
+    assert not [m for m in client.states.messages if m.step == 1]
+    assert client.step(image, 2).step == 2
+    assert client.status()["counts"]["rejected_thumbnails"] == 1
+    assert f"PN code {unnormalised}, but the memory was learned with {CODE}" in proc.log()
 
 
 def test_garbage_on_every_topic_is_counted_and_survived(mushroom):

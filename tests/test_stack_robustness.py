@@ -37,7 +37,8 @@ def wrong_type_payload(bus: Bus, name: str) -> bytes:
                     steering_angle=0.0).encode()
     image = np.zeros((4, 4), np.float32)
     return Thumbnail(bus.header("x"), image=image, mask=image > 0, deg_per_px=7.0,
-                     fov_deg=220.0).encode()
+                     fov_deg=220.0, normalisation="ring", mask_outer=0.97,
+                     mask_inner=0.0).encode()
 
 
 def overrides(tmp_path, lockstep: bool) -> dict:

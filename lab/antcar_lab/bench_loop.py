@@ -158,8 +158,7 @@ class ThumbnailSender:
             stamp = time.time_ns()
             msg = Thumbnail(header=self.bus.header("thumbnail", "camera", stamp),
                             image=self.images[self.sent % len(self.images)], mask=self.mask,
-                            deg_per_px=self.lobes.deg_per_px, fov_deg=self.lobes.fov_deg,
-                            channel=self.lobes.channel)
+                            **self.lobes.thumbnail_fields())
             self.sent += 1
             published.append((stamp, time.perf_counter_ns()))
             self.publisher.put(msg)

@@ -134,6 +134,18 @@ def setting(default, *, lo: float | None = None, hi: float | None = None,
                                                         "choices": choices})
 
 
+def same_table(cls: type):
+    """A field holding settings dataclass `cls` whose keys sit in the enclosing table itself,
+    not in a sub-table (the `[mushroom]` table holds the service's keys and the model's)."""
+    return dataclasses.field(default_factory=cls, metadata={"same_table": True})
+
+
+def not_a_setting(default):
+    """A field that no configuration file sets (it comes from the data, e.g. the PN count of
+    the first thumbnail): `read_table` treats its name as an unknown key."""
+    return dataclasses.field(default=default, metadata={"not_a_setting": True})
+
+
 def read_settings(cls: type[T], config: dict, where: str, skip: tuple[str, ...] = ()) -> T:
     """Build settings dataclass `cls` from the table `where` ("drive", "drive.hw") of a loaded
     config; errors name the key and `config.source`. See `read_table`."""
@@ -160,17 +172,26 @@ def read_table(cls: type[T], table: dict | None, where: str, skip: tuple[str, ..
     table = {} if table is None else table
     if not isinstance(table, dict):
         raise ConfigError(f"{source}: [{where}] must be a table, got {type(table).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip and f.init}
-    known = [*fields, *skip]
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)
+              if f.name not in skip and not f.metadata.get("not_a_setting")}
+    inline = {name: _settings_type(hints[name]) for name, f in fields.items()
+              if f.metadata.get("same_table")}
+    inline_keys = {name: [f.name for f in dataclasses.fields(sub)
+                          if not f.metadata.get("not_a_setting")]
+                   for name, sub in inline.items()}
+    known = [*(name for name in fields if name not in inline), *skip,
+             *(key for keys in inline_keys.values() for key in keys)]
     unknown = sorted(set(table) - set(known))
     if unknown:
         raise ConfigError(
             f"{source}: unknown key(s) {', '.join(f'{where}.{k}' for k in unknown)}; "
             f"known keys: {', '.join(known)}"
         )
-    hints = typing.get_type_hints(cls)
-    values = {}
-    for name in fields.keys() & table.keys():
+    values = {name: read_table(sub, {k: table[k] for k in inline_keys[name] if k in table},
+                               where, source=source)
+              for name, sub in inline.items()}
+    for name in (fields.keys() - inline.keys()) & table.keys():
         sub = _settings_type(hints[name])
         key = f"{where}.{name}"
         values[name] = (read_table(sub, table[name], key, source=source) if sub

@@ -33,6 +33,8 @@ MBON_NAMES = ("left_1", "right_1", "left_2", "right_2", "nest")
 LABELS = ("left", "right", "nest", "none")
 MODES = ("idle", "learn", "home")
 SOURCES = ("autonomous", "teleop")
+CHANNELS = ("red", "green", "blue", "gray")  # of the camera image the optic lobes read
+NORMALISATIONS = ("none", "ring")  # what the optic lobes do to a PN vector after the mask
 
 
 class MessageError(ValueError):
@@ -87,20 +89,52 @@ class Message:
         return msgpack.packb(body, use_bin_type=True)
 
 
+@dataclass(frozen=True)
+class PNCode:
+    """What the numbers of a PN vector mean: the optic-lobe parameters that decide which pixel
+    is which PN and how it is scaled. A memory learned under one code gives wrong answers (not
+    errors) to views of another, so the code travels in every `Thumbnail` and is stored in the
+    memory file's header, and the mushroom service compares them."""
+
+    resolution: int  # R, the side of the PN image
+    channel: str
+    normalisation: str
+    mask_outer: float  # the kept annulus, fractions of R/2
+    mask_inner: float
+
+    def to_list(self) -> list:
+        """The code as the plain list the memory-file header stores."""
+        return [int(self.resolution), self.channel, self.normalisation, float(self.mask_outer),
+                float(self.mask_inner)]
+
+    def __str__(self) -> str:
+        return (f"R={self.resolution} {self.channel} normalisation={self.normalisation} "
+                f"mask={self.mask_inner}..{self.mask_outer}")
+
+
 @dataclass
 class Thumbnail(Message):
-    """The optic-lobe output: the masked R×R filtered view; `pn()` is the PN vector."""
+    """The optic-lobe output: the masked R×R filtered view; `pn()` is the PN vector and
+    `pn_code()` what it means. Version 2 added normalisation and the mask radii."""
 
     TYPE: ClassVar[str] = "Thumbnail"
+    VERSION: ClassVar[int] = 2
     image: np.ndarray = spec(shape=(None, None), dtype="float32")
     mask: np.ndarray = spec(shape=(None, None), dtype="bool")
     deg_per_px: float = spec(lo=0.5, hi=45.0)
     fov_deg: float = spec(lo=10.0, hi=360.0)
-    channel: str = spec(choices=("red", "green", "blue", "gray"), default="green")
+    normalisation: str = spec(choices=NORMALISATIONS)
+    mask_outer: float = spec(lo=0.0, hi=1.0)
+    mask_inner: float = spec(lo=0.0, hi=1.0)
+    channel: str = spec(choices=CHANNELS, default="green")
     step: int = spec(lo=-1, default=-1)  # lockstep simulation step, -1 when free-running
 
     def pn(self) -> np.ndarray:
         return self.image[self.mask]
+
+    def pn_code(self) -> PNCode:
+        return PNCode(self.image.shape[0], self.channel, self.normalisation, self.mask_outer,
+                      self.mask_inner)
 
 
 @dataclass

@@ -36,6 +36,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from antcar.messages import NORMALISATIONS, PNCode
+
 CHANNELS = {"red": 0, "green": 1, "blue": 2}
 # OpenCV's Python wrapper accepts at most this many channels per array; batches are stacked along
 # the channel axis in chunks of this size so one cv2 call filters many frames at once.
@@ -44,7 +46,6 @@ _CV_AREA_MAX_CHANNELS = 4
 # Stacking pays off for small (simulated) frames only: measured 3x faster than one frame at a
 # time for 64 px frames, even at 96 px, and 1.4-3x slower from 128 px up (memory traffic).
 _STACK_MAX_SIDE = 96
-NORMALISATIONS = ("none", "ring")
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,16 @@ class OpticLobeConfig:
     def n_pn(self) -> int:
         """Number of projection neurons (pixels kept by the mask)."""
         return int(disk_mask(self.resolution, self.mask_outer, self.mask_inner).sum())
+
+    def pn_code(self) -> PNCode:
+        return PNCode(self.resolution, self.channel, self.normalisation, self.mask_outer,
+                      self.mask_inner)
+
+    def thumbnail_fields(self) -> dict:
+        """The `Thumbnail` fields that describe these optic lobes (everything but the view)."""
+        return {"deg_per_px": self.deg_per_px, "fov_deg": self.fov_deg, "channel": self.channel,
+                "normalisation": self.normalisation, "mask_outer": self.mask_outer,
+                "mask_inner": self.mask_inner}
 
 
 @lru_cache(maxsize=16)

@@ -96,9 +96,7 @@ class CameraService:
             header=self._bus.header("thumbnail", frame_id="camera", stamp_ns=frame.stamp_ns),
             image=lobes.to_image(lobes.process(image)),
             mask=np.asarray(lobes.mask),
-            deg_per_px=config.deg_per_px,
-            fov_deg=config.fov_deg,
-            channel=config.channel,
+            **config.thumbnail_fields(),
             step=frame.step,
         )
 

@@ -4,7 +4,7 @@ Layout (all integers little-endian)::
 
     offset  size  field
     0       4     magic b"ACMB"
-    4       1     format version (3)
+    4       1     format version (4; 3 when the PN code is unknown)
     5       2     header length H (uint16)
     7       H     header: a msgpack array of the HEADER_FIELDS values, in that order
     7+H     W     synapse levels: the (5, n_kc) uint8 levels (MBON_NAMES order, row-major), b
@@ -20,7 +20,11 @@ fraction of the layer, or an int k) so that files stay small: 3.2 kB for the pap
 one-shot MB at N = 5,000, 7.8 kB with partial depression and PN adaptation (the paper's CSR
 layout: 8.74 kB). It holds `MBConfig.memory_parameters()` (n_pn, n_kc, pn_per_kc, sparsity,
 seed, pn_transform, nest_hemisphere, learning_rule, depression_rate, depression_levels,
-pn_adaptation), ``views`` (views learned per label, [left, right, nest]) and ``wiring_crc32``.
+pn_adaptation, nest_learning_rule), ``views`` (views learned per label, [left, right, nest]),
+``wiring_crc32`` and, from format 4, ``pn_code`` (`antcar.messages.PNCode` as [resolution,
+channel, normalisation, mask_outer, mask_inner]: what the PN vectors the memory learned
+meant). Format 3 files (no PN code) still load; a memory whose code is unknown is saved as
+format 3 again, byte for byte, and takes the code of the first thumbnail the service reads.
 The wiring itself is not stored: it is regenerated
 from the seed, and the fingerprint detects the day a numpy or code change makes the same seed
 give a different wiring (the weights would then belong to other KCs).
@@ -36,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -49,13 +54,15 @@ import msgpack
 import numpy as np
 
 from antcar.files import write_atomically
+from antcar.messages import PNCode
 from antcar_mushroom.kc import Sparsity
 from antcar_mushroom.labels import N_MBONS, Label
 from antcar_mushroom.learning import OneShotDepression, bits_per_synapse
 from antcar_mushroom.model import MBConfig, MushroomBody
 
 MAGIC = b"ACMB"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
+WITHOUT_PN_CODE = 3  # the format before the PN code; read, and written for an unknown code
 _PREFIX = struct.Struct("<4sBH")
 _CRC = struct.Struct("<I")
 
@@ -80,10 +87,11 @@ def _header(mb: MushroomBody) -> dict:
 
 def encode(mb: MushroomBody) -> bytes:
     """The memory file's bytes for `mb`."""
-    header = pack_header(_header(mb))
+    version = FORMAT_VERSION if mb.config.pn_code is not None else WITHOUT_PN_CODE
+    header = pack_header(_header(mb), version)
     bits = mb.bits_per_synapse
     levels = np.unpackbits(mb.depression.reshape(-1, 1), axis=1)[:, 8 - bits:]
-    body = (_PREFIX.pack(MAGIC, FORMAT_VERSION, len(header)) + header
+    body = (_PREFIX.pack(MAGIC, version, len(header)) + header
             + np.packbits(levels).tobytes() + _baseline_bytes(mb))
     return body + _CRC.pack(zlib.crc32(body))
 
@@ -120,9 +128,9 @@ def decode(data: bytes, source: str | Path = "<bytes>",
     if magic != MAGIC:
         raise MemoryFileError(source, f"bad magic {magic!r}: not an AntCar memory file "
                                       f"(expected {MAGIC!r})")
-    if version != FORMAT_VERSION:
-        raise MemoryFileError(source, f"unsupported format version {version} "
-                                      f"(this code reads version {FORMAT_VERSION})")
+    if version not in (WITHOUT_PN_CODE, FORMAT_VERSION):
+        raise MemoryFileError(source, f"unsupported format version {version} (this code reads "
+                                      f"versions {WITHOUT_PN_CODE} and {FORMAT_VERSION})")
     weights_at = header_at + header_len
     if len(data) < weights_at + _CRC.size:
         raise MemoryFileError(source, f"truncated: {len(data)} bytes, but the header alone "
@@ -133,12 +141,12 @@ def decode(data: bytes, source: str | Path = "<bytes>",
         problem = (f"CRC mismatch (stored {stored_crc:#010x}, computed {actual_crc:#010x}): "
                    "the file is corrupted")
         with contextlib.suppress(MemoryFileError):
-            expected_len = _file_length(unpack_header(data[header_at:weights_at], source),
-                                        header_len)
+            expected_len = _file_length(
+                unpack_header(data[header_at:weights_at], source, version), header_len)
             if len(data) < expected_len:
                 problem = f"truncated: {len(data)} bytes, expected {expected_len} ({problem})"
         raise MemoryFileError(source, problem)
-    header = unpack_header(data[header_at:weights_at], source)
+    header = unpack_header(data[header_at:weights_at], source, version)
     expected_len = _file_length(header, header_len)
     if len(data) != expected_len:
         raise MemoryFileError(source, f"size {len(data)} bytes does not match the header "
@@ -176,11 +184,12 @@ def _file_length(header: dict, header_len: int) -> int:
             + baseline + _CRC.size)
 
 
-def pack_header(header: dict) -> bytes:
-    """The header's bytes: its values in HEADER_FIELDS order, as one msgpack array."""
+def pack_header(header: dict, version: int = FORMAT_VERSION) -> bytes:
+    """The header's bytes: its values in the order of the version's fields, as one msgpack
+    array."""
     mode, value = header["sparsity"]
     compact = {**header, "sparsity": float(value) if mode == "fraction" else int(value)}
-    return msgpack.packb([compact[key] for key in HEADER_FIELDS], use_bin_type=True)
+    return msgpack.packb([compact[key] for key in header_fields(version)], use_bin_type=True)
 
 
 _HEADER_TYPES = {
@@ -188,27 +197,36 @@ _HEADER_TYPES = {
     "pn_transform": str, "nest_hemisphere": int, "learning_rule": str,
     "depression_rate": (float, type(None)), "depression_levels": (int, type(None)),
     "pn_adaptation": str, "nest_learning_rule": (str, type(None)), "views": list,
-    "wiring_crc32": int,
+    "wiring_crc32": int, "pn_code": list,
 }
 HEADER_FIELDS = tuple(_HEADER_TYPES)
+_PN_CODE_TYPES = tuple(type(value) for value in PNCode(1, "", "", 0.0, 0.0).to_list())
 
 
-def unpack_header(raw: bytes, source: str | Path) -> dict:
+def header_fields(version: int) -> tuple[str, ...]:
+    """The header's fields in a file of format `version` (format 3 has no PN code)."""
+    return HEADER_FIELDS if version == FORMAT_VERSION else HEADER_FIELDS[:-1]
+
+
+def unpack_header(raw: bytes, source: str | Path, version: int = FORMAT_VERSION) -> dict:
     try:
         values = msgpack.unpackb(raw, raw=False)
     except Exception as exc:  # msgpack raises several unrelated types on damaged bytes
         raise MemoryFileError(source, f"header is not valid msgpack ({type(exc).__name__}); the "
                                       "file is corrupted or truncated") from None
-    if not isinstance(values, list) or len(values) != len(HEADER_FIELDS):
-        raise MemoryFileError(source, f"header is not an array of the {len(HEADER_FIELDS)} "
-                                      f"fields {', '.join(HEADER_FIELDS)}")
-    header = dict(zip(HEADER_FIELDS, values, strict=True))
+    fields = header_fields(version)
+    if not isinstance(values, list) or len(values) != len(fields):
+        raise MemoryFileError(source, f"header is not an array of the {len(fields)} fields "
+                                      f"{', '.join(fields)} of format {version}")
+    header = {"pn_code": None, **dict(zip(fields, values, strict=True))}
     sparsity = header["sparsity"]
     if isinstance(sparsity, float):
         header["sparsity"] = ["fraction", sparsity]
     elif isinstance(sparsity, int) and not isinstance(sparsity, bool):
         header["sparsity"] = ["fixed", sparsity]
     for key, kind in _HEADER_TYPES.items():
+        if key not in fields:
+            continue
         value = header.get(key)
         if not isinstance(value, kind) or isinstance(value, bool):
             names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
@@ -220,24 +238,39 @@ def unpack_header(raw: bytes, source: str | Path) -> dict:
     if len(views) != len(Label) or not all(isinstance(v, int) and v >= 0 for v in views):
         raise MemoryFileError(source, f"header field 'views' must be {len(Label)} non-negative "
                                       f"counts [left, right, nest]: {views!r}")
+    code = header["pn_code"]
+    if code is not None and (len(code) != len(_PN_CODE_TYPES) or not all(
+            isinstance(v, kind) for v, kind in zip(code, _PN_CODE_TYPES, strict=False))):
+        raise MemoryFileError(source, "header field 'pn_code' must be [resolution, channel, "
+                                      f"normalisation, mask_outer, mask_inner]: {code!r}")
     return header
 
 
 def _config_from_header(header: dict, source: str | Path,
                         expected: MBConfig | None) -> MBConfig:
     params = {key: header[key] for key in MBConfig().memory_parameters()}
+    code = None if params["pn_code"] is None else PNCode(*params["pn_code"])
     if expected is not None:
         running = expected.memory_parameters()
-        differences = [f"{key} is {params[key]!r} in the file but {running[key]!r} in the running "
-                       "config" for key in running if params[key] != running[key]]
+        differences = [_difference(key, params[key], running[key]) for key in running
+                       if params[key] != running[key]
+                       and not (key == "pn_code" and None in (params[key], running[key]))]
         if differences:
             raise MemoryFileError(source, "parameter mismatch: " + "; ".join(differences))
-        return expected
+        return dataclasses.replace(expected, pn_code=code)  # an unknown code stays unknown
     try:
         sparsity = Sparsity(*params.pop("sparsity"))
+        params["pn_code"] = code
         return MBConfig(sparsity=sparsity, **{k: v for k, v in params.items() if v is not None})
     except (TypeError, ValueError) as exc:
         raise MemoryFileError(source, f"invalid parameters in header: {exc}") from None
+
+
+def _difference(key: str, in_file, running) -> str:
+    if key == "pn_code":  # None (unknown) on either side is never a difference
+        return (f"the PN code is {PNCode(*in_file)} in the file but {PNCode(*running)} in the "
+                "running config (relearn, or use the optic lobes it was learned with)")
+    return f"{key} is {in_file!r} in the file but {running!r} in the running config"
 
 
 def save(mb: MushroomBody, path: str | Path) -> int:

@@ -48,6 +48,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from antcar.config import not_a_setting
+from antcar.messages import PNCode
 from antcar_mushroom.kc import DEFAULT_SPARSITY, KCLayer, Sparsity
 from antcar_mushroom.labels import LABEL_MBONS, MBON_NAMES, N_MBONS, Label, parse_labels
 from antcar_mushroom.learning import (
@@ -66,11 +68,15 @@ PN_ADAPTATIONS = ("none", "mean")
 
 @dataclass(frozen=True)
 class MBConfig:
-    """Every parameter of the mushroom body. The ones in `memory_parameters()` define what a
-    learned memory means and are checked when a memory file is loaded; steering and throttle
-    only shape the outputs and can change between runs."""
+    """Every parameter of the mushroom body: the `[mushroom]` table's model keys, read by
+    `antcar.config.read_table`. The ones in `memory_parameters()` define what a learned memory
+    means and are checked when a memory file is loaded; steering and throttle only shape the
+    outputs and can change between runs. `n_pn` and `pn_code` are not settings: the service
+    takes them from the first thumbnail (`for_views`), experiments from their optic lobes;
+    `pn_code` None means unknown (a memory file of format 3)."""
 
-    n_pn: int = 800
+    n_pn: int = not_a_setting(800)
+    pn_code: PNCode | None = not_a_setting(None)
     n_kc: int = 5000
     pn_per_kc: int = 4
     sparsity: Sparsity = DEFAULT_SPARSITY
@@ -90,7 +96,7 @@ class MBConfig:
                            ("throttle", ThrottleConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"mushroom.{name} must be a {kind.__name__}; got "
-                                 f"{getattr(self, name)!r} (MBConfig.from_dict converts tables)")
+                                 f"{getattr(self, name)!r}")
         for name in ("n_pn", "n_kc", "pn_per_kc"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -121,6 +127,10 @@ class MBConfig:
     def k(self) -> int:
         return self.sparsity.active_kcs(self.n_kc)
 
+    def for_views(self, n_pn: int, pn_code: PNCode | None) -> MBConfig:
+        """This config for views of `n_pn` PNs coded as `pn_code`."""
+        return dataclasses.replace(self, n_pn=n_pn, pn_code=pn_code)
+
     def make_learning_rule(self, nest: bool = False) -> LearningRule:
         """The rule of the left/right MBONs, or with `nest` of the nest MBON."""
         name = (self.nest_learning_rule or self.learning_rule) if nest else self.learning_rule
@@ -146,34 +156,8 @@ class MBConfig:
             "depression_levels": self.depression_levels if self.partial else None,
             "pn_adaptation": self.pn_adaptation,
             "nest_learning_rule": self.nest_learning_rule,
+            "pn_code": None if self.pn_code is None else self.pn_code.to_list(),
         }
-
-    def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["sparsity"] = {"mode": self.sparsity.mode, "value": self.sparsity.value}
-        return d
-
-    @classmethod
-    def from_dict(cls, table: dict) -> MBConfig:
-        """From a mapping like the `[mushroom]` TOML table; `sparsity`, `steering` and `throttle`
-        are sub-tables. Unknown keys are errors, so a typo is never silently ignored."""
-        table = dict(table)
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ValueError(f"unknown mushroom config key(s) {', '.join(unknown)}; "
-                             f"expected {', '.join(sorted(known))}")
-        nested = {"sparsity": Sparsity, "steering": SteeringConfig, "throttle": ThrottleConfig}
-        for name, kind in nested.items():
-            if name in table:
-                sub = table[name]
-                if not isinstance(sub, dict):
-                    raise ValueError(f"mushroom.{name} must be a table; got {sub!r}")
-                try:
-                    table[name] = kind(**sub)
-                except TypeError as exc:
-                    raise ValueError(f"mushroom.{name}: {exc}") from None
-        return cls(**table)
 
 
 class MushroomBody(VisualMemory):

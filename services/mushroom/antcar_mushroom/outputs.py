@@ -29,7 +29,7 @@ class SteeringConfig:
     (1 = no smoothing). derivative_gain: weight of the per-step change of the smoothed signal
     (damps oscillation; per control step, the loop runs at a fixed rate)."""
 
-    gain: float = 1.0
+    gain: float = 4.0  # config/antcar.toml [mushroom.steering] says why
     smoothing: float = 1.0
     derivative_gain: float = 0.0
 
@@ -44,7 +44,9 @@ class SteeringConfig:
 class Steering:
     """Steering command in [-1, 1] from successive unfamiliarity vectors (see SteeringConfig)."""
 
-    def __init__(self, gain: float = 1.0, smoothing: float = 1.0, derivative_gain: float = 0.0):
+    def __init__(self, gain: float = SteeringConfig.gain,
+                 smoothing: float = SteeringConfig.smoothing,
+                 derivative_gain: float = SteeringConfig.derivative_gain):
         self.config = SteeringConfig(gain, smoothing, derivative_gain)
         self._smoothed: float | None = None
 
@@ -99,10 +101,10 @@ class Throttle:
 
     def __init__(
         self,
-        max_throttle: float = 0.5,
-        min_throttle: float = 0.0,
-        midpoint: float = 0.3,
-        width: float = 0.1,
+        max_throttle: float = ThrottleConfig.max_throttle,
+        min_throttle: float = ThrottleConfig.min_throttle,
+        midpoint: float = ThrottleConfig.midpoint,
+        width: float = ThrottleConfig.width,
     ):
         self.config = ThrottleConfig(max_throttle, min_throttle, midpoint, width)
         self._at_0 = self._logistic(0.0)

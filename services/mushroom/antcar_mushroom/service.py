@@ -43,91 +43,29 @@ replace the memory, which is saved at once. Errors are answered with `reply_err`
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import math
 import threading
 from collections import Counter, OrderedDict
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from antcar.bus import Bus, topic_key
-from antcar.config import ConfigError
 from antcar.messages import MODES, Control, DriveCommand, HomeVector, MBState, Thumbnail
-from antcar.paths import repo_root
 from antcar_mushroom import memory_file
 from antcar_mushroom.labels import MBON_NAMES, Label
 from antcar_mushroom.memory_file import MemoryFileError, MemoryStore
-from antcar_mushroom.model import MBConfig, MushroomBody
+from antcar_mushroom.model import MushroomBody
 from antcar_mushroom.outputs import Throttle
-from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCalibration
+from antcar_mushroom.settings import MushroomSettings
+from antcar_mushroom.throttle_calibration import ThrottleCalibration
 
 log = logging.getLogger("antcar_mushroom")
 
 RECV_TIMEOUT_S = 0.1  # how often the loop looks at the stop flag while no thumbnail comes
 HOME_VECTORS_KEPT = 64  # recent steps kept for pairing; lockstep needs only the current one
-PLACEHOLDER_N_PN = 800  # only to check the model config at start, before a thumbnail is seen
 NEST_MBON = MBON_NAMES.index("nest")
-
-
-@dataclass(frozen=True)
-class MushroomSettings:
-    """The `[mushroom]` table: the service's own keys, the rest is `MBConfig` (model)."""
-
-    memory_path: Path
-    save_every: int = 50
-    staleness_s: float = 1.0
-    pair_timeout_s: float = 2.0
-    learn_every: float = 1.0
-    # None: the [mushroom.throttle] curve as configured; else fitted from the learning walk
-    # when homing starts (antcar_mushroom.throttle_calibration).
-    throttle_calibration: CalibrationConfig | None = None
-    model: tuple[tuple[str, object], ...] = ()  # the MBConfig keys, as given
-
-    @classmethod
-    def from_config(cls, config: dict) -> MushroomSettings:
-        table = dict(config.get("mushroom", {}))
-        own = {f.name for f in dataclasses.fields(cls)} - {"model"}
-        values = {name: table.pop(name) for name in own if name in table}
-        values["throttle_calibration"] = _calibration(values.get("throttle_calibration", {}))
-        path = Path(str(values.get("memory_path", "state/mushroom/memory.acmb"))).expanduser()
-        values["memory_path"] = path if path.is_absolute() else repo_root() / path
-        for name, kind, low in (("save_every", int, 1), ("staleness_s", float, 0.0),
-                                ("pair_timeout_s", float, 0.0), ("learn_every", float, 1.0)):
-            value = values.get(name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, kind))
-                                      or value < low):
-                raise ConfigError(f"mushroom.{name} must be a {kind.__name__} >= {low}; "
-                                  f"got {value!r}")
-        settings = cls(model=tuple(table.items()), **values)
-        settings.model_config(int(table.get("n_pn", PLACEHOLDER_N_PN)))  # fail early on typos
-        return settings
-
-    def model_config(self, n_pn: int) -> MBConfig:
-        """The model's config for `n_pn` PNs (an explicit `n_pn` key in the table wins)."""
-        try:
-            return MBConfig.from_dict({"n_pn": n_pn, **dict(self.model)})
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-
-
-def _calibration(table) -> CalibrationConfig | None:
-    """The `[mushroom.throttle_calibration]` table: `enabled` and the CalibrationConfig keys."""
-    if not isinstance(table, dict):
-        raise ConfigError(f"mushroom.throttle_calibration must be a table; got {table!r}")
-    table = dict(table)
-    enabled = table.pop("enabled", False)
-    if not isinstance(enabled, bool):
-        raise ConfigError(f"mushroom.throttle_calibration.enabled must be true or false; got "
-                          f"{enabled!r}")
-    try:
-        config = CalibrationConfig(**table)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"mushroom.throttle_calibration: {exc}") from None
-    return config if enabled else None
 
 
 class HomeVectors:
@@ -214,7 +152,7 @@ class MushroomService:
 
     def __init__(self, settings: MushroomSettings, reset_memory: bool = False):
         self.settings = settings
-        self.store = MemoryStore(settings.memory_path)
+        self.store = MemoryStore(settings.memory_file())
         self.mb: MushroomBody | None = self._open_memory(reset_memory)
         self.mode = "idle"
         self.labeller = Labeller(settings.staleness_s)
@@ -242,7 +180,7 @@ class MushroomService:
             log.info("no memory file at %s yet: it is created after the first thumbnail", path)
             return None
         try:
-            n_pn = memory_file.load(path).n_pn
+            found = memory_file.load(path).config
         except MemoryFileError as exc:
             if not reset:
                 raise MemoryFileError(path, f"{exc.problem}; fix or move it, or start with "
@@ -250,8 +188,10 @@ class MushroomService:
             log.warning("%s; renamed aside to %s, starting with an empty memory",
                         exc, self.store.set_aside())
             return None
-        mb = self.store.load_or_new(self.settings.model_config(n_pn), reset=reset)
-        log.info("memory %s: %d PNs, views %s", path, n_pn, _views(mb))
+        mb = self.store.load_or_new(self.settings.model.for_views(found.n_pn, found.pn_code),
+                                    reset=reset)
+        log.info("memory %s: %d PNs, PN code %s, views %s", path, mb.n_pn,
+                 mb.config.pn_code or "unknown (format 3)", _views(mb))
         return mb
 
     def _save(self) -> None:
@@ -262,12 +202,14 @@ class MushroomService:
             log.debug("saved %s (%d bytes)", self.store.path, size)
 
     def _checked_memory(self, data: bytes, source: str) -> MushroomBody:
-        """A MushroomBody from memory bytes, checked against the running config and n_pn."""
+        """A MushroomBody from memory bytes, checked against the running config, n_pn and
+        PN code."""
         n_pn = memory_file.decode(data, source).n_pn
         if self.mb is not None and n_pn != self.mb.n_pn:
             raise MemoryFileError(source, f"n_pn is {n_pn} but the running memory has "
                                           f"{self.mb.n_pn} (the camera's PN count)")
-        return memory_file.decode(data, source, self.settings.model_config(n_pn))
+        code = None if self.mb is None else self.mb.config.pn_code
+        return memory_file.decode(data, source, self.settings.model.for_views(n_pn, code))
 
     # --- Part ----------------------------------------------------------------------------
     def start(self, bus: Bus) -> None:
@@ -307,7 +249,7 @@ class MushroomService:
                 self.labeller.source == "pi":
             vector = self.home_vectors.for_step(step, self.settings.pair_timeout_s)
         with self._lock:
-            if not self._accept_pn_count(pn.size, thumbnail):
+            if not self._accept_pn_code(pn.size, thumbnail):
                 return
             unfamiliarity, steering, throttle = self.mb.step(pn)
             learned = "none"
@@ -342,7 +284,7 @@ class MushroomService:
 
     def _new_calibration(self) -> ThrottleCalibration | None:
         config = self.settings.throttle_calibration
-        return None if config is None else ThrottleCalibration(config)
+        return ThrottleCalibration(config) if config.enabled else None
 
     def _calibrate_on(self, nest_unfamiliarity: float, vector: HomeVector | None) -> None:
         """Record a learn-mode view for the throttle calibration (with the lock held). Walk
@@ -370,19 +312,27 @@ class MushroomService:
         self.counts["spaced_out_views"] += 1
         return False
 
-    def _accept_pn_count(self, n_pn: int, thumbnail: Thumbnail) -> bool:
-        """Create the memory on the first thumbnail; refuse one with another PN count."""
+    def _accept_pn_code(self, n_pn: int, thumbnail: Thumbnail) -> bool:
+        """Create the memory on the first thumbnail; refuse one with another PN count or PN
+        code. A memory whose code is unknown (format 3) takes the thumbnail's."""
+        code = thumbnail.pn_code()
         if self.mb is None:
             try:
-                self.mb = MushroomBody(self.settings.model_config(n_pn))
-            except ConfigError as exc:
+                self.mb = MushroomBody(self.settings.model.for_views(n_pn, code))
+            except ValueError as exc:
                 return self._reject(thumbnail, f"cannot build a memory for {n_pn} PNs: {exc}")
-            log.info("new memory for %d PNs (from the first thumbnail)", n_pn)
+            log.info("new memory for %d PNs, PN code %s (from the first thumbnail)", n_pn, code)
             self._save()
             return True
         if n_pn != self.mb.n_pn:
             return self._reject(thumbnail, f"Thumbnail.mask: {n_pn} PNs, but the memory "
                                            f"has {self.mb.n_pn}")
+        if self.mb.config.pn_code is None:
+            log.info("the memory's PN code was unknown: now %s (from the thumbnail)", code)
+            self.mb.config = self.mb.config.for_views(n_pn, code)
+        elif code != self.mb.config.pn_code:
+            return self._reject(thumbnail, f"Thumbnail PN code {code}, but the memory was "
+                                           f"learned with {self.mb.config.pn_code}")
         return True
 
     def _reject(self, thumbnail: Thumbnail, problem: str) -> bool:

@@ -37,11 +37,13 @@ _SPAN_WIDTHS = 2 * np.log(49.0)
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    """near_m / far_m / far_max_m: walk views closer than near_m to the nest are "near", those
+    """enabled: whether the service fits the curve at all (else the configured curve holds).
+    near_m / far_m / far_max_m: walk views closer than near_m to the nest are "near", those
     from far_m to far_max_m away "far". quantile: the share of far views allowed below the
     full-speed point, and of near views above the stop point. min_views: fewer near or far
     views than this and nothing is fitted."""
 
+    enabled: bool = True
     near_m: float = 0.5
     far_m: float = 1.0
     far_max_m: float = 2.0
