@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 from antcar.cli import main
-from antcar.config import ConfigError
+from antcar.config import ConfigError, load
+from antcar_camera.settings import camera_settings
 from antcar_lab.exp1_config import Exp1Config, load_config
 from antcar_lab.exp1_evaluation import evaluate, summarize
 from antcar_lab.exp1_views import config_world, draw_nests, grid_offsets, prepare_views
 from antcar_lab.learning_walks import WalkConfig
+from antcar_mushroom.settings import MushroomSettings
 
 
 def _box(x, y, w, d, h):
@@ -88,8 +90,9 @@ def test_exp1_on_a_world_file_writes_results_and_plots(box_world, tmp_path, caps
 def city_views():
     """Views of 5 city nests drawn by seed, for the literal grid protocol (small grid)."""
     config = Exp1Config(world="city", protocol="grid", grid_half_m=1.4, grid_spacing_m=0.4,
-                        inner_half_m=1.0, normalisation="ring", nest_clearance_m=1.0,
-                        walk=WalkConfig(radius_m=0.8, n_loops=3, view_spacing_m=0.1))
+                        inner_half_m=1.0, nest_clearance_m=1.0,
+                        walk=WalkConfig(radius_m=0.8, n_loops=3, view_spacing_m=0.1)
+                        ).replace(normalisation="ring")
     nests = draw_nests(config_world(config), config)
     assert len(nests) == 5
     return config, [prepare_views(config, i, nest) for i, nest in enumerate(nests)]
@@ -129,7 +132,8 @@ def test_grid_is_symmetric_and_misses_the_nest():
 
 def test_config_file_and_overrides(tmp_path):
     config = load_config(overrides=["n_kc=10000", 'walk.shape="petals"', "augment_deg=[]"])
-    assert config.n_kc == 10000 and config.walk.shape == "petals" and config.augment_deg == ()
+    assert config.mushroom.n_kc == 10000 and config.walk.shape == "petals"
+    assert config.augment_deg == ()
     with pytest.raises(ConfigError, match="nonsense"):
         load_config(overrides=["nonsense=1"])
     bad = tmp_path / "bad.toml"
@@ -138,6 +142,19 @@ def test_config_file_and_overrides(tmp_path):
         load_config(bad)
     with pytest.raises(ConfigError, match="not found"):
         load_config(tmp_path / "missing.toml")
+
+
+def test_the_model_and_optic_lobes_are_the_services():
+    services = load()
+    config = load_config()
+    assert config.mushroom == MushroomSettings.from_config(services).model
+    assert config.optic_lobes == camera_settings(services).optic_lobes
+    assert config.optic_lobes.normalisation == services["camera"]["normalisation"]
+    paper = load_config(overrides=["@config/presets/paper.toml", "mushroom.n_kc=300", "k=7"])
+    assert paper.mushroom.learning_rule == "one_shot_depression"
+    assert paper.optic_lobes.normalisation == "none"
+    assert paper.mushroom.n_kc == 300 and paper.value("k") == 7 and paper.value("sparsity") is None
+    assert paper.to_dict()["normalisation"] == "none" and paper.to_dict()["k"] == 7
 
 
 def test_bad_command_line_values_are_named(tmp_path, capsys):

@@ -8,11 +8,9 @@ A short Experiment 2 through the running services: two circular learning walks r
 (counter-clockwise labelled "left", clockwise "right", by the operator), then homing from 4
 release points up to twice the walk radius, the mushroom service alone steering. The report
 (results.json, summary.txt, the learning-walk, homing and polar plots) goes to `--out` and a
-summary is printed. Without `--attach` the world is the config's (Seville by default) and the
-optic lobes use the "ring" normalisation as every closed-loop experiment does
-(`antcar_lab.closed_loop.protocol.OPTIC_LOBES`); with `--attach` the running services' config
-decides both, and its [sim] nest is the nest. The full experiments are `antcar exp2|exp3|exp4`;
-Experiment 1 (offline) is `antcar exp1`.
+summary is printed. The world (Seville by default) and the optic lobes are the config's; with
+`--attach` the running services' config decides both, and its [sim] nest is the nest. The full
+experiments are `antcar exp2|exp3|exp4`; Experiment 1 (offline) is `antcar exp1`.
 """
 
 from __future__ import annotations

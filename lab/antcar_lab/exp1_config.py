@@ -1,4 +1,14 @@
-"""Experiment 1's configuration: `Exp1Config`, read from the `[exp1]` table of config/exp1.toml."""
+"""Experiment 1's configuration: `Exp1Config`, built from the services' own configuration.
+
+The model and the optic lobes are the services': the `[mushroom]` model keys (`MBConfig`) and
+the `[camera]` optic-lobe keys (`OpticLobeConfig`) of config/antcar.toml (or $ANTCAR_CONFIG),
+read by the one reader. The `[exp1]` table of config/exp1.toml holds the method's own
+parameters (world, nests, walk, grid, scoring). An `[exp1]` key or `--set KEY=VALUE` naming a
+model or optic-lobe key (`n_kc`, `pn_per_kc`, `normalisation`, `deg_per_px`, ...; `sparsity`
+for a fraction, `k` for a fixed number of active KCs) changes it for this experiment only, and
+`--set mushroom.KEY=...`, `--set camera.KEY=...` or `--set @config/presets/paper.toml` change
+the service configuration it starts from.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +16,17 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from antcar.config import ConfigError
+from antcar.config import ConfigError, not_a_setting, read_table
 from antcar.config import load as load_toml
 from antcar.paths import repo_root
+from antcar_camera.optic_lobes import OpticLobeConfig
+from antcar_camera.settings import camera_settings
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
-from antcar_lab.homing_metrics import (
-    ESTIMATE_RULES,
-)
+from antcar_lab.homing_metrics import ESTIMATE_RULES
 from antcar_lab.learning_walks import WalkConfig
+from antcar_mushroom.kc import Sparsity
+from antcar_mushroom.model import MBConfig
+from antcar_mushroom.settings import MushroomSettings
 
 PROTOCOLS = ("walk", "grid")
 MODELS = ("mb", "perfect")
@@ -25,10 +38,16 @@ PAPER_TABLE = {
 }
 # Parameters that change the views (the rest only change the memory and the scoring): units of
 # work that share them share one rendering.
-VIEW_FIELDS = ("world", "world_file", "scale", "world_seed", "deg_per_px", "normalisation",
-               "render_size", "supersample", "grid_half_m", "grid_spacing_m", "inner_half_m",
-               "test_stride", "robot_clearance_m", "n_headings", "walk", "augment_deg",
-               "side_copies_deg")
+VIEW_FIELDS = ("world", "world_file", "scale", "world_seed", "optic_lobes", "render_size",
+               "supersample", "grid_half_m", "grid_spacing_m", "inner_half_m", "test_stride",
+               "robot_clearance_m", "n_headings", "walk", "augment_deg", "side_copies_deg")
+# The model's and the optic lobes' keys an experiment may change (the wiring seed is the
+# experiment's `seed`, per nest; n_pn and the PN code follow from the optic lobes; Experiment 1
+# neither steers nor drives).
+MODEL_KEYS = tuple(f.name for f in dataclasses.fields(MBConfig) if f.name not in (
+    "n_pn", "pn_code", "seed", "sparsity", "steering", "throttle"))
+LOBE_KEYS = tuple(f.name for f in dataclasses.fields(OpticLobeConfig) if f.name != "circle")
+SPARSITY_KEYS = ("sparsity", "k")  # a fraction of the layer, or a fixed number of KCs
 
 
 def default_config_path() -> Path:
@@ -37,7 +56,8 @@ def default_config_path() -> Path:
 
 @dataclass(frozen=True)
 class Exp1Config:
-    """Every parameter of Experiment 1 (see `config/exp1.toml` and the module docstring)."""
+    """Every parameter of Experiment 1 (see `config/exp1.toml` and the module docstring):
+    the method's own, and the services' model (`mushroom`) and optic lobes (`optic_lobes`)."""
 
     world: str = "seville"
     world_file: str | None = None
@@ -48,19 +68,8 @@ class Exp1Config:
     seed: int = 0
     nest_clearance_m: float = 1.8
     model: str = "mb"
-    n_kc: int = 5000
-    sparsity: float = 0.01
-    k: int | None = None
-    pn_per_kc: int = 4
-    pn_transform: str = "none"
-    learning_rule: str = "one_shot_depression"
-    depression_rate: float = 0.25
-    depression_levels: int = 4
-    pn_adaptation: str = "none"
     perfect_metric: str = "rms"
     perfect_scale: float = 4.0
-    deg_per_px: float = 7.0
-    normalisation: str = "none"
     render_size: int = 0
     supersample: int = 2
     protocol: str = "walk"
@@ -76,6 +85,8 @@ class Exp1Config:
     robot_clearance_m: float = 0.15
     n_headings: int = 36
     estimate_rule: str = "area"
+    mushroom: MBConfig = not_a_setting(MBConfig())
+    optic_lobes: OpticLobeConfig = not_a_setting(OpticLobeConfig())
 
     def __post_init__(self) -> None:
         checks = {
@@ -83,10 +94,6 @@ class Exp1Config:
             "model": self.model in MODELS,
             "estimate_rule": self.estimate_rule in ESTIMATE_RULES,
             "n_nests": self.n_nests >= 1,
-            "n_kc": self.n_kc >= 1,
-            "k": self.k is None or 1 <= self.k <= self.n_kc,
-            "sparsity": 0 < self.sparsity <= 1,
-            "deg_per_px": self.deg_per_px > 0,
             "render_size": self.render_size >= 0,
             "grid_spacing_m": self.grid_spacing_m > 0,
             "grid_half_m": self.grid_half_m >= self.inner_half_m > 0,
@@ -104,42 +111,69 @@ class Exp1Config:
     def world_label(self) -> str:
         return Path(self.world_file).name if self.world_file else self.world
 
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+    def value(self, name: str):
+        """The value of an `[exp1]` key, the model's and the optic lobes' included."""
+        sparsity = self.mushroom.sparsity
+        if name in SPARSITY_KEYS:
+            fixed = sparsity.mode == "fixed"
+            return (int(sparsity.value) if fixed else None) if name == "k" else (
+                None if fixed else sparsity.value)
+        if name in MODEL_KEYS:
+            return getattr(self.mushroom, name)
+        if name in LOBE_KEYS:
+            return getattr(self.optic_lobes, name)
+        return getattr(self, name)
 
-    @classmethod
-    def from_dict(cls, table: dict) -> Exp1Config:
-        """From the `[exp1]` table (``walk`` a sub-table); unknown keys are errors."""
-        table = dict(table)
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(table) - known)
-        if unknown:
-            raise ConfigError(f"unknown exp1 key(s) {', '.join(unknown)}; "
-                              f"expected {', '.join(sorted(known))}")
-        if isinstance(table.get("walk"), dict):
-            try:
-                table["walk"] = WalkConfig(**table["walk"])
-            except TypeError as error:
-                raise ConfigError(f"exp1.walk: {error}") from None
-        for name in ("augment_deg", "side_copies_deg", "nest"):
-            if table.get(name) is not None:
-                table[name] = tuple(float(v) for v in table[name])
-        return cls(**table)
+    def to_dict(self) -> dict:
+        """Every parameter as one flat table (the model's and the optic lobes' keys beside the
+        method's), for results files."""
+        own = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+               if f.name not in ("mushroom", "optic_lobes")}
+        own["walk"] = dataclasses.asdict(self.walk)
+        return {**own, **{key: self.value(key) for key in (*SPARSITY_KEYS, *MODEL_KEYS,
+                                                               *LOBE_KEYS)}}
 
     def replace(self, **changes) -> Exp1Config:
+        """A copy with `changes`: the method's keys, and model and optic-lobe keys by name
+        (`k` None with `sparsity` goes back to a fraction)."""
+        model = {key: changes.pop(key) for key in MODEL_KEYS if key in changes}
+        lobes = {key: changes.pop(key) for key in LOBE_KEYS if key in changes}
+        k, fraction = changes.pop("k", None), changes.pop("sparsity", None)
+        if k is not None:
+            model["sparsity"] = Sparsity.fixed(k)
+        elif fraction is not None:
+            model["sparsity"] = Sparsity.fraction(fraction)
         if isinstance(changes.get("walk"), dict):
             changes["walk"] = dataclasses.replace(self.walk, **changes["walk"])
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(
+            self, **changes, mushroom=dataclasses.replace(self.mushroom, **model),
+            optic_lobes=dataclasses.replace(self.optic_lobes, **lobes))
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Exp1Config:
-    """The `[exp1]` table of a TOML file (default `config/exp1.toml`) with ``key=value``
-    overrides (``walk.radius_m=2`` for the walk sub-table)."""
+    """The `[exp1]` table of a TOML file (default `config/exp1.toml`) on top of the services'
+    model and optic lobes, with ``key=value`` overrides (``walk.radius_m=2`` for the walk
+    sub-table; ``mushroom.KEY=...``, ``camera.KEY=...`` and ``@FILE.toml`` for the service
+    configuration)."""
     path = Path(path) if path else default_config_path()
-    document = load_toml(path, [f"exp1.{item}" for item in overrides])
+    service_items = [item for item in overrides if _is_service_override(item)]
+    service = load_toml(None, service_items)
+    document = load_toml(path, [f"exp1.{item}" for item in overrides
+                                if item not in service_items])
     if "exp1" not in document:
         raise ConfigError(f"{path} has no [exp1] table")
+    table = dict(document["exp1"])
+    changes = {key: table.pop(key) for key in (*SPARSITY_KEYS, *MODEL_KEYS, *LOBE_KEYS)
+               if key in table}
+    config = read_table(Exp1Config, table, "exp1", source=document.source)
+    lobes = dataclasses.replace(camera_settings(service).optic_lobes, circle=None)  # simulated
     try:
-        return Exp1Config.from_dict(document["exp1"])
+        return dataclasses.replace(
+            config, mushroom=MushroomSettings.from_config(service).model,
+            optic_lobes=lobes).replace(**changes)
     except (TypeError, ValueError) as error:
-        raise ConfigError(f"{path}: {error}") from error
+        raise ConfigError(f"{document.source}: {error}") from error
+
+
+def _is_service_override(item: str) -> bool:
+    return item.startswith("@") or item.partition("=")[0].split(".")[0] in ("mushroom", "camera")

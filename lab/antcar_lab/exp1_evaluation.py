@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -25,18 +26,13 @@ CHANCE_ERROR = math.pi / 2.0
 
 def make_memory(config: Exp1Config, n_pn: int, seed: int):
     """The visual memory of the config: a `MushroomBody` or the `PerfectMemory` baseline."""
-    from antcar_mushroom import MBConfig, MushroomBody, PerfectMemory, Sparsity
+    from antcar_mushroom import MushroomBody, PerfectMemory
 
     if config.model == "perfect":
         return PerfectMemory(n_pn, metric=config.perfect_metric, scale=config.perfect_scale,
-                             pn_transform=config.pn_transform)
-    sparsity = Sparsity.fixed(config.k) if config.k else Sparsity.fraction(config.sparsity)
-    return MushroomBody(MBConfig(n_pn=n_pn, n_kc=config.n_kc, pn_per_kc=config.pn_per_kc,
-                                 sparsity=sparsity, seed=seed, pn_transform=config.pn_transform,
-                                 learning_rule=config.learning_rule,
-                                 depression_rate=config.depression_rate,
-                                 depression_levels=config.depression_levels,
-                                 pn_adaptation=config.pn_adaptation))
+                             pn_transform=config.mushroom.pn_transform)
+    return MushroomBody(dataclasses.replace(config.mushroom, n_pn=n_pn, seed=seed,
+                                            pn_code=config.optic_lobes.pn_code()))
 
 
 def learning_set(config: Exp1Config, views: NestViews) -> tuple[np.ndarray, np.ndarray]:
@@ -138,10 +134,10 @@ def _single_step_ms(memory, queries: np.ndarray, n: int = 60) -> float:
     return 1e3 * float(np.median(times))
 
 
-def run_unit(base: dict, cells: list[dict], index: int, nest: list[float]) -> list[dict]:
-    """One nest's views, then each cell's memory evaluated on them (a worker's job; plain
-    arguments so it pickles into a spawned process)."""
-    config = Exp1Config.from_dict(base)
+def run_unit(config: Exp1Config, cells: list[dict], index: int, nest: list[float]
+             ) -> list[dict]:
+    """One nest's views, then each cell's memory evaluated on them (a worker's job, pickled
+    into a spawned process)."""
     views = prepare_views(config, index, np.asarray(nest, float))
     return [evaluate(config.replace(**cell), views) for cell in cells]
 
@@ -167,7 +163,7 @@ def run_tasks(tasks: list[tuple], jobs: int, progress=None) -> list[list[dict]]:
 
 
 def nest_tasks(base: Exp1Config, cells: list[dict], nests: np.ndarray) -> list[tuple]:
-    return [(base.to_dict(), cells, i, nest.tolist()) for i, nest in enumerate(nests)]
+    return [(base, cells, i, nest.tolist()) for i, nest in enumerate(nests)]
 
 
 # --- statistics -------------------------------------------------------------------------------
@@ -235,9 +231,11 @@ def _degrees(values: np.ndarray) -> list:
 
 def summary_line(config: Exp1Config, summary: dict) -> str:
     inner = summary["inner"]
+    k, fraction = config.value("k"), config.value("sparsity")
     model = ("perfect memory" if config.model == "perfect" else
-             f"MB N={config.n_kc} " + (f"k={config.k}" if config.k else f"{config.sparsity:.0%}"))
-    return (f"{config.world_label} {config.protocol} r={config.deg_per_px:g} {model}: inner "
+             f"MB N={config.mushroom.n_kc} " + (f"k={k}" if k else f"{fraction:.0%}"))
+    return (f"{config.world_label} {config.protocol} r={config.optic_lobes.deg_per_px:g} "
+            f"{model}: inner "
             f"{inner['mean']:.1f} ± {inner['sd']:.1f}° (median {inner['median']:.1f}°, "
             f"{inner['n']} positions, {inner['n_missing']} without a stable crossing); "
             f"whole grid {summary['all']['mean']:.1f}°")

@@ -198,8 +198,7 @@ def run_ablation(base: Exp1Config, rows: tuple[tuple[str, dict], ...], jobs: int
                  show_progress: bool) -> dict:
     baseline = base.replace(protocol="walk", deg_per_px=7.0, **BASELINE)
     variants = list(rows)
-    chosen = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)
-              if f.name in BASELINE}
+    chosen = {name: base.value(name) for name in BASELINE}
     chosen["walk"] = dataclasses.asdict(base.walk)
     variants.append(("chosen: config/exp1.toml", chosen))
     document = run_grid_of_cells(baseline, variants, list(ABLATION_CELLS), jobs, show_progress)

@@ -76,12 +76,11 @@ def view_config(config: Exp1Config) -> tuple:
 
 def prepare_views(config: Exp1Config, index: int, nest: np.ndarray) -> NestViews:
     """Render and encode (optic lobes) the test grid and the learning walk for one nest."""
-    from antcar_camera.optic_lobes import OpticLobeConfig, OpticLobes, rotate_yaw, yaw_rotations
+    from antcar_camera.optic_lobes import OpticLobes, rotate_yaw, yaw_rotations
     from antcar_camera.sim.render import FisheyeRenderer
 
     world = config_world(config)
-    optic_lobes = OpticLobes(OpticLobeConfig(deg_per_px=config.deg_per_px,
-                                             normalisation=config.normalisation))
+    optic_lobes = OpticLobes(config.optic_lobes)
     # Two rendered pixels per PN at every r, so r = 5 is not starved of detail.
     size = config.render_size or 2 * optic_lobes.resolution
     renderer = FisheyeRenderer(world, size=size, supersample=config.supersample)

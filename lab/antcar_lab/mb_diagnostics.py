@@ -103,11 +103,10 @@ def familiarity(memory, views: NestViews, tested: np.ndarray) -> tuple[np.ndarra
     return unfamiliarity.min(axis=1), unfamiliarity.mean(axis=1)
 
 
-def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
-    """Every measurement of one nest (a worker's job: plain arguments so it pickles)."""
+def diagnose_nest(config: Exp1Config, index: int, nest: list[float]) -> dict:
+    """Every measurement of one nest (a worker's job, pickled into a spawned process)."""
     from antcar_mushroom import Label
 
-    config = Exp1Config.from_dict(base)
     views = prepare_views(config, index, np.asarray(nest, float))
     pns, labels = learning_set(config, views)
     source = walk_source(config, views)
@@ -121,7 +120,7 @@ def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
     # The codes the learned memory gives its views (with PN adaptation they depend on what it
     # has learned): the codes a test view is compared against.
     codes = mb.kc_active_batch(pns)
-    random_depressed = random_code_depression(labels, learned, mb.k, config.n_kc)
+    random_depressed = random_code_depression(labels, learned, mb.k, config.mushroom.n_kc)
     perfect = make_memory(config.replace(model="perfect"), views.n_pn, seed)
     perfect.learn_batch(pns, labels)
 
@@ -148,8 +147,9 @@ def diagnose_nest(base: dict, index: int, nest: list[float]) -> dict:
               for model in MODELS}
     return {
         "nest": list(nest),
-        "codes": [code_statistics(codes[h], positions, config.n_kc) for h in (0, 1)],
-        "activity": [np.sort(activation_counts(codes[h], config.n_kc))[::-1] / len(codes[h])
+        "codes": [code_statistics(codes[h], positions, config.mushroom.n_kc) for h in (0, 1)],
+        "activity": [np.sort(activation_counts(codes[h], config.mushroom.n_kc))[::-1]
+                     / len(codes[h])
                      for h in (0, 1)],
         "depression": {"learned": learned, "fraction": depressed, "random": random_depressed},
         "familiarity": curves,
@@ -191,7 +191,7 @@ def run_diagnostics(config: Exp1Config, out: Path, jobs: int = 1,
     world = config_world(config)
     nests = draw_nests(world, config)
     started = time.perf_counter()
-    tasks = [(config.to_dict(), i, nest.tolist()) for i, nest in enumerate(nests)]
+    tasks = [(config, i, nest.tolist()) for i, nest in enumerate(nests)]
     with tqdm(total=len(tasks), desc="diagnose nests", unit="nest", file=sys.stderr,
               disable=not show_progress) as progress:
         if jobs <= 1:

@@ -26,7 +26,6 @@ from antcar.sim_settings import sim_settings
 from antcar_drive.settings import teleop_settings
 from antcar_drive.teleop import TeleopLink, WalkTimeout
 from antcar_lab.closed_loop.protocol import (
-    OPTIC_LOBES,
     LearningWalk,
     Protocol,
     choose_nest,
@@ -174,7 +173,7 @@ class ClosedLoop:
 def experiment_overrides(protocol: Protocol, args: argparse.Namespace) -> list[str]:
     """The protocol's `--set` values, those the command-line options stand for, then the
     user's own (the last one given for a key wins)."""
-    chosen: dict[str, object] = {**OPTIC_LOBES, **protocol.config, "sim.seed": args.seed}
+    chosen: dict[str, object] = {**protocol.config, "sim.seed": args.seed}
     if args.world:
         chosen["sim.world"] = args.world
     if args.world_file:

@@ -69,15 +69,6 @@ class Protocol:
     config: dict = field(default_factory=dict)  # `--set` values the protocol needs
 
 
-# Every closed-loop experiment z-scores each elevation ring of the PN image (the optic lobes'
-# "ring" normalisation). Without it the horizon and the rim of the image circle, the same at
-# every heading, give the strongest PNs, so the same Kenyon cells win in every view: measured
-# in Seville, half of a view's active KCs stay active after a 90° turn (2 % with "ring"), and
-# homing after Experiment 2's walks reached the nest from 1 of 12 points (11 with "ring");
-# docs/closed_loop.md has the figures.
-OPTIC_LOBES = {"camera.normalisation": "ring"}
-
-
 def constant_throttle(throttle: float = 0.5) -> dict[str, float]:
     """Config for a throttle that ignores the nest MBON (Experiments 2 and 3: the paper adds
     the throttle from nest views only in Experiment 4)."""
