@@ -69,7 +69,7 @@ PN_ADAPTATIONS = ("none", "mean")
 @dataclass(frozen=True)
 class MBConfig:
     """Every parameter of the mushroom body: the `[mushroom]` table's model keys, read by
-    `antcar.config.read_table`. The ones in `memory_parameters()` define what a learned memory
+    `antcar.config.read_settings`. The ones in `memory_parameters()` define what a learned memory
     means and are checked when a memory file is loaded; steering and throttle only shape the
     outputs and can change between runs. `n_pn` and `pn_code` are not settings: the service
     takes them from the first thumbnail (`for_views`), experiments from their optic lobes;

@@ -2,7 +2,7 @@
 
 Every key has a default here, so an empty `[pi]` table runs. Each key carries its allowed
 range (`antcar.config.setting`); an unknown key, a wrong type or an out-of-range value raises
-`ConfigError` naming `pi.key` and the value (`antcar.config.read_table`), so the service
+`ConfigError` naming `pi.key` and the value (`antcar.config.read_settings`), so the service
 refuses to start instead of filtering with a nonsense parameter.
 """
 
