@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from antcar.config import ConfigError, apply_overrides, load, read_table, setting
+from antcar.config import ConfigError, apply_overrides, load, read_table, setting, with_values
 from antcar.sim_settings import SimSettings, sim_settings
 from antcar_camera.settings import camera_settings
 from antcar_drive.settings import drive_settings
@@ -189,3 +189,15 @@ def test_one_default_per_parameter():
     defaults = SimSettings()
     assert {key: getattr(defaults, key) for key in ("world", "dt", "lockstep", "seed")} == {
         key: config["sim"][key] for key in ("world", "dt", "lockstep", "seed")}
+
+
+def test_programs_set_typed_values_and_the_file_is_still_named(tmp_path):
+    base = load(None, ["sim.seed=1"])
+    changed = with_values(base, {"sim.seed": 4, "mushroom.throttle.max_throttle": 0.25})
+    assert sim_settings(changed).seed == 4 and base["sim"]["seed"] == 1  # a copy
+    assert MushroomSettings.from_config(changed).model.throttle.max_throttle == 0.25
+    assert changed.source == base.source and apply_overrides(changed, []).source == base.source
+    with pytest.raises(ConfigError, match="value sim.seed.x: seed is not a table"):
+        with_values(base, {"sim.seed.x": 1})
+    with pytest.raises(ConfigError, match=re.escape(f"{base.source}: sim.dt='slow'")):
+        sim_settings(with_values(base, {"sim.dt": "slow"}))

@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from antcar.config import load
+from antcar.config import load, with_values
 from antcar.messages import Header, Pose
 from antcar.sim_settings import sim_settings
 from antcar_camera.sim.world import get_world
@@ -24,7 +24,6 @@ from antcar_drive.bicycle import BicycleModel, BicycleState
 from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_lab import demo, exp2, exp3, exp4
 from antcar_lab.closed_loop.protocol import choose_nest, learning_script, release_points
-from antcar_lab.stack import override_strings
 from antcar_mushroom.service import ViewSpacing
 from antcar_mushroom.settings import MushroomSettings
 
@@ -32,7 +31,7 @@ NEST = (50.0, 50.0)
 
 
 def protocol_config(protocol) -> dict:
-    return load(None, override_strings(protocol.config))
+    return with_values(load(), protocol.config)
 
 
 def drive_walks(protocol) -> list[dict]:

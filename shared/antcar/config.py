@@ -26,6 +26,7 @@ import os
 import tomllib
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TypeVar
 
@@ -70,7 +71,7 @@ def _read_toml(path: Path, what: str) -> dict:
 
 def apply_overrides(config: dict, overrides: list[str]) -> dict:
     """`table.key=value` items, in order; an item `@FILE.toml` applies every value of that
-    file (a preset such as config/presets/paper.toml)."""
+    file (a preset such as config/presets/paper.toml). A `Config` stays one (same source)."""
     config = copy.deepcopy(config)
     for item in overrides:
         if item.startswith("@"):
@@ -86,14 +87,27 @@ def apply_overrides(config: dict, overrides: list[str]) -> dict:
             value = tomllib.loads(f"v = {raw}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw  # a bare word is taken as a string
-        *tables, leaf = dotted.split(".")
-        node = config
-        for table in tables:
-            node = node.setdefault(table, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"override {item!r}: {table} is not a table")
-        node[leaf] = value
+        _set(config, dotted, value, f"override {item!r}")
     return config
+
+
+def with_values(config: Config, values: Mapping[str, object]) -> Config:
+    """A copy of `config` with `values` at dotted keys (`{"sim.seed": 3}`): how a program
+    (an experiment) sets configuration, typed, without writing `--set` strings."""
+    config = copy.deepcopy(config)
+    for dotted, value in values.items():
+        _set(config, dotted, value, f"value {dotted}")
+    return config
+
+
+def _set(config: dict, dotted: str, value, what: str) -> None:
+    *tables, leaf = dotted.split(".")
+    node = config
+    for table in tables:
+        node = node.setdefault(table, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{what}: {table} is not a table")
+    node[leaf] = value
 
 
 def _merge(config: dict, preset: dict, item: str) -> None:
@@ -222,6 +236,8 @@ def _checked(f: dataclasses.Field, hint, value, where: str, source: str):
 
 def _checked_value(f: dataclasses.Field, hint, value, where: str):
     allowed = _types(hint)
+    if any(typing.get_origin(t) is tuple for t in allowed):
+        return _number_tuple(hint, value, where)
     if float in allowed and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)  # TOML's 2 for 2.0
     if isinstance(value, bool) != (bool in allowed) or not isinstance(value, allowed):
@@ -241,6 +257,20 @@ def _checked_value(f: dataclasses.Field, hint, value, where: str):
     if choices is not None and value not in choices:
         raise ConfigError(f"{where}={value!r}; choose one of {', '.join(map(str, choices))}")
     return value
+
+
+def _number_tuple(hint, value, where: str) -> tuple[float, ...]:
+    """A TOML array of numbers for a `tuple[float, ...]` or `tuple[float, float]` field."""
+    (kind,) = [t for t in _types(hint) if typing.get_origin(t) is tuple]
+    items = typing.get_args(kind)
+    length = None if items[-1:] == (Ellipsis,) else len(items)
+    numbers = isinstance(value, list) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        for v in value)
+    if not numbers or (length is not None and len(value) != length):
+        size = "" if length is None else f"{length} "
+        raise ConfigError(f"{where}={value!r} must be a list of {size}finite numbers")
+    return tuple(float(v) for v in value)
 
 
 def _types(hint) -> tuple[type, ...]:

@@ -17,9 +17,10 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+import tomlkit
 
 from antcar.bus import Bus, BusConfig
-from antcar.config import load
+from antcar.config import Config, apply_overrides, load, with_values
 from antcar.files import check_writable, write_atomically
 from antcar.messages import Pose
 from antcar.sim_settings import sim_settings
@@ -42,7 +43,7 @@ from antcar_lab.homing_metrics import (
     summarise,
     track_arrays,
 )
-from antcar_lab.stack import Stack, StackError, override_strings
+from antcar_lab.stack import Stack, StackError
 
 log = logging.getLogger("antcar_lab.closed_loop")
 
@@ -170,9 +171,10 @@ class ClosedLoop:
             self.link.mushroom("set_mode", "idle")
 
 
-def experiment_overrides(protocol: Protocol, args: argparse.Namespace) -> list[str]:
-    """The protocol's `--set` values, those the command-line options stand for, then the
-    user's own (the last one given for a key wins)."""
+def experiment_config(protocol: Protocol, args: argparse.Namespace) -> Config:
+    """The services' configuration for a run: the config file, then the protocol's values and
+    those the command-line options stand for, then the user's `--set` (the last one given for
+    a key wins)."""
     chosen: dict[str, object] = {**protocol.config, "sim.seed": args.seed}
     if args.world:
         chosen["sim.world"] = args.world
@@ -182,7 +184,7 @@ def experiment_overrides(protocol: Protocol, args: argparse.Namespace) -> list[s
         chosen["sim.world_scale"] = args.world_scale
     if args.realtime:
         chosen["sim.lockstep"] = False
-    return override_strings(chosen) + list(args.overrides)
+    return apply_overrides(with_values(load(args.config), chosen), args.overrides)
 
 
 def run_protocol(protocol: Protocol, args: argparse.Namespace,
@@ -198,8 +200,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     check_writable(out)  # now, not when results.json is written at the end
-    overrides = [] if args.attach else experiment_overrides(protocol, args)
-    config = load(args.config, overrides)
+    config = load(args.config) if args.attach else experiment_config(protocol, args)
     world = load_world(sim_settings(config))
     walk_radius = float(getattr(teleop_settings(config)[0], protocol.radius_setting))
     reach = protocol.reach_m
@@ -213,11 +214,12 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
         nest = args.nest or choose_nest(world, walk_radius, reach, args.seed)
         state = out / "state"
         shutil.rmtree(state, ignore_errors=True)  # a fresh memory and nest for every run
-        overrides += override_strings({
+        config = with_values(config, {
             "sim.nest_x": nest[0], "sim.nest_y": nest[1],
             "mushroom.memory_path": str((state / "memory.acmb").resolve()),
             "pi.state_dir": str((state / "pi").resolve())})
-        config = load(args.config, overrides)
+        # The services read exactly this configuration, from one file.
+        write_atomically(out / "config.toml", tomlkit.dumps(config))
     releases = release_points(world, nest, n_releases, protocol.homing.success_m, reach,
                               args.seed)
 
@@ -227,7 +229,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     if args.attach:
         results = _run_on_bus(protocol, BusConfig.from_env(), releases, make_loop)
     else:
-        with Stack(overrides, log_dir=out / "logs", config_path=args.config,
+        with Stack(log_dir=out / "logs", config_path=(out / "config.toml").resolve(),
                    services=protocol.services) as stack:
             try:
                 stack.wait_live(120, cancel=stop)
@@ -243,7 +245,8 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
         "scale": protocol.scale, "walk_radius_m": walk_radius, "reach_m": reach,
         "dt_s": clock.dt, "lockstep": clock.lockstep,
         "attach": bool(args.attach), "n_kc": config.get("mushroom", {}).get("n_kc"),
-        "homing_rules": asdict(protocol.homing), "overrides": overrides,
+        "homing_rules": asdict(protocol.homing), "overrides": list(args.overrides),
+        "config": None if args.attach else str(out / "config.toml"),
     }
     results["wall_s"] = round(time.monotonic() - started, 2)
     results["out"] = str(out)

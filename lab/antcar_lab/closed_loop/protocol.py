@@ -66,7 +66,7 @@ class Protocol:
     homing: HomingRules = field(default_factory=HomingRules)
     paper: dict = field(default_factory=dict)
     services: tuple[str, ...] = SERVICES  # the processes `Stack` starts (not with --attach)
-    config: dict = field(default_factory=dict)  # `--set` values the protocol needs
+    config: dict = field(default_factory=dict)  # values the protocol sets, by dotted key
 
 
 def constant_throttle(throttle: float = 0.5) -> dict[str, float]:
