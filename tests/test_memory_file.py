@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from antcar.messages import PNCode
+from antcar.pn_code import PNCode
 from antcar_mushroom import Label, MBConfig, MushroomBody, Sparsity, SteeringConfig
 from antcar_mushroom import memory_file as mf
 from antcar_mushroom.memory_file import MemoryFileError, MemoryStore

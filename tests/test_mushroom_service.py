@@ -17,7 +17,8 @@ from helpers_bus import Collector, query, query_status, wait_until
 
 from antcar.bus import Bus, live_services, topic_key
 from antcar.config import load
-from antcar.messages import Control, DriveCommand, HomeVector, MBState, PNCode, Thumbnail
+from antcar.messages import Control, DriveCommand, HomeVector, MBState, Thumbnail
+from antcar.pn_code import PNCode
 from antcar_mushroom import MBON_NAMES, memory_file
 from antcar_mushroom.model import MBConfig, MushroomBody
 from antcar_mushroom.settings import MushroomSettings

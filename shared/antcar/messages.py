@@ -29,12 +29,12 @@ from typing import Any, ClassVar, TypeVar
 import msgpack
 import numpy as np
 
+from antcar.pn_code import CHANNELS, NORMALISATIONS, PNCode
+
 MBON_NAMES = ("left_1", "right_1", "left_2", "right_2", "nest")
 LABELS = ("left", "right", "nest", "none")
 MODES = ("idle", "learn", "home")
 SOURCES = ("autonomous", "teleop")
-CHANNELS = ("red", "green", "blue", "gray")  # of the camera image the optic lobes read
-NORMALISATIONS = ("none", "ring")  # what the optic lobes do to a PN vector after the mask
 
 
 class MessageError(ValueError):
@@ -89,33 +89,9 @@ class Message:
         return msgpack.packb(body, use_bin_type=True)
 
 
-@dataclass(frozen=True)
-class PNCode:
-    """What the numbers of a PN vector mean: the optic-lobe parameters that decide which pixel
-    is which PN and how it is scaled. A memory learned under one code gives wrong answers (not
-    errors) to views of another, so the code travels in every `Thumbnail` and is stored in the
-    memory file's header, and the mushroom service compares them."""
-
-    resolution: int  # R, the side of the PN image
-    channel: str
-    normalisation: str
-    mask_outer: float  # the kept annulus, fractions of R/2
-    mask_inner: float
-
-    def to_list(self) -> list:
-        """The code as the plain list the memory-file header stores."""
-        return [int(self.resolution), self.channel, self.normalisation, float(self.mask_outer),
-                float(self.mask_inner)]
-
-    def __str__(self) -> str:
-        return (f"R={self.resolution} {self.channel} normalisation={self.normalisation} "
-                f"mask={self.mask_inner}..{self.mask_outer}")
-
-
 @dataclass
 class Thumbnail(Message):
-    """The optic-lobe output: the masked R×R filtered view; `pn()` is the PN vector and
-    `pn_code()` what it means. Version 2 added normalisation and the mask radii."""
+    """The optic-lobe output: the masked R×R view, its PN vector `pn()`, its `pn_code()` (v2)."""
 
     TYPE: ClassVar[str] = "Thumbnail"
     VERSION: ClassVar[int] = 2

@@ -36,7 +36,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from antcar.messages import NORMALISATIONS, PNCode
+from antcar.pn_code import NORMALISATIONS, PNCode
 
 CHANNELS = {"red": 0, "green": 1, "blue": 2}
 # OpenCV's Python wrapper accepts at most this many channels per array; batches are stacked along

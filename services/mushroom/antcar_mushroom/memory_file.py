@@ -21,7 +21,7 @@ one-shot MB at N = 5,000, 7.8 kB with partial depression and PN adaptation (the 
 layout: 8.74 kB). It holds `MBConfig.memory_parameters()` (n_pn, n_kc, pn_per_kc, sparsity,
 seed, pn_transform, nest_hemisphere, learning_rule, depression_rate, depression_levels,
 pn_adaptation, nest_learning_rule), ``views`` (views learned per label, [left, right, nest]),
-``wiring_crc32`` and, from format 4, ``pn_code`` (`antcar.messages.PNCode` as [resolution,
+``wiring_crc32`` and, from format 4, ``pn_code`` (`antcar.pn_code.PNCode` as [resolution,
 channel, normalisation, mask_outer, mask_inner]: what the PN vectors the memory learned
 meant). Format 3 files (no PN code) still load; a memory whose code is unknown is saved as
 format 3 again, byte for byte, and takes the code of the first thumbnail the service reads.
@@ -54,7 +54,7 @@ import msgpack
 import numpy as np
 
 from antcar.files import write_atomically
-from antcar.messages import PNCode
+from antcar.pn_code import PNCode
 from antcar_mushroom.kc import Sparsity
 from antcar_mushroom.labels import N_MBONS, Label
 from antcar_mushroom.learning import OneShotDepression, bits_per_synapse

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from antcar.config import not_a_setting
-from antcar.messages import PNCode
+from antcar.pn_code import PNCode
 from antcar_mushroom.kc import DEFAULT_SPARSITY, KCLayer, Sparsity
 from antcar_mushroom.labels import LABEL_MBONS, MBON_NAMES, N_MBONS, Label, parse_labels
 from antcar_mushroom.learning import (
