@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 
 import pytest
 
-from antcar.config import ConfigError, apply_overrides, load, read_table, setting, with_values
-from antcar.sim_settings import SimSettings, sim_settings
+from antcar.config import (
+    Config,
+    ConfigError,
+    apply_overrides,
+    load,
+    read_table,
+    setting,
+    with_values,
+)
+from antcar.sim_settings import sim_settings
 from antcar_camera.settings import camera_settings
-from antcar_drive.settings import drive_settings
-from antcar_mushroom.outputs import SteeringConfig
+from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_mushroom.settings import MushroomSettings
-from antcar_mushroom.throttle_calibration import CalibrationConfig
+from antcar_pi.settings import PiSettings
 
 
 def test_default_config_loads_with_sim_table():
@@ -181,14 +189,40 @@ def test_the_repository_config_reads_into_the_model():
     assert not changed.throttle_calibration.enabled
 
 
+# The bare model classes are the paper's model (the tests of the model are written against it);
+# config/antcar.toml chooses the project's (docs/exp1.md); config/presets/paper.toml goes back.
+PAPER_DEFAULTS = {"camera.normalisation", "mushroom.pn_per_kc", "mushroom.learning_rule",
+                  "mushroom.pn_adaptation", "mushroom.nest_learning_rule"}
+
+
+def _flat(value, where: str) -> dict:
+    if dataclasses.is_dataclass(value):
+        value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {k: v for name, item in value.items()
+                for k, v in _flat(item, f"{where}.{name}").items()}
+    return {where: value}
+
+
 def test_one_default_per_parameter():
-    """The code's defaults and config/antcar.toml agree where the TOML restates them."""
-    config = load()
-    assert SteeringConfig().gain == config["mushroom"]["steering"]["gain"]
-    assert CalibrationConfig().enabled == config["mushroom"]["throttle_calibration"]["enabled"]
-    defaults = SimSettings()
-    assert {key: getattr(defaults, key) for key in ("world", "dt", "lockstep", "seed")} == {
-        key: config["sim"][key] for key in ("world", "dt", "lockstep", "seed")}
+    """Every value config/antcar.toml states is its field's default, but the paper's model."""
+    readers = {"sim": sim_settings, "camera": camera_settings, "pi": PiSettings.from_config,
+               "mushroom": MushroomSettings.from_config,
+               "drive": lambda c: drive_settings(c)[0], "drive.sim": lambda c: drive_settings(c)[1],
+               "drive.hw": lambda c: drive_settings(c)[2],
+               "teleop": lambda c: teleop_settings(c)[0],
+               "teleop.gamepad": lambda c: teleop_settings(c)[1]}
+    config, empty = load(), Config({}, "no file")
+    stated = _flat(dict(config), "").keys()
+    read = {}
+    for table, reader in readers.items():
+        for settings in (reader(config), reader(empty)):
+            for key, value in _flat(settings, f".{table}").items():
+                read.setdefault(key.replace(".model.", ".").replace(".optic_lobes.", "."),
+                                []).append(value)
+    differing = {key[1:] for key in stated if key in read and read[key][0] != read[key][1]}
+    assert differing == PAPER_DEFAULTS
+    assert all(key in read for key in stated)  # every value the file states was compared
 
 
 def test_programs_set_typed_values_and_the_file_is_still_named(tmp_path):

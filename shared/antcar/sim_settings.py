@@ -32,8 +32,8 @@ class SimSettings:
     seed: int = setting(0, lo=0)
     dt: float = setting(0.125, lo=0.001, hi=10.0)
     lockstep: bool = True
-    nest_x: float = 0.0
-    nest_y: float = 0.0
+    nest_x: float = 5.0
+    nest_y: float = 5.0
 
 
 def sim_settings(config: dict) -> SimSettings:
