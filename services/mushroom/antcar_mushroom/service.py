@@ -27,16 +27,18 @@ Lockstep (docs/topics.md): `Thumbnail(step=n)` is paired with `HomeVector(step=n
 simulated drive re-publishes a Pose while it waits) is answered again with the same MBState and
 DriveCommand but never learned twice. Free-running thumbnails (`step = -1`) use the newest vector.
 
-The memory: the number of PNs comes from the first thumbnail (its mask) unless a memory file
-exists, whose n_pn then holds. A thumbnail with another n_pn is rejected (logged, counted in the
-status under `rejected`, never acted on). The memory file (`memory_path`, repo-relative unless
-absolute) is saved atomically every `save_every` learned views, after `reset_memory` and a put,
-and on shutdown. A file that exists but cannot be used (corrupt, or learned with other model
-parameters) stops the service at start with an error naming the file; it is never overwritten.
+The memory: the number of PNs and the PN code (resolution, channel, normalisation, mask) come
+from the first thumbnail unless a memory file exists, whose values then hold (a format-3 file has no
+code and takes the first thumbnail's). A thumbnail with another n_pn or PN code is rejected
+(logged naming both, counted in the status under `rejected`, never acted on). The memory file
+(`memory_path`, repo-relative unless absolute) is saved atomically every `save_every` learned
+views, after `reset_memory` and a put, and on shutdown. A file that exists but cannot be used
+(corrupt, or learned with other model parameters) stops the service at start with an error
+naming the file; it is never overwritten.
 `--reset-memory` renames it aside (`<name>.corrupt-<timestamp>`) and starts empty.
 
 Queryable `memory`: a get without payload answers the memory file's bytes; a get WITH a payload
-is a put: the bytes are checked like a file at start (integrity, n_pn, parameters) and then
+is a put: the bytes are checked like a file at start (integrity, n_pn, PN code, parameters), then
 replace the memory, which is saved at once. Errors are answered with `reply_err`.
 """
 
