@@ -235,11 +235,11 @@ def bench_lockstep(config_overrides: list[str], steps: int, window: int, state: 
     rates = [window / (seen[i + window][1] - seen[i][1])
              for i in range(0, len(seen) - window, window)]
     return {
-        "world": world, "n_kc": n_kc, "dt_s": float(sim.get("dt", 0.125)),
+        "world": world, "n_kc": n_kc, "dt_s": sim.dt,
         "steps": len(seen), "window": window,
         "steps_per_s": round(statistics.median(rates), 1),
         "steps_per_s_min": round(min(rates), 1), "steps_per_s_max": round(max(rates), 1),
-        "realtime_factor": round(statistics.median(rates) * float(sim.get("dt", 0.125)), 1),
+        "realtime_factor": round(statistics.median(rates) * sim.dt, 1),
         "cpu_ms_per_step": {
             name: round((cpu_after[name] - before) * 1e3 / max(1, measured_steps), 3)
             for name, before in cpu_before.items()
