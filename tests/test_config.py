@@ -13,7 +13,9 @@ from antcar.config import (
     ConfigError,
     apply_overrides,
     load,
+    not_a_setting,
     read_table,
+    same_table,
     setting,
     with_values,
 )
@@ -235,3 +237,28 @@ def test_programs_set_typed_values_and_the_file_is_still_named(tmp_path):
         with_values(base, {"sim.seed.x": 1})
     with pytest.raises(ConfigError, match=re.escape(f"{base.source}: sim.dt='slow'")):
         sim_settings(with_values(base, {"sim.dt": "slow"}))
+
+
+@dataclass(frozen=True)
+class Nested:
+    """A sub-table, a same-table part, a list of numbers and a value no file sets."""
+
+    nest: tuple[float, float] | None = None
+    copies_deg: tuple[float, ...] = ()
+    sub: Example = dataclasses.field(default_factory=Example)
+    inline: Example = same_table(Example)
+    measured: int = not_a_setting(0)
+
+
+def test_nested_inline_and_list_settings():
+    got = read_table(Nested, {"nest": [1, 2.5], "copies_deg": [45], "sub": {"gain": 2},
+                              "count": 7}, "n")
+    assert got.nest == (1.0, 2.5) and got.copies_deg == (45.0,)
+    assert got.sub == Example(gain=2.0) and got.inline == Example(count=7)
+    for table, message in [({"nest": [1.0]}, "n.nest=[1.0] must be a list of 2 finite numbers"),
+                           ({"copies_deg": ["a"]}, "n.copies_deg=['a'] must be a list"),
+                           ({"sub": {"gian": 1}}, "unknown key(s) n.sub.gian"),
+                           ({"count": 0}, "n.count=0 is below the minimum 1"),
+                           ({"measured": 3}, "unknown key(s) n.measured")]:
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            read_table(Nested, table, "n", source="f.toml")

@@ -176,8 +176,10 @@ def read_table(cls: type[T], table: dict | None, where: str, skip: tuple[str, ..
 
     The type of each key is its field's annotation (`float` also takes a TOML integer; a union
     such as `int | str` takes either; `float | None` is a number whose default None means "not
-    set"); a field whose type is a dataclass (or a dataclass | None) is read from the
-    sub-table of its name, and keeps its default when that is missing. Keys in `skip` are read
+    set"; `tuple[float, ...]` a list of numbers); a field whose type is a dataclass (or a
+    dataclass | None) is read from the sub-table of its name, and keeps its default when that
+    is missing; a `same_table()` field from this table's keys of its dataclass; a
+    `not_a_setting()` field is not a key at all. Keys in `skip` are read
     by the caller (values that need more than a type and range check, or another dataclass's
     keys in the same table): they are valid keys, and not read here. A missing table (None) is
     an empty one: every key takes its default. A ValueError from the dataclass's own checks
