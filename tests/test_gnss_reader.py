@@ -146,3 +146,33 @@ def test_receiver_clock_counts_midnight_but_not_a_step_back():
     assert clock.continuous(0.5) == 86400.5  # midnight
     assert clock.continuous(0.2) == 86400.2  # a real step back stays a step back
     assert clock.continuous(1.0) == 86401.0
+
+
+def rmc(time: str, knots: str, course: str) -> bytes:
+    return nmea(f"GNRMC,{time},A,4313.99800,N,00526.21400,E,{knots},{course},010626,,,A")
+
+
+def test_velocity_is_fused_only_when_it_is_of_the_same_epoch():
+    # u-blox order (RMC before GGA) gives this epoch's motion; the Haicom's (RMC after GGA)
+    # leaves the previous epoch's, which must not be fused as if it were current
+    before, _ = read(rmc("120000.00", "19.44", "90.0") + gga("120000.00"))
+    after, _ = read(gga("120000.00") + rmc("120000.00", "19.44", "90.0") + gga("120001.00"))
+    integrator = PathIntegrator(PiSettings())
+    (same,) = before
+    assert same.motion_age_s == 0.0 and same.receiver_speed == pytest.approx(10.0, rel=1e-3)
+    velocity = integrator.receiver_velocity(same)
+    assert velocity.east == pytest.approx(10.0, rel=1e-3) and abs(velocity.north) < 1e-6
+    assert velocity.sigma == PiSettings().receiver_speed_sigma
+    assert after[1].motion_age_s == pytest.approx(1.0)
+    assert integrator.receiver_velocity(after[1]) is None
+    assert integrator.receiver_velocity(after[0]) is None  # no motion at all yet
+
+
+def test_nav_pvt_carries_its_speed_accuracy():
+    frame = UBXMessage("NAV", "NAV-PVT", GET, year=2026, month=6, day=1, hour=10, validDate=1,
+                       validTime=1, fixType=3, gnssFixOk=1, numSV=12, lat=43.2, lon=5.4,
+                       hAcc=1500, gSpeed=20000, headMot=180.0, sAcc=250)
+    (epoch,), _ = read(frame.serialize())
+    velocity = PathIntegrator(PiSettings()).receiver_velocity(epoch)
+    assert epoch.speed_sigma == pytest.approx(0.25) and velocity.sigma == pytest.approx(0.25)
+    assert velocity.north == pytest.approx(-20.0) and abs(velocity.east) < 1e-9

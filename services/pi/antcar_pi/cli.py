@@ -2,6 +2,7 @@
 
     antcar gnss replay FILE --nest here|LAT,LON [--plot out.png] [--json]
     antcar gnss configure --port PORT [--rate-hz 2] [--dry-run]
+    antcar gnss simulate-car OUT.ubx [--seed 0] [--minutes 10]
 """
 
 from __future__ import annotations
@@ -28,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     replay.add_argument("--config", help="TOML config file (its [pi] table is used)")
     replay.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="pi.KEY=VALUE", help="override one config value")
+    simulate = commands.add_parser("simulate-car",
+                                   help="write a 1 Hz NAV-PVT log of a simulated car at 5-30 m/s")
+    simulate.add_argument("out", help="the UBX log to write")
+    simulate.add_argument("--seed", type=int, default=0)
+    simulate.add_argument("--minutes", type=float, default=10.0)
     configure = commands.add_parser("configure", help="write the expected receiver config")
     configure.add_argument("--port", required=True, help="serial port of the receiver")
     configure.add_argument("--baudrate", type=int, default=115200)
@@ -44,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.gnss_command == "replay":
             return _replay(args)
+        if args.gnss_command == "simulate-car":
+            return _simulate_car(args)
         return _configure(args)
     except (ConfigError, ValueError, FileNotFoundError, TimeoutError) as exc:
         print(f"antcar gnss {args.gnss_command}: {exc}", file=sys.stderr)
@@ -67,6 +75,16 @@ def _replay(args) -> int:
     else:
         for key, value in summary.items():
             print(f"{key:>26}: {value}")
+    return 0
+
+
+def _simulate_car(args) -> int:
+    from antcar_pi.sim_log import simulate_car_log
+
+    run = simulate_car_log(args.seed, args.minutes * 60.0)
+    with open(args.out, "wb") as out:
+        out.write(run.data)
+    print(f"wrote {args.out}: {len(run.truth)} NAV-PVT epochs, seed {args.seed}")
     return 0
 
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from antcar_pi.projection import GeoPoint, LocalFrame
 from antcar_pi.receiver import Epoch
 from antcar_pi.settings import PiSettings
-from antcar_pi.tracker import Tracker, wrap
+from antcar_pi.tracker import Tracker, Velocity, wrap
 
 MEASURED_QUALITIES = (1, 2, 3, 4, 5)
 
@@ -94,7 +94,8 @@ class PathIntegrator:
                                     self.settings.projection)
         x, y = self.frame.to_enu(epoch.latitude, epoch.longitude)
         sigma_x, sigma_y = self.measurement_sigma(epoch)
-        outcome = self.tracker.update(t, float(x), float(y), sigma_x, sigma_y, reversing)
+        outcome = self.tracker.update(t, float(x), float(y), sigma_x, sigma_y, reversing,
+                                      self.receiver_velocity(epoch))
         if outcome != "gated":
             self.fix_quality = epoch.quality
         return outcome
@@ -104,6 +105,26 @@ class PathIntegrator:
         s = self.settings
         return (s.measurement_sigma(epoch.quality, epoch.sigma_east, epoch.hdop),
                 s.measurement_sigma(epoch.quality, epoch.sigma_north, epoch.hdop))
+
+    def receiver_velocity(self, epoch: Epoch) -> Velocity | None:
+        """The receiver's own velocity in the ENU frame, when it gave one for this epoch and
+        it is fused.
+
+        Course is from true north; in the nest-centred frame (aeqd) grid north is true north
+        at the nest and within 0.01° of it over kilometres. (Lambert-93's grid north differs
+        by the meridian convergence, up to a few degrees: not corrected.)
+        """
+        s = self.settings
+        speed, course = epoch.receiver_speed, epoch.receiver_course_deg
+        if not s.fuse_receiver_velocity or speed is None or course is None:
+            return None
+        if epoch.motion_age_s != 0.0:  # another epoch's: a stale velocity misleads on a car
+            return None
+        if not (math.isfinite(speed) and math.isfinite(course)):
+            return None
+        sigma = max(s.min_speed_sigma, epoch.speed_sigma or s.receiver_speed_sigma)
+        course = math.radians(course)
+        return Velocity(speed * math.sin(course), speed * math.cos(course), sigma)
 
     # --- the nest ---------------------------------------------------------------
     def set_nest(self, nest: GeoPoint) -> None:

@@ -7,7 +7,7 @@ from what arrives (`protocols`), so NMEA-only, UBX-only and mixed outputs all wo
 without configuration.
 
 Used: GGA (position, fix quality, satellites, HDOP), GST (per-axis σ), RMC and
-VTG (date, the receiver's own speed and course), NAV-PVT (all of it, with hAcc).
+VTG (date, the receiver's own speed and course), NAV-PVT (all of it, with hAcc and sAcc).
 Every other sentence or frame is skipped and counted by type. Rejects are
 counted by kind (`REJECTS`) and logged with the field that is wrong; they never
 become an epoch.
@@ -65,6 +65,10 @@ class Epoch:
     receiver_course_deg: float | None = None  # course over ground, degrees from true north
     utc_unix_s: float | None = None  # absolute UTC when the date is known
     source: str = ""  # "GGA", "NAV-PVT" or "sim"
+    speed_sigma: float | None = None  # m/s, the receiver's 1σ of its speed (NAV-PVT sAcc)
+    # s between the speed/course and the position: 0 when they are of the same epoch (NAV-PVT,
+    # u-blox NMEA); 1 period when the receiver sends RMC/VTG after GGA (the Haicom)
+    motion_age_s: float | None = None
 
     @property
     def has_position(self) -> bool:
@@ -155,7 +159,10 @@ class StreamReceiver:
         self._clock = ReceiverClock()
         self._date: dt.date | None = None
         self._accuracy: tuple[float, float, float] | None = None  # (tod, σ east, σ north)
-        self._motion: tuple[float | None, float | None] = (None, None)  # speed, course
+        # (time of day, speed, course) of the newest RMC/VTG; VTG has no time of its own and
+        # takes that of the sentence before it
+        self._motion: tuple[float | None, float | None, float | None] = (None, None, None)
+        self._sentence_tod: float | None = None
         self._last_tod: float | None = None
 
     # --- the reader interface ---------------------------------------------------
@@ -237,6 +244,7 @@ class StreamReceiver:
     # --- NMEA sentences ---------------------------------------------------------
     def _gga(self, msg) -> Epoch | None:
         tod = _time_of_day(msg.timestamp, "GGA.timestamp")
+        self._sentence_tod = tod
         quality = _int_field(msg, "gps_qual", "GGA.quality", 0, 9)
         satellites = _int_field(msg, "num_sats", "GGA.satellites", 0, 255, default=0)
         hdop = _float_field(msg, "horizontal_dil", "GGA.hdop", 0.0, 100.0)
@@ -251,25 +259,28 @@ class StreamReceiver:
         sigma_east = sigma_north = None
         if self._accuracy is not None and 0 <= tod - self._accuracy[0] <= self.accuracy_max_age_s:
             _, sigma_east, sigma_north = self._accuracy
-        speed, course = self._motion
+        motion_tod, speed, course = self._motion
+        motion_age = None if motion_tod is None else tod - motion_tod
         epoch = Epoch(
             self._clock.continuous(tod), quality, latitude, longitude, altitude, satellites, hdop,
             sigma_east, sigma_north, "GST" if sigma_east is not None else "", speed, course,
-            self._unix(tod), "GGA",
+            self._unix(tod), "GGA", motion_age_s=motion_age,
         )
         return self._emit(epoch, tod)
 
     def _rmc(self, msg) -> None:
         if msg.datestamp is not None:
             self._date = msg.datestamp
+        tod = _time_of_day(msg.timestamp, "RMC.timestamp")
+        self._sentence_tod = tod
         speed = _float_field(msg, "spd_over_grnd", "RMC.speed", 0.0, 1000.0)
         course = _float_field(msg, "true_course", "RMC.course", 0.0, 360.0)
-        self._motion = (None if speed is None else speed * KNOT, course)
+        self._motion = (tod, None if speed is None else speed * KNOT, course)
 
     def _vtg(self, msg) -> None:
         speed = _float_field(msg, "spd_over_grnd_kmph", "VTG.speed", 0.0, 4000.0)
         course = _float_field(msg, "true_track", "VTG.course", 0.0, 360.0)
-        self._motion = (None if speed is None else speed / 3.6, course)
+        self._motion = (self._sentence_tod, None if speed is None else speed / 3.6, course)
 
     def _gst(self, msg) -> None:
         tod = _time_of_day(msg.timestamp, "GST.timestamp")
@@ -299,7 +310,7 @@ class StreamReceiver:
         epoch = Epoch(
             self._clock.continuous(tod), quality, latitude, longitude, msg.hMSL / 1000.0,
             msg.numSV, None, sigma, sigma, "NAV-PVT", msg.gSpeed / 1000.0, float(msg.headMot),
-            self._unix(tod), "NAV-PVT",
+            self._unix(tod), "NAV-PVT", msg.sAcc / 1000.0, 0.0,
         )
         return self._emit(epoch, tod)
 

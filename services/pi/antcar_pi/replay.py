@@ -17,6 +17,10 @@ from antcar_pi.projection import GeoPoint
 from antcar_pi.settings import PiSettings
 from antcar_pi.sources import LogReceiver
 
+# m/s: an epoch counts as moving when the receiver's own speed is at least this (the static
+# kit logs reach 0.37 m/s of apparent speed)
+MOVING_SPEED = 1.0
+
 
 @dataclass(frozen=True)
 class EpochRecord:
@@ -29,8 +33,8 @@ class EpochRecord:
     raw_y: float | None
     valid: bool
     reason: str
-    x: float
-    y: float
+    x: float | None  # the filtered position, None before the filter has one
+    y: float | None
     heading_deg: float | None  # ENU yaw, degrees CCW from east (None without a heading)
     heading_sigma_deg: float
     heading_held: bool
@@ -39,6 +43,7 @@ class EpochRecord:
     distance: float
     label: str
     receiver_course_deg: float | None  # the receiver's own course, degrees from north
+    receiver_speed: float | None  # and its own speed over ground, m/s
 
 
 @dataclass
@@ -57,9 +62,11 @@ class ReplayResult:
         headings = [r.heading_deg for r in records if r.heading_deg is not None]
         first_fix = next((r.t for r in records if r.raw_x is not None), None)
         first_vector = next((r.t for r in valid), None)
-        path_length = float(sum(math.hypot(b.x - a.x, b.y - a.y)
-                                for a, b in zip(fixes, fixes[1:], strict=False)))
+        filtered = [r for r in records if r.x is not None]
         sigmas = [r.heading_sigma_deg for r in valid]
+        moving = [r for r in records if (r.receiver_speed or 0.0) >= MOVING_SPEED]
+        errors = [abs(_course_error(r)) for r in moving if r.valid and r.heading_deg is not None
+                  and r.receiver_course_deg is not None]
         return {
             "file": self.path,
             "nest": None if self.nest is None else asdict(self.nest),
@@ -73,12 +80,31 @@ class ReplayResult:
             "speed_max": round(float(np.max(speeds)), 3),
             "heading_span_deg": _span(headings),
             "heading_sigma_median_deg": round(float(np.median(sigmas)), 2) if sigmas else None,
-            "filtered_path_m": round(path_length, 2),
-            "final_position": None if not fixes else [round(fixes[-1].x, 2),
-                                                       round(fixes[-1].y, 2)],
+            # both paths only between consecutive epochs that have a position: a lost fix
+            # is a gap, never a jump to the nest
+            "fixes_path_m": round(_path_length([(r.raw_x, r.raw_y) for r in fixes]), 2),
+            "filtered_path_m": round(_path_length([(r.x, r.y) for r in filtered]), 2),
+            "restarts": max(0, self.filter.get("init", 0) - 1),
+            "moving_epochs": len(moving),  # the receiver's own speed >= MOVING_SPEED
+            "valid_moving_share": (round(sum(r.valid for r in moving) / len(moving), 4)
+                                   if moving else None),
+            "heading_vs_course_median_deg": (round(float(np.median(errors)), 2)
+                                             if errors else None),
+            "final_position": None if not filtered else [round(filtered[-1].x, 2),
+                                                          round(filtered[-1].y, 2)],
             "receiver": self.receiver,
             "filter": self.filter,
         }
+
+
+def _path_length(points: list[tuple[float, float]]) -> float:
+    return float(sum(math.hypot(b[0] - a[0], b[1] - a[1])
+                     for a, b in zip(points, points[1:], strict=False)))
+
+
+def _course_error(record: EpochRecord) -> float:
+    """Filtered heading minus the receiver's course, degrees (course is CW from north)."""
+    return (record.heading_deg - (90.0 - record.receiver_course_deg) + 180.0) % 360.0 - 180.0
 
 
 def _span(headings_deg: list[float]) -> float:
@@ -118,13 +144,19 @@ def replay_log(path: str | Path, settings: PiSettings | None = None,
             raw = tuple(float(v) for v in integrator.frame.to_enu(epoch.latitude,
                                                                    epoch.longitude))
         h = integrator.home_vector(epoch.receiver_time_s)
+        position = (None, None)
+        if integrator.tracker.initialised:
+            snap = integrator.tracker.snapshot(max(epoch.receiver_time_s, integrator.tracker.t))
+            position = (snap.x, snap.y)
         result.records.append(EpochRecord(
             t=round(epoch.receiver_time_s - t0, 3), quality=epoch.quality, outcome=outcome,
-            raw_x=raw[0], raw_y=raw[1], valid=h.valid, reason=h.reason, x=h.x, y=h.y,
+            raw_x=raw[0], raw_y=raw[1], valid=h.valid, reason=h.reason,
+            x=position[0], y=position[1],
             heading_deg=math.degrees(h.heading) if h.heading_known else None,
             heading_sigma_deg=math.degrees(h.heading_sigma), heading_held=h.heading_held,
             speed=h.speed, nest_bearing_deg=math.degrees(h.nest_bearing) if h.valid else None,
             distance=h.distance, label=h.label, receiver_course_deg=epoch.receiver_course_deg,
+            receiver_speed=epoch.receiver_speed,
         ))
     result.receiver = receiver.status()
     result.filter = dict(integrator.counters)

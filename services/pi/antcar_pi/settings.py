@@ -51,8 +51,18 @@ class PiSettings:
     # --- filter ------------------------------------------------------------
     # cv: constant velocity; ct: plus a constant-turn heading filter
     motion_model: str = setting("ct", choices=MOTION_MODELS)
-    # m/s²: white-noise acceleration of the constant-velocity model
+    # m/s²: white-noise acceleration of the constant-velocity model, at standstill
     accel_sigma: float = setting(1.0, above=0)
+    # 1/s: and this much more per m/s of the receiver's measured speed (a fast car brakes
+    # and turns harder; without it a car at 1 Hz is gated on every turn and restarts)
+    accel_sigma_per_speed: float = setting(0.1, lo=0)
+    # The receiver's own velocity (NAV-PVT velocity and sAcc, RMC/VTG speed and course) is
+    # measured by Doppler, far better than differenced positions: fuse it.
+    fuse_receiver_velocity: bool = True
+    # m/s per axis: its 1σ when the receiver does not say (NMEA has no sAcc)
+    receiver_speed_sigma: float = setting(0.3, above=0)
+    # m/s: floor on that σ
+    min_speed_sigma: float = setting(0.05, above=0)
     # m/s²: white-noise acceleration along the path (turn filter)
     turn_accel_sigma: float = setting(0.3, above=0)
     # rad/s²: white-noise yaw acceleration of the turn filter

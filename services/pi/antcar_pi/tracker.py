@@ -3,11 +3,15 @@
 The constant-velocity Kalman filter (filterpy `KalmanFilter`, state
 `[x, y, vx, vy]`, white-noise acceleration `accel_sigma`, dt from receiver time)
 is the base. Each fix brings its own measurement noise (from the receiver's
-accuracy) and is gated on the Mahalanobis distance of its innovation: an outlier
-leaves the filter exactly as it was. `max_gated_in_row` outliers in a row mean the
-filter, not the fixes, is wrong (the robot was moved, or the receiver jumped to a
-new solution), so it restarts at the newest fix. A gap longer than `restart_gap_s`
-also restarts it: the velocity is unknown then.
+accuracy) and is gated on the Mahalanobis distance of its position innovation: an
+outlier leaves the filter exactly as it was. The fix may carry the receiver's own
+velocity (Doppler, `Velocity`): it is then measured with the position, and the
+filter no longer has to guess the speed of a car 30 m on from one 1 Hz fix to the
+next. The process noise grows with that measured speed (`accel_sigma_per_speed`): a
+fast car brakes and turns harder than a robot at walking pace.
+`max_gated_in_row` outliers in a row mean the filter, not the fixes, is wrong (the
+robot was moved, or the receiver jumped to a new solution), so it restarts at the
+newest fix. A gap longer than `restart_gap_s` also restarts it.
 
 With `motion_model = "ct"` (the default) a constant-turn-rate unscented filter
 (`TurnFilter`) rides along for the heading: it is started from the velocity of
@@ -48,6 +52,15 @@ from antcar_pi.turn_filter import TurnFilter
 def wrap(angle: float) -> float:
     """An angle in [-π, π)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class Velocity:
+    """The receiver's own velocity: ENU m/s, and its 1σ per axis."""
+
+    east: float
+    north: float
+    sigma: float
 
 
 @dataclass(frozen=True)
@@ -95,11 +108,11 @@ class Tracker:
             state[1] -= dy
 
     def update(self, t: float, x: float, y: float, sigma_x: float, sigma_y: float,
-               reversing: bool = False) -> str:
+               reversing: bool = False, velocity: Velocity | None = None) -> str:
         """Take one fix. Returns "init", "accepted" or "gated" (t must be after `self.t`)."""
         s = self.settings
         if self.kf is None or t - self.t > s.restart_gap_s:
-            self._start(t, x, y, sigma_x, sigma_y)
+            self._start(t, x, y, sigma_x, sigma_y, velocity)
             return "init"
         dt = t - self.t
         if dt <= 0:
@@ -108,25 +121,35 @@ class Tracker:
         saved = (kf.x.copy(), kf.P.copy())
         F = np.eye(4)
         F[0, 2] = F[1, 3] = dt
-        Q = Q_discrete_white_noise(dim=2, dt=dt, var=s.accel_sigma**2, block_size=2,
+        # Only a measured speed raises the process noise: the filter's own speed is noise at a
+        # high HDOP, and more process noise would let it grow on itself.
+        speed = 0.0 if velocity is None else math.hypot(velocity.east, velocity.north)
+        accel_sigma = s.accel_sigma + s.accel_sigma_per_speed * speed
+        Q = Q_discrete_white_noise(dim=2, dt=dt, var=accel_sigma**2, block_size=2,
                                    order_by_dim=False)
         kf.predict(F=F, Q=Q)
-        z = np.array([[x], [y]])
-        R = np.diag([sigma_x**2, sigma_y**2])
-        innovation = kf.residual_of(z)
-        S = kf.H @ kf.P @ kf.H.T + R
+        position = np.array([[x], [y]])
+        position_R = np.diag([sigma_x**2, sigma_y**2])
+        innovation = position - kf.H @ kf.x
+        S = kf.H @ kf.P @ kf.H.T + position_R
         distance2 = float((innovation.T @ np.linalg.solve(S, innovation)).item())
         if distance2 > s.gate_chi2:
             kf.x, kf.P = saved
             self.gated_in_row += 1
             if self.gated_in_row >= s.max_gated_in_row:
-                self._start(t, x, y, sigma_x, sigma_y)
+                self._start(t, x, y, sigma_x, sigma_y, velocity)
                 return "init"
             return "gated"
-        kf.update(z, R=R)
+        z, R = position, position_R
+        if velocity is None:
+            kf.update(z, R=R)
+        else:
+            z = np.vstack([position, [[velocity.east], [velocity.north]]])
+            R = np.diag([sigma_x**2, sigma_y**2, velocity.sigma**2, velocity.sigma**2])
+            kf.update(z, R=R, H=np.eye(4))
         self.t = t
         self.gated_in_row = 0
-        self._update_turn(dt, x, y, R, (sigma_x, sigma_y))
+        self._update_turn(dt, z[:, 0], R, (sigma_x, sigma_y))
         self._update_heading(reversing)
         return "accepted"
 
@@ -152,14 +175,19 @@ class Tracker:
                         float(speed), self.t)
 
     # --- internals --------------------------------------------------------------
-    def _start(self, t, x, y, sigma_x, sigma_y) -> None:
+    def _start(self, t, x, y, sigma_x, sigma_y, velocity: Velocity | None) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
-        kf.x = np.array([[x], [y], [0.0], [0.0]])
-        v2 = self.settings.initial_speed_sigma**2
+        if velocity is None:
+            kf.x = np.array([[x], [y], [0.0], [0.0]])
+            v2 = self.settings.initial_speed_sigma**2
+        else:  # moving already: the heading is known from the first fix
+            kf.x = np.array([[x], [y], [velocity.east], [velocity.north]])
+            v2 = velocity.sigma**2
         kf.P = np.diag([sigma_x**2, sigma_y**2, v2, v2])
         self.reset()
         self.kf, self.t = kf, t
+        self._update_heading(reversing=False)
 
     def _cv_motion(self) -> tuple[float, float, float]:
         """Speed, direction of motion and its σ from the constant-velocity filter."""
@@ -171,7 +199,8 @@ class Tracker:
         sigma = math.sqrt(max(0.0, float(jacobian @ self.kf.P[2:, 2:] @ jacobian)))
         return math.sqrt(speed2), math.atan2(vy, vx), sigma
 
-    def _update_turn(self, dt, x, y, R, sigma) -> None:
+    def _update_turn(self, dt, z, R, sigma) -> None:
+        """One fix for the turn filter: z is [x, y] or [x, y, v_east, v_north]."""
         s = self.settings
         if s.motion_model != "ct":
             return
@@ -182,14 +211,14 @@ class Tracker:
             self.turn = None  # it kept turning one way while the robot went another: restart
         if self.turn is not None:
             try:
-                self.turn.update(dt, x, y, R)
+                self.turn.update(dt, z, R)
             except np.linalg.LinAlgError:  # numerically broken: start it again when moving
                 self.turn = None
                 return
             if self.turn.speed < s.speed_threshold:
                 self.turn = None  # stopped: the direction of motion is lost
         elif cv_usable:
-            self.turn = TurnFilter((x, y), self.kf.x[2:, 0], self.kf.P[2:, 2:],
+            self.turn = TurnFilter(z[:2], self.kf.x[2:, 0], self.kf.P[2:, 2:],
                                    s.turn_accel_sigma, s.yaw_accel_sigma, s.initial_turn_rate_sigma,
                                    sigma)
 

@@ -41,6 +41,12 @@ def _position(state: np.ndarray) -> np.ndarray:
     return state[:2]
 
 
+def _position_velocity(state: np.ndarray) -> np.ndarray:
+    """What a receiver that gives its velocity measures: [x, y, v_east, v_north]."""
+    x, y, v, theta, _ = state
+    return np.array([x, y, v * math.cos(theta), v * math.sin(theta)])
+
+
 def _residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d = a - b
     d[THETA] = _wrap(d[THETA])
@@ -74,11 +80,14 @@ class TurnFilter:
         self.ukf = ukf
         self.accel_sigma, self.yaw_accel_sigma = accel_sigma, yaw_accel_sigma
 
-    def update(self, dt: float, x: float, y: float, R: np.ndarray) -> None:
-        """One fix; raises numpy's LinAlgError if the covariance stopped being positive."""
+    def update(self, dt: float, z: np.ndarray, R: np.ndarray) -> None:
+        """One fix, z = [x, y] or [x, y, v_east, v_north] with its covariance R.
+
+        Raises numpy's LinAlgError if the covariance stopped being positive.
+        """
         self.ukf.Q = self._process_noise(dt)
         self.ukf.predict(dt=dt)
-        self.ukf.update(np.array([x, y]), R=R)
+        self.ukf.update(np.asarray(z), R=R, hx=_position if len(z) == 2 else _position_velocity)
         self.ukf.x[THETA] = _wrap(self.ukf.x[THETA])
         self.ukf.P = 0.5 * (self.ukf.P + self.ukf.P.T)
 

@@ -1,0 +1,117 @@
+"""A receiver log of a simulated fast car: UBX NAV-PVT bytes at 1 Hz, as a u-blox writes them.
+
+The filter was first tuned on a robot at walking pace; a car at 5-30 m/s moves 30 m between
+fixes, turns at up to 4 m/s² of lateral acceleration and brakes hard. This makes such a log,
+with the errors of an autonomous (no RTK) receiver, so the tests and the docs can replay it
+through the real reader and filter (`antcar gnss simulate-car`):
+
+- the position error is a bias that wanders (first-order Gauss-Markov, `bias_sigma`, time
+  constant `bias_tau_s`) plus white noise; `hAcc` says the total;
+- the velocity (`velN`, `velE`, `gSpeed`, `headMot`) is Doppler-like: white noise of
+  `speed_noise` per axis, `sAcc` says it;
+- a few epochs jump by `outlier_m` (multipath) and must be gated.
+
+`CarRun.truth` keeps the true (t, x, y, course) of every fix for the tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pyubx2 import GET, UBXMessage
+
+from antcar_pi.projection import GeoPoint, LocalFrame
+
+STEP_S = 0.1  # s: integration step of the true motion
+MARSEILLE = GeoPoint(43.2333, 5.4369)  # the sim receiver's default origin
+
+
+@dataclass(frozen=True)
+class CarNoise:
+    bias_sigma: float = 1.5  # m per axis
+    bias_tau_s: float = 60.0
+    white_sigma: float = 0.3  # m per axis
+    speed_noise: float = 0.08  # m/s per axis
+    outlier_rate: float = 0.01  # share of epochs that jump
+    outlier_m: float = 25.0
+
+
+@dataclass
+class CarRun:
+    data: bytes
+    truth: list[tuple[float, float, float, float]] = field(default_factory=list)
+
+
+def car_path(seed: int, duration_s: float, min_speed: float = 5.0, max_speed: float = 30.0):
+    """True (t, x, y, yaw, speed) at every step: straights at a target speed, then turns.
+
+    The target speed is drawn in [min_speed, max_speed]; it is reached at 2.5 m/s² and lowered
+    before a turn so that the lateral acceleration stays at 4 m/s² or less.
+    """
+    rng = np.random.default_rng(seed)
+    x = y = 0.0
+    yaw = rng.uniform(-math.pi, math.pi)
+    speed = min_speed
+    target, turn_left, until = speed, 0.0, 0.0
+    rows = []
+    for k in range(int(duration_s / STEP_S) + 1):
+        t = k * STEP_S
+        rows.append((t, x, y, yaw, speed))
+        if t >= until and turn_left == 0.0:
+            if rng.random() < 0.5:  # a straight
+                target, until = rng.uniform(min_speed, max_speed), t + rng.uniform(10, 40)
+            else:  # a turn, slowed down for it
+                turn_left = math.radians(rng.uniform(30, 120)) * rng.choice((-1, 1))
+                target = rng.uniform(min_speed, min(max_speed, 15.0))
+        speed += float(np.clip(target - speed, -2.5 * STEP_S, 2.5 * STEP_S))
+        if turn_left != 0.0:
+            rate = min(4.0 / speed, 0.5) * STEP_S
+            step = math.copysign(min(rate, abs(turn_left)), turn_left)
+            yaw, turn_left = yaw + step, turn_left - step
+            if abs(turn_left) < 1e-9:
+                turn_left, until = 0.0, t
+        x += speed * math.cos(yaw) * STEP_S
+        y += speed * math.sin(yaw) * STEP_S
+    return rows
+
+
+def simulate_car_log(seed: int = 0, duration_s: float = 600.0,
+                     origin: GeoPoint = MARSEILLE,
+                     noise: CarNoise = CarNoise(),  # noqa: B008 (frozen)
+                     outages: tuple[tuple[float, float], ...] = ()) -> CarRun:
+    """A 1 Hz NAV-PVT log of `car_path(seed)` with the errors of `noise`; no fix (a tunnel)
+    during each `(start_s, end_s)` of `outages`."""
+    rng = np.random.default_rng(seed + 1000)
+    frame = LocalFrame(origin)
+    run = CarRun(b"")
+    bias = rng.normal(0.0, noise.bias_sigma, 2)
+    keep = math.exp(-1.0 / noise.bias_tau_s)
+    frames = []
+    every = round(1.0 / STEP_S)
+    for t, x, y, yaw, speed in car_path(seed, duration_s)[::every]:
+        bias = keep * bias + math.sqrt(1 - keep**2) * rng.normal(0.0, noise.bias_sigma, 2)
+        error = bias + rng.normal(0.0, noise.white_sigma, 2)
+        if rng.random() < noise.outlier_rate:
+            error = error + rng.normal(0.0, noise.outlier_m, 2)
+        lat, lon = frame.to_geodetic(x + error[0], y + error[1])
+        ve = speed * math.cos(yaw) + rng.normal(0.0, noise.speed_noise)
+        vn = speed * math.sin(yaw) + rng.normal(0.0, noise.speed_noise)
+        course = math.degrees(math.atan2(ve, vn)) % 360.0
+        run.truth.append((t, x, y, yaw))
+        fixed = not any(start <= t < end for start, end in outages)
+        seconds = int(t)
+        h_acc = math.hypot(noise.bias_sigma, noise.white_sigma)
+        frames.append(UBXMessage(
+            "NAV", "NAV-PVT", GET, iTOW=seconds * 1000, year=2026, month=6, day=1,
+            hour=10 + seconds // 3600, min=seconds // 60 % 60, second=seconds % 60,
+            validDate=1, validTime=1, fullyResolved=1, fixType=3 if fixed else 0,
+            gnssFixOk=int(fixed), numSV=14 if fixed else 2,
+            lat=float(lat), lon=float(lon), height=50000, hMSL=50000,
+            hAcc=round(h_acc * 1000), vAcc=3000, velN=round(vn * 1000), velE=round(ve * 1000),
+            gSpeed=round(math.hypot(ve, vn) * 1000), headMot=course,
+            sAcc=round(2 * noise.speed_noise * 1000), headAcc=1.0, pDOP=1.2,
+        ).serialize())
+    run.data = b"".join(frames)
+    return run

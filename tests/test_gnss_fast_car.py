@@ -1,0 +1,80 @@
+"""A fast platform: a simulated car at 5-30 m/s, 1 Hz NAV-PVT, through the real reader and filter.
+
+The log is made at test time by `antcar_pi.sim_log` (autonomous errors: a wandering 1.5 m bias,
+white noise, 1 % multipath jumps), so the filter is judged against the true path as well as
+against the receiver's own course.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from antcar_pi.projection import GeoPoint
+from antcar_pi.replay import replay_log
+from antcar_pi.settings import PiSettings
+from antcar_pi.sim_log import car_path, simulate_car_log
+
+ORIGIN = GeoPoint(43.2333, 5.4369)
+
+
+def replay_car(tmp_path, seed, settings=None, **log_options):
+    run = simulate_car_log(seed, 300.0, ORIGIN, **log_options)
+    path = tmp_path / f"car{seed}.ubx"
+    path.write_bytes(run.data)
+    return run, replay_log(path, settings or PiSettings(), ORIGIN)
+
+
+def true_heading_errors(run, result):
+    return np.degrees([abs((math.radians(r.heading_deg) - truth[3] + math.pi) % (2 * math.pi)
+                           - math.pi)
+                       for r, truth in zip(result.records, run.truth, strict=True) if r.valid])
+
+
+def test_the_simulated_car_spans_the_speeds_of_a_road_car():
+    speeds = np.array([row[4] for row in car_path(3, 300.0)])
+    assert speeds.min() >= 5.0 - 1e-9 and speeds.max() > 20.0 and speeds.max() <= 30.0
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_fast_car_gets_a_vector_on_the_moving_epochs_and_the_right_heading(tmp_path, seed):
+    run, result = replay_car(tmp_path, seed)
+    summary = result.summary()
+    assert summary["moving_epochs"] == len(run.truth)
+    assert summary["valid_moving_share"] >= 0.95
+    assert summary["heading_vs_course_median_deg"] <= 5.0
+    assert np.median(true_heading_errors(run, result)) <= 5.0
+    assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
+    true_path = sum(math.hypot(b[1] - a[1], b[2] - a[2])
+                    for a, b in zip(run.truth, run.truth[1:], strict=False))
+    assert abs(summary["filtered_path_m"] / true_path - 1) <= 0.10
+    # the multipath jumps are gated, not taken for a new position: no restart storm
+    assert summary["restarts"] <= 2
+
+
+def test_without_the_receiver_velocity_the_fast_car_is_lost(tmp_path):
+    """The filter as it was before velocity fusion: gated and restarted on every turn."""
+    _, result = replay_car(tmp_path, 3, PiSettings(fuse_receiver_velocity=False,
+                                                   accel_sigma_per_speed=0.0))
+    summary = result.summary()
+    assert summary["valid_moving_share"] < 0.95
+    assert summary["restarts"] > 10
+
+
+def test_an_outage_is_a_gap_in_the_path_not_a_jump_to_the_nest(tmp_path):
+    run, result = replay_car(tmp_path, 4, outages=((100.0, 110.0),))
+    summary = result.summary()
+    assert summary["fixes"] == len(run.truth) - 10
+    lost = [r for r in result.records if 101.0 <= r.t < 110.0]
+    assert lost and not any(r.valid for r in lost)
+    assert all("fix lost" in r.reason for r in lost[1:])
+    # the filter restarted after the gap, and the path stayed where the car was
+    assert summary["restarts"] >= 1
+    positions = [(r.x, r.y) for r in result.records if r.x is not None]
+    steps = [math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(positions, positions[1:],
+                                                                   strict=False)]
+    assert max(steps) < 35.0 * 11  # at most the car's top speed over the outage
+    assert min(math.hypot(*p) for p in positions[len(positions) // 4:]) > 20.0
+    assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
