@@ -8,8 +8,8 @@ import pytest
 
 from antcar.paths import data_kit
 
-# The bus fixtures (`router`, `spawn_service`) for every test module, without imports.
-pytest_plugins = ["helpers_bus"]
+# The bus fixtures (`router`, `spawn_service`, `secure_router`) for every test module.
+pytest_plugins = ["helpers_bus", "helpers_secure"]
 
 
 @pytest.fixture(scope="session")

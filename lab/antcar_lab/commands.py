@@ -18,4 +18,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("antcar_lab.bench", "benchmark the MB model and the renderer (JSON)"),
     "bench-loop": ("antcar_lab.bench_loop", "benchmark the closed loop over Zenoh (JSON)"),
     "up": ("antcar_lab.up", "start a zenoh router and the four services (no Docker)"),
+    "secure": ("antcar_lab.secure", "the secure bus profile: CA, certificates, credentials, ACL"),
+    "faults": ("antcar_lab.faults", "fault scenarios against a real stack, with figures (JSON)"),
 }

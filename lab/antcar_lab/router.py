@@ -25,6 +25,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m antcar_lab.router", description=__doc__)
     parser.add_argument("--listen", action="append", required=True,
                         help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    parser.add_argument("--config", help="zenoh JSON5 router config applied first (the secure "
+                        "profile's router.json5: TLS, authentication, ACL)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s router %(levelname)s: %(message)s")
@@ -32,9 +34,10 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
-        session = zenoh.open(router_config(args.listen))
-    except zenoh.ZError as exc:
-        log.error("cannot listen on %s: %s", ", ".join(args.listen), exc)
+        session = zenoh.open(router_config(args.listen, args.config))
+    except zenoh.ZError as exc:  # a busy port, or a --config that is missing or wrong
+        log.error("cannot start a router on %s (config %s): %s", ", ".join(args.listen),
+                  args.config or "default", exc)
         return 2
     log.info("listening on %s", ", ".join(args.listen))
     try:

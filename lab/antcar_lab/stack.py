@@ -157,6 +157,9 @@ class Stack:
     where `<name>.log` files go (None: no files). `echo`: a stream for the prefixed log lines
     (None: silent). `services`: which services to run; `service_args`: per-service arguments
     replacing DEFAULT_SERVICE_ARGS; `env`: extra environment variables for every child.
+    `secure_dir`: a profile made by `antcar secure init` (docs/security.md): the router then
+    listens on TLS only with authentication and the ACL, each service connects as its own
+    identity, and `bus_config()` as the operator.
     """
 
     def __init__(self, config_overrides: Iterable[str] | Mapping[str, object] = (),
@@ -165,7 +168,9 @@ class Stack:
                  services: Iterable[str] = SERVICES,
                  service_args: Mapping[str, Iterable[str]] | None = None,
                  echo: TextIO | None = None, host: str = "127.0.0.1",
-                 env: Mapping[str, str] | None = None, stop_timeout: float = 5.0):
+                 env: Mapping[str, str] | None = None, stop_timeout: float = 5.0,
+                 secure_dir: str | Path | None = None):
+        self.secure_dir = Path(secure_dir).resolve() if secure_dir else None
         self.overrides = override_strings(config_overrides)
         self.host = host
         self.router_port = router_port or free_port(host)
@@ -187,11 +192,12 @@ class Stack:
     # --- addresses -----------------------------------------------------------------
     @property
     def endpoint(self) -> str:
-        return f"tcp/{self.host}:{self.router_port}"
+        return f"{'tls' if self.secure_dir else 'tcp'}/{self.host}:{self.router_port}"
 
     def bus_config(self) -> BusConfig:
         """A BusConfig for a client of this stack (tests, experiments)."""
-        return BusConfig(robot=self.robot, router=[self.endpoint])
+        return BusConfig(robot=self.robot, router=[self.endpoint],
+                         config_file=self._identity_config("operator"))
 
     # --- lifecycle -------------------------------------------------------------------
     def __enter__(self) -> Stack:
@@ -206,8 +212,9 @@ class Stack:
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         try:
+            secure = ["--config", str(self.secure_dir / "router.json5")] if self.secure_dir else []
             self._spawn(ROUTER, [sys.executable, "-m", "antcar_lab.router",
-                                 "--listen", self.endpoint])
+                                 "--listen", self.endpoint, *secure])
             self._wait_router(router_timeout)
             for name in self.services:
                 self.start_service(name)
@@ -297,10 +304,15 @@ class Stack:
     def _spawn(self, name: str, argv: list[str]) -> ManagedProcess:
         env = {**os.environ, **self.extra_env, "ANTCAR_ROUTER": self.endpoint,
                "ANTCAR_ROBOT": self.robot, "PYTHONUNBUFFERED": "1"}
+        if name != ROUTER and self.secure_dir:
+            env["ANTCAR_ZENOH_CONFIG"] = self._identity_config(name)
         log_path = self.log_dir / f"{name}.log" if self.log_dir else None
         proc = ManagedProcess(name, argv, env, self.echo, log_path, self._echo_lock)
         self.processes[name] = proc
         return proc
+
+    def _identity_config(self, identity: str) -> str | None:
+        return str(self.secure_dir / f"{identity}.json5") if self.secure_dir else None
 
     def _wait_router(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout

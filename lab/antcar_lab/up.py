@@ -24,7 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
     parser.add_argument("--robot", default=DEFAULT_ROBOT, help="robot name in key expressions")
     parser.add_argument("--router", default="tcp/127.0.0.1:7447",
-                        help="endpoint the router listens on (tcp/HOST:PORT)")
+                        help="endpoint the router listens on (tcp/HOST:PORT; tls/HOST:PORT "
+                        "with --secure)")
+    parser.add_argument("--secure", action="store_true",
+                        help="the secure profile: TLS only, authentication and the ACL "
+                        "(docs/security.md); needs --secure-dir")
+    parser.add_argument("--secure-dir", type=Path,
+                        help="the directory `antcar secure init` wrote")
     parser.add_argument("--realtime", action="store_true",
                         help="wall-clock rates instead of the lockstep simulation")
     parser.add_argument("--services", default=",".join(SERVICES),
@@ -39,18 +45,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds between SIGTERM and SIGKILL when stopping")
 
 
-def parse_router(endpoint: str) -> tuple[str, int]:
-    """`tcp/HOST:PORT` -> (HOST, PORT), with a clear error for anything else."""
+def parse_router(endpoint: str, secure: bool = False) -> tuple[str, int]:
+    """`tcp/HOST:PORT` (`tls/HOST:PORT` when secure) -> (HOST, PORT), with a clear error for
+    anything else."""
     proto, _, address = endpoint.partition("/")
     host, _, port = address.rpartition(":")
-    if proto != "tcp" or not host or not port.isdigit():
-        raise ValueError(f"--router {endpoint!r}: expected tcp/HOST:PORT")
+    wanted = "tls" if secure else "tcp"
+    if proto != wanted or not host or not port.isdigit():
+        raise ValueError(f"--router {endpoint!r}: expected {wanted}/HOST:PORT"
+                         + (" (the secure profile opens no plain TCP endpoint)" if secure else ""))
     return host, int(port)
+
+
+def secure_dir(args: argparse.Namespace) -> Path | None:
+    """The profile directory of --secure, checked; None without --secure."""
+    if not args.secure:
+        if args.secure_dir:
+            raise ValueError("--secure-dir is given without --secure")
+        return None
+    if args.secure_dir is None:
+        raise ValueError("--secure needs --secure-dir DIR (make one with `antcar secure init`)")
+    if not (args.secure_dir / "router.json5").is_file():
+        raise ValueError(f"--secure-dir {args.secure_dir}: no router.json5 there; "
+                         f"run `antcar secure init {args.secure_dir}`")
+    return args.secure_dir
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        host, port = parse_router(args.router)
+        secure = secure_dir(args)
+        host, port = parse_router(args.router, secure is not None)
     except ValueError as exc:
         print(f"antcar up: {exc}", file=sys.stderr)
         return 2
@@ -63,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         stack = Stack(overrides, port, args.robot, args.log_dir, config_path=args.config,
                       services=services, service_args=service_args, echo=sys.stdout,
-                      host=host, stop_timeout=args.stop_timeout)
+                      host=host, stop_timeout=args.stop_timeout, secure_dir=secure)
     except ValueError as exc:
         print(f"antcar up: {exc}", file=sys.stderr)
         return 2

@@ -107,9 +107,10 @@ class BusConfig:
         return conf
 
 
-def router_config(listen: list[str]) -> zenoh.Config:
-    """A zenoh config for an in-process router listening on `listen`."""
-    conf = zenoh.Config()
+def router_config(listen: list[str], config_file: str | None = None) -> zenoh.Config:
+    """A zenoh config for a router listening on `listen`; `config_file` (a zenoh JSON5 file,
+    e.g. the secure profile's `router.json5`: TLS, authentication, ACL) is applied first."""
+    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     conf.insert_json5("mode", '"router"')
     conf.insert_json5("listen/endpoints", json.dumps(listen))
     conf.insert_json5("scouting/multicast/enabled", "false")
