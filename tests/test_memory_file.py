@@ -167,7 +167,7 @@ def test_failed_save_keeps_the_old_file(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", refuse)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(mf.MemoryFileError, match=f"{path}: cannot be saved: disk full"):
         mf.save(trained(views=30), path)
     assert path.read_bytes() == old
     assert os.listdir(tmp_path) == ["m.acmb"]  # the temp file was removed

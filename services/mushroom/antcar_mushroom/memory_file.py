@@ -274,9 +274,16 @@ def _difference(key: str, in_file, running) -> str:
 
 
 def save(mb: MushroomBody, path: str | Path) -> int:
-    """Write `mb`'s memory file atomically; returns its size in bytes."""
+    """Write `mb`'s memory file atomically; returns its size in bytes.
+
+    A folder that cannot be written (read-only, full, gone) raises MemoryFileError naming the
+    file and the system's reason; the file on disk is then still the previous one.
+    """
     data = encode(mb)
-    write_atomically(path, data)
+    try:
+        write_atomically(path, data)
+    except OSError as exc:
+        raise MemoryFileError(path, f"cannot be saved: {exc.strerror or exc}") from None
     return len(data)
 
 

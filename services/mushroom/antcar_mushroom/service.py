@@ -164,6 +164,7 @@ class MushroomService:
         self.home_vectors = HomeVectors()
         self.counts: Counter[str] = Counter()
         self._unsaved = 0
+        self.save_error: str | None = None  # why the last save failed, None once one works
         self._last_step: int | None = None
         # The newest step processed in any mode; never forgotten. Only a step's first view can be
         # learned: a view re-sent after a control (the drive re-publishes a waiting pose) would
@@ -197,11 +198,21 @@ class MushroomService:
         return mb
 
     def _save(self) -> None:
-        if self.mb is not None:
+        if self.mb is None:
+            return
+        try:
             size = self.store.save(self.mb)
-            self._unsaved = 0
-            self.counts["saves"] += 1
-            log.debug("saved %s (%d bytes)", self.store.path, size)
+        except MemoryFileError as exc:
+            # A read-only or full folder must not stop the robot: the memory in use is kept and
+            # saving is tried again at the next save point; the status says what is wrong.
+            self.counts["save_errors"] += 1
+            self.save_error = str(exc)
+            log.error("%s; the memory in use is kept", exc)
+            return
+        self._unsaved = 0
+        self.save_error = None
+        self.counts["saves"] += 1
+        log.debug("saved %s (%d bytes)", self.store.path, size)
 
     def _checked_memory(self, data: bytes, source: str) -> MushroomBody:
         """A MushroomBody from memory bytes, checked against the running config, n_pn and
@@ -413,7 +424,8 @@ class MushroomService:
                 self._save()
                 self._forget_last_step()
             log.info("memory replaced by a put: views %s", _views(mb))
-            query.reply(query.key_expr, json.dumps({"replaced": True, "views": _views(mb)}))
+            query.reply(query.key_expr, json.dumps({"replaced": True, "views": _views(mb),
+                                                    "save_error": self.save_error}))
         except MemoryFileError as exc:
             self.counts["rejected_memory_puts"] += 1
             log.error("refused a memory put: %s", exc)
@@ -442,6 +454,7 @@ class MushroomService:
                 "refused": dict(self.labeller.refused),
                 "memory_path": str(self.store.path),
                 "unsaved_views": self._unsaved,
+                "save_error": self.save_error,
                 "memory": memory,
             }
 
