@@ -73,8 +73,11 @@ class FaultProxy:
             client_writer.close()
             return
         self._writers |= {client_writer, target_writer}
-        await asyncio.gather(self._pump(client_reader, target_writer),
-                             self._pump(target_reader, client_writer))
+        try:
+            await asyncio.gather(self._pump(client_reader, target_writer),
+                                 self._pump(target_reader, client_writer))
+        except asyncio.CancelledError:  # close(): ends quietly, its sockets already closed
+            pass
 
     async def _pump(self, reader, writer) -> None:
         try:

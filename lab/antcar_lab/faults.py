@@ -13,7 +13,8 @@ Scenarios (what must hold):
   after the router is back);
 - mushroom_kill: the real mushroom SIGKILLed while it drives (neutral; memory intact after a
   restart);
-- link_stall: the drive's link held `--stall-s` (15 s) by a TCP proxy (neutral; then driving);
+- link_stall: the drive's link held `--stall-s` (15 s) by a TCP proxy (neutral; then driving,
+  with no command from the stall applied after it); link_stall_short: the same for 3 s;
 - netns_partition: the drive in a network namespace, its veth `ip link set down` for 3 s (the
   same);
 - slow_consumer: 64 KiB thumbnails at 200 Hz to a keep-latest reader that reads at 10 Hz
@@ -80,7 +81,7 @@ def router_kill(workdir: Path, down_s: float = 1.5) -> dict:
             return _figures("router_kill", rig, killed_at, back_at)
 
 
-def link_stall(workdir: Path, stall_s: float = 15.0) -> dict:
+def link_stall(workdir: Path, stall_s: float = 15.0, name: str = "link_stall") -> dict:
     with Rig(workdir) as rig:
         rig.start_router()
         with FaultProxy(rig.port) as proxy:
@@ -96,7 +97,7 @@ def link_stall(workdir: Path, stall_s: float = 15.0) -> dict:
                 time.sleep(0.1)  # the last held-back command is older than this
                 resumed_at = time.monotonic()
                 proxy.resume()
-                figures = _figures("link_stall", rig, stalled_at, resumed_at)
+                figures = _figures(name, rig, stalled_at, resumed_at)
                 time.sleep(1.0)
                 # a command sent during the stall and applied after it is a stale command
                 figures["stale_applied"] = rig.throttle.steering_pulses_at(STALE_STEERING,
@@ -257,6 +258,8 @@ SCENARIOS = {
     "router_kill": router_kill,
     "mushroom_kill": mushroom_kill,
     "link_stall": link_stall,
+    # shorter than zenoh's 10 s lease: the session survives and what it held is delivered
+    "link_stall_short": lambda workdir: link_stall(workdir, 3.0, "link_stall_short"),
     "netns_partition": netns_partition,
     "slow_consumer": slow_consumer,
     "memory_kill_during_save": kill_during_save,
