@@ -19,11 +19,16 @@ from antcar_lab import faults, netns
 NEUTRAL_S = 0.5  # the drive reaches neutral this soon after its commands stop coming
 
 
-def test_router_kill_brings_neutral_and_the_loop_resumes_within_a_second(tmp_path):
-    figures = faults.router_kill(tmp_path)
+def assert_neutral_then_driving(figures: dict, recovered_within_s: float) -> None:
+    """Neutral soon after the fault, nothing driven during it, driving soon after its end."""
     assert figures["neutral_s"] is not None and figures["neutral_s"] <= NEUTRAL_S, figures
-    assert figures["recovered_s"] is not None and figures["recovered_s"] <= 1.0, figures
-    assert not figures["moved_during_fault"]
+    assert not figures["moved_during_fault"], figures
+    assert figures["recovered_s"] is not None, figures
+    assert figures["recovered_s"] <= recovered_within_s, figures
+
+
+def test_router_kill_brings_neutral_and_the_loop_resumes_within_a_second(tmp_path):
+    assert_neutral_then_driving(faults.router_kill(tmp_path), 1.0)
 
 
 def test_mushroom_kill_brings_neutral_and_its_memory_survives_the_restart(tmp_path):
@@ -35,18 +40,14 @@ def test_mushroom_kill_brings_neutral_and_its_memory_survives_the_restart(tmp_pa
 @pytest.mark.slow
 def test_link_stall_of_15_s_brings_neutral_then_recovery_without_stale_commands(tmp_path):
     figures = faults.link_stall(tmp_path, stall_s=15.0)
-    assert figures["neutral_s"] is not None and figures["neutral_s"] <= NEUTRAL_S, figures
-    assert figures["recovered_s"] is not None and figures["recovered_s"] <= 1.0, figures
-    assert not figures["moved_during_fault"]
+    assert_neutral_then_driving(figures, 1.0)
     assert figures["stale_applied"] == 0, figures
 
 
 @pytest.mark.skipif(netns.unavailable() is not None, reason=str(netns.unavailable()))
 def test_netns_partition_brings_neutral_then_recovery(tmp_path):
-    figures = faults.netns_partition(tmp_path)
-    assert figures["neutral_s"] is not None and figures["neutral_s"] <= NEUTRAL_S, figures
-    assert figures["recovered_s"] is not None and figures["recovered_s"] <= 3.0, figures
-    assert not figures["moved_during_fault"]
+    # TCP's retransmission back-off, not zenoh, sets how soon after the link is up again
+    assert_neutral_then_driving(faults.netns_partition(tmp_path), 3.0)
 
 
 def test_netns_partition_tears_its_namespace_down(tmp_path):
