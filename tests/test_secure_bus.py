@@ -12,6 +12,7 @@ import shutil
 import time
 import uuid
 
+from cryptography import x509
 from helpers_bus import Collector, query, wait_until
 from helpers_drive import DriveProbe, is_neutral
 from helpers_secure import try_open
@@ -153,3 +154,18 @@ def test_secure_up_refuses_a_plain_router_endpoint_and_a_missing_profile(tmp_pat
     (tmp_path / "router.json5").write_text("{}")
     assert main(["up", "--secure", "--secure-dir", str(tmp_path), "--router",
                  "tcp/127.0.0.1:7447"]) == 2
+
+
+def test_secure_init_names_the_installed_location_and_keeps_keys_private(tmp_path):
+    assert main(["secure", "init", str(tmp_path / "p"), "--installed-at", "/etc/antcar/secure",
+                 "--host", "antcar.local"]) == 0
+    drive = json.loads((tmp_path / "p" / "drive.json5").read_text())
+    assert drive["transport"]["link"]["tls"]["connect_certificate"] == \
+        "/etc/antcar/secure/drive.pem"
+    for path in (tmp_path / "p").iterdir():
+        private = path.suffix in (".key", ".json5") or path.name == "passwords.txt"
+        assert (path.stat().st_mode & 0o077 == 0) or not private, path
+    router = x509.load_pem_x509_certificate((tmp_path / "p" / "router.pem").read_bytes())
+    names = router.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "antcar.local" in names.get_values_for_type(x509.DNSName)
+    assert main(["secure", "init", str(tmp_path / "p")]) == 2  # never overwritten silently

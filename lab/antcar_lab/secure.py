@@ -1,6 +1,7 @@
 """`antcar secure init DIR`: the files of the secure bus profile (docs/security.md).
 
     antcar secure init DIR [--host 192.168.1.20 --host antcar.local] [--force]
+                           [--installed-at /etc/antcar/secure]
 
 writes into DIR (created with mode 0700):
 - `ca.pem`, `ca.key`: the certificate authority (keep `ca.key` off the robot if you can);
@@ -37,11 +38,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="a name or address clients use for the router (repeatable)")
     init.add_argument("--force", action="store_true",
                       help="replace the files of an existing profile (a rotation)")
+    init.add_argument("--installed-at", type=Path,
+                      help="where DIR will be on the machine that uses it (e.g. "
+                      "/etc/antcar/secure on the robot): the configs name their files there "
+                      "(default: DIR itself)")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        written = init(args.dir, tuple(args.host), args.force)
+        written = init(args.dir, tuple(args.host), args.force, args.installed_at)
     except FileExistsError as exc:
         print(f"antcar secure init: {exc}", file=sys.stderr)
         return 2
@@ -50,9 +55,12 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def init(directory: Path, hosts: tuple[str, ...] = (), force: bool = False) -> list[Path]:
-    """Write the whole profile into `directory`; returns the files written."""
+def init(directory: Path, hosts: tuple[str, ...] = (), force: bool = False,
+         installed_at: Path | None = None) -> list[Path]:
+    """Write the whole profile into `directory`; returns the files written. The configs name
+    their certificates and keys under `installed_at` (default: `directory`)."""
     directory = directory.resolve()
+    where = str(installed_at or directory)
     if (directory / "ca.pem").exists() and not force:
         raise FileExistsError(f"{directory} already holds a profile (ca.pem); "
                               "--force replaces it (every client needs the new files)")
@@ -67,10 +75,10 @@ def init(directory: Path, hosts: tuple[str, ...] = (), force: bool = False) -> l
     for identity in acl.IDENTITIES:
         written += _pair(directory, identity, *certs.issue(ca, identity))
         written.append(_private_text(directory / f"{identity}.json5", json.dumps(
-            acl.client_config(str(directory), identity, passwords[identity]), indent=1)))
+            acl.client_config(where, identity, passwords[identity]), indent=1)))
     written.append(_private_text(directory / "passwords.txt", "".join(
         f"{identity}:{password}\n" for identity, password in passwords.items())))
-    router = acl.router_config(str(directory), ["tls/127.0.0.1:7447"])
+    router = acl.router_config(where, ["tls/127.0.0.1:7447"])
     written.append(_private_text(directory / "router.json5", json.dumps(router, indent=1)))
     return written
 
