@@ -54,6 +54,16 @@ def test_fast_car_gets_a_vector_on_the_moving_epochs_and_the_right_heading(tmp_p
     assert summary["restarts"] <= 2
 
 
+@pytest.mark.parametrize("protocol", ["nmea", "nmea-late"])
+def test_fast_car_over_nmea_in_either_sentence_order(tmp_path, protocol):
+    """NMEA has no sAcc; a receiver that sends RMC/VTG after GGA gives a velocity one epoch old."""
+    run, result = replay_car(tmp_path, 5, protocol=protocol)
+    summary = result.summary()
+    assert summary["valid_moving_share"] >= 0.95 and summary["restarts"] <= 2
+    assert np.median(true_heading_errors(run, result)) <= 5.0
+    assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
+
+
 def test_without_the_receiver_velocity_the_fast_car_is_lost(tmp_path):
     """The filter as it was before velocity fusion: gated and restarted on every turn."""
     _, result = replay_car(tmp_path, 3, PiSettings(fuse_receiver_velocity=False,

@@ -152,20 +152,31 @@ def rmc(time: str, knots: str, course: str) -> bytes:
     return nmea(f"GNRMC,{time},A,4313.99800,N,00526.21400,E,{knots},{course},010626,,,A")
 
 
-def test_velocity_is_fused_only_when_it_is_of_the_same_epoch():
+def test_velocity_of_the_previous_epoch_is_fused_only_fast_and_with_a_grown_sigma():
     # u-blox order (RMC before GGA) gives this epoch's motion; the Haicom's (RMC after GGA)
-    # leaves the previous epoch's, which must not be fused as if it were current
+    # leaves the previous epoch's: fused on a fast car only, less trusted, never much older
+    settings = PiSettings()
     before, _ = read(rmc("120000.00", "19.44", "90.0") + gga("120000.00"))
-    after, _ = read(gga("120000.00") + rmc("120000.00", "19.44", "90.0") + gga("120001.00"))
-    integrator = PathIntegrator(PiSettings())
     (same,) = before
+    integrator = PathIntegrator(settings)
     assert same.motion_age_s == 0.0 and same.receiver_speed == pytest.approx(10.0, rel=1e-3)
     velocity = integrator.receiver_velocity(same)
     assert velocity.east == pytest.approx(10.0, rel=1e-3) and abs(velocity.north) < 1e-6
-    assert velocity.sigma == PiSettings().receiver_speed_sigma
-    assert after[1].motion_age_s == pytest.approx(1.0)
-    assert integrator.receiver_velocity(after[1]) is None
-    assert integrator.receiver_velocity(after[0]) is None  # no motion at all yet
+    assert velocity.sigma == settings.receiver_speed_sigma
+
+    def late(knots: str, gap_s: int = 1):
+        epochs, _ = read(gga("120000.00") + rmc("120000.00", knots, "90.0")
+                         + gga(f"12000{gap_s}.00"))
+        return epochs
+
+    first, fast = late("19.44")
+    assert integrator.receiver_velocity(first) is None  # no motion at all yet
+    assert fast.motion_age_s == pytest.approx(1.0)
+    stale = integrator.receiver_velocity(fast)
+    assert stale.east == pytest.approx(velocity.east) and stale.sigma > 3 * velocity.sigma
+    walking = late("2.72")[1]  # 1.4 m/s: a walker's Doppler course is not worth its age
+    assert integrator.receiver_velocity(walking) is None
+    assert integrator.receiver_velocity(late("19.44", gap_s=2)[1]) is None  # too old
 
 
 def test_nav_pvt_carries_its_speed_accuracy():

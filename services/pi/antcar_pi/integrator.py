@@ -107,24 +107,31 @@ class PathIntegrator:
                 s.measurement_sigma(epoch.quality, epoch.sigma_north, epoch.hdop))
 
     def receiver_velocity(self, epoch: Epoch) -> Velocity | None:
-        """The receiver's own velocity in the ENU frame, when it gave one for this epoch and
-        it is fused.
+        """The receiver's own velocity in the ENU frame, when it gave one and it is fused.
+
+        A velocity of the previous epoch (a receiver that sends RMC/VTG after GGA, like the
+        Haicom) is still the best guess of the present one, but the car may have braked or
+        turned since: its σ grows by what the process noise allows over its age. It is used only
+        above `stale_motion_min_speed` (a walker's Doppler course, a second old, pulled the
+        Haicom walk's path 19 % short), and never when older than `max_motion_age_s`.
 
         Course is from true north; in the nest-centred frame (aeqd) grid north is true north
         at the nest and within 0.01° of it over kilometres. (Lambert-93's grid north differs
         by the meridian convergence, up to a few degrees: not corrected.)
         """
         s = self.settings
-        speed, course = epoch.receiver_speed, epoch.receiver_course_deg
-        if not s.fuse_receiver_velocity or speed is None or course is None:
-            return None
-        if epoch.motion_age_s != 0.0:  # another epoch's: a stale velocity misleads on a car
+        speed, course, age = epoch.receiver_speed, epoch.receiver_course_deg, epoch.motion_age_s
+        if not s.fuse_receiver_velocity or speed is None or course is None or age is None:
             return None
         if not (math.isfinite(speed) and math.isfinite(course)):
             return None
+        if not 0 <= age <= s.max_motion_age_s or (age > 0 and speed < s.stale_motion_min_speed):
+            return None
         sigma = max(s.min_speed_sigma, epoch.speed_sigma or s.receiver_speed_sigma)
+        drift = (s.accel_sigma + s.accel_sigma_per_speed * speed) * age
         course = math.radians(course)
-        return Velocity(speed * math.sin(course), speed * math.cos(course), sigma)
+        return Velocity(speed * math.sin(course), speed * math.cos(course),
+                        math.hypot(sigma, drift))
 
     # --- the nest ---------------------------------------------------------------
     def set_nest(self, nest: GeoPoint) -> None:

@@ -63,6 +63,11 @@ class PiSettings:
     receiver_speed_sigma: float = setting(0.3, above=0)
     # m/s: floor on that σ
     min_speed_sigma: float = setting(0.05, above=0)
+    # s: a velocity this much older than its position (RMC/VTG after GGA) is still fused, its
+    # σ grown by the process noise over that age; an older one is not
+    max_motion_age_s: float = setting(1.5, lo=0)
+    # m/s: and only this fast
+    stale_motion_min_speed: float = setting(3.0, lo=0)
     # m/s²: white-noise acceleration along the path (turn filter)
     turn_accel_sigma: float = setting(0.3, above=0)
     # rad/s²: white-noise yaw acceleration of the turn filter

@@ -1,4 +1,4 @@
-"""A receiver log of a simulated fast car: UBX NAV-PVT bytes at 1 Hz, as a u-blox writes them.
+"""A receiver log of a simulated fast car at 1 Hz, as a u-blox writes it (UBX NAV-PVT or NMEA).
 
 The filter was first tuned on a robot at walking pace; a car at 5-30 m/s moves 30 m between
 fixes, turns at up to 4 m/s² of lateral acceleration and brakes hard. This makes such a log,
@@ -77,18 +77,45 @@ def car_path(seed: int, duration_s: float, min_speed: float = 5.0, max_speed: fl
     return rows
 
 
+@dataclass(frozen=True)
+class Solution:
+    """One epoch of the simulated receiver, before it is encoded."""
+
+    seconds: int  # since the start, at 10:00:00 UTC
+    fixed: bool
+    lat: float
+    lon: float
+    v_east: float
+    v_north: float
+    h_acc: float  # m
+    s_acc: float  # m/s
+
+    @property
+    def speed(self) -> float:
+        return math.hypot(self.v_east, self.v_north)
+
+    @property
+    def course(self) -> float:
+        return math.degrees(math.atan2(self.v_east, self.v_north)) % 360.0
+
+
 def simulate_car_log(seed: int = 0, duration_s: float = 600.0,
                      origin: GeoPoint = MARSEILLE,
                      noise: CarNoise = CarNoise(),  # noqa: B008 (frozen)
-                     outages: tuple[tuple[float, float], ...] = ()) -> CarRun:
-    """A 1 Hz NAV-PVT log of `car_path(seed)` with the errors of `noise`; no fix (a tunnel)
-    during each `(start_s, end_s)` of `outages`."""
+                     outages: tuple[tuple[float, float], ...] = (),
+                     protocol: str = "ubx") -> CarRun:
+    """A 1 Hz log of `car_path(seed)` with the errors of `noise`; no fix (a tunnel) during each
+    `(start_s, end_s)` of `outages`. `protocol`: "ubx" (NAV-PVT), "nmea" (RMC, VTG, GGA and
+    GST, in the u-blox order: the motion before the position of the same epoch) or "nmea-late"
+    (GGA, GST, RMC, VTG, the Haicom's order: the motion after the position)."""
+    encode = {"ubx": _nav_pvt, "nmea": _nmea,
+              "nmea-late": lambda fix: _nmea(fix, motion_first=False)}[protocol]
     rng = np.random.default_rng(seed + 1000)
     frame = LocalFrame(origin)
     run = CarRun(b"")
     bias = rng.normal(0.0, noise.bias_sigma, 2)
     keep = math.exp(-1.0 / noise.bias_tau_s)
-    frames = []
+    messages = []
     every = round(1.0 / STEP_S)
     for t, x, y, yaw, speed in car_path(seed, duration_s)[::every]:
         bias = keep * bias + math.sqrt(1 - keep**2) * rng.normal(0.0, noise.bias_sigma, 2)
@@ -96,22 +123,53 @@ def simulate_car_log(seed: int = 0, duration_s: float = 600.0,
         if rng.random() < noise.outlier_rate:
             error = error + rng.normal(0.0, noise.outlier_m, 2)
         lat, lon = frame.to_geodetic(x + error[0], y + error[1])
-        ve = speed * math.cos(yaw) + rng.normal(0.0, noise.speed_noise)
-        vn = speed * math.sin(yaw) + rng.normal(0.0, noise.speed_noise)
-        course = math.degrees(math.atan2(ve, vn)) % 360.0
         run.truth.append((t, x, y, yaw))
-        fixed = not any(start <= t < end for start, end in outages)
-        seconds = int(t)
-        h_acc = math.hypot(noise.bias_sigma, noise.white_sigma)
-        frames.append(UBXMessage(
-            "NAV", "NAV-PVT", GET, iTOW=seconds * 1000, year=2026, month=6, day=1,
-            hour=10 + seconds // 3600, min=seconds // 60 % 60, second=seconds % 60,
-            validDate=1, validTime=1, fullyResolved=1, fixType=3 if fixed else 0,
-            gnssFixOk=int(fixed), numSV=14 if fixed else 2,
-            lat=float(lat), lon=float(lon), height=50000, hMSL=50000,
-            hAcc=round(h_acc * 1000), vAcc=3000, velN=round(vn * 1000), velE=round(ve * 1000),
-            gSpeed=round(math.hypot(ve, vn) * 1000), headMot=course,
-            sAcc=round(2 * noise.speed_noise * 1000), headAcc=1.0, pDOP=1.2,
-        ).serialize())
-    run.data = b"".join(frames)
+        messages.append(encode(Solution(
+            int(t), not any(start <= t < end for start, end in outages), float(lat), float(lon),
+            speed * math.cos(yaw) + rng.normal(0.0, noise.speed_noise),
+            speed * math.sin(yaw) + rng.normal(0.0, noise.speed_noise),
+            math.hypot(noise.bias_sigma, noise.white_sigma), 2 * noise.speed_noise)))
+    run.data = b"".join(messages)
     return run
+
+
+def _nav_pvt(fix: Solution) -> bytes:
+    s = fix.seconds
+    return UBXMessage(
+        "NAV", "NAV-PVT", GET, iTOW=s * 1000, year=2026, month=6, day=1, hour=10 + s // 3600,
+        min=s // 60 % 60, second=s % 60, validDate=1, validTime=1, fullyResolved=1,
+        fixType=3 if fix.fixed else 0, gnssFixOk=int(fix.fixed), numSV=14 if fix.fixed else 2,
+        lat=fix.lat, lon=fix.lon, height=50000, hMSL=50000, hAcc=round(fix.h_acc * 1000),
+        vAcc=3000, velN=round(fix.v_north * 1000), velE=round(fix.v_east * 1000),
+        gSpeed=round(fix.speed * 1000), headMot=fix.course, sAcc=round(fix.s_acc * 1000),
+        headAcc=1.0, pDOP=1.2,
+    ).serialize()
+
+
+def _nmea(fix: Solution, motion_first: bool = True) -> bytes:
+    s = fix.seconds
+    time = f"{10 + s // 3600:02d}{s // 60 % 60:02d}{s % 60:02d}.00"
+    if not fix.fixed:
+        return _sentence(f"GNGGA,{time},,,,,0,02,99.0,,M,,M,,")
+    lat, lon = _angle(fix.lat, 2, "NS"), _angle(fix.lon, 3, "EW")
+    knots, kmh = fix.speed / 0.514444, fix.speed * 3.6
+    motion = (f"GNRMC,{time},A,{lat},{lon},{knots:.3f},{fix.course:.2f},010626,,,A,V",
+              f"GNVTG,{fix.course:.2f},T,,M,{knots:.3f},N,{kmh:.3f},K,A")
+    position = (f"GNGGA,{time},{lat},{lon},1,14,0.80,50.0,M,48.0,M,,",
+                f"GNGST,{time},{fix.h_acc:.2f},,,,{fix.h_acc:.3f},{fix.h_acc:.3f},3.0")
+    order = (*motion, *position) if motion_first else (*position, *motion)
+    return b"".join(_sentence(body) for body in order)
+
+
+def _angle(degrees: float, width: int, hemispheres: str) -> str:
+    """ddmm.mmmmmmm (high-precision NMEA), and N/S or E/W."""
+    value = abs(degrees)
+    whole = int(value)
+    return f"{whole:0{width}d}{(value - whole) * 60:010.7f},{hemispheres[degrees < 0]}"
+
+
+def _sentence(body: str) -> bytes:
+    checksum = 0
+    for char in body:
+        checksum ^= ord(char)
+    return f"${body}*{checksum:02X}\r\n".encode()
