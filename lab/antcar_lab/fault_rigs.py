@@ -35,6 +35,8 @@ from antcar_lab.stack import free_port
 FAKE_SMBUS2_DIR = repo_root() / "tests" / "fake_smbus2"
 SIDE = 32
 MASK = np.hypot(*np.mgrid[:SIDE, :SIDE] - (SIDE - 1) / 2) <= SIDE / 2 - 0.5
+# The PN code these views claim (docs/configuration.md); the mushroom takes the first one's.
+PN_CODE_FIELDS = {"normalisation": "ring", "mask_outer": 0.97, "mask_inner": 0.0}
 N_KC = 2000  # a small memory: the scenarios are about faults, not about the model
 
 
@@ -235,7 +237,8 @@ class Camera:
     def send(self, step: int = -1, image: np.ndarray | None = None) -> None:
         image = self.view() if image is None else image
         self.thumbnails.put(Thumbnail(self.bus.header("thumbnail"), image=image, mask=MASK,
-                                      deg_per_px=7.0, fov_deg=220.0, step=step))
+                                      deg_per_px=7.0, fov_deg=220.0, step=step,
+                                      **PN_CODE_FIELDS))
 
     def answered(self, step: int, timeout: float) -> float | None:
         """When the MBState of `step` arrived, waiting up to `timeout`; None if it did not."""

@@ -41,7 +41,7 @@ from antcar.bus import Bus
 from antcar.messages import Thumbnail
 from antcar_lab import netns
 from antcar_lab.fault_proxy import FaultProxy
-from antcar_lab.fault_rigs import Camera, Commander, Rig
+from antcar_lab.fault_rigs import PN_CODE_FIELDS, Camera, Commander, Rig
 from antcar_lab.memory_faults import FILE_NAME, SmallFolder, kill_during_save
 
 MOVING_TIMEOUT_S = 30.0  # the first drive command after start-up (imports, bus)
@@ -192,7 +192,8 @@ def slow_consumer(workdir: Path, rate_hz: float = 200.0, seconds: float = 3.0,
             end = next_read + seconds
             while time.monotonic() < end:
                 thumbnails.put(Thumbnail(camera.header("thumbnail"), image=image, mask=mask,
-                                         deg_per_px=1.0, fov_deg=220.0, step=sent))
+                                         deg_per_px=1.0, fov_deg=220.0, step=sent,
+                                         **PN_CODE_FIELDS))
                 sent += 1
                 if time.monotonic() >= next_read:
                     message = reader.recv(timeout=0.0)
