@@ -237,6 +237,27 @@ class Bus:
         self._declared += [sub, wake]
         return Latest(self, sub, arrived, DECODERS[cls], topic)
 
+    def subscribe_payloads(self, key_expr: str, callback: Callable[[str, bytes], None]):
+        """Call `callback(key, payload)` for every sample on `key_expr` (wildcards allowed),
+        undecoded: for tools that take any message type, such as the recorder."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
+            except Exception:  # a handler bug must not kill zenoh's callback thread
+                log.exception("%s: handler for %s failed", self.service, key_expr)
+
+        sub = self.session.declare_subscriber(key_expr, on_sample)
+        self._declared.append(sub)
+        return sub
+
+    def live_services(self, timeout: float = 1.0) -> list[str]:
+        """The `<robot>/<service>` names whose liveliness tokens are present."""
+        replies = self.session.liveliness().get("antcar/**/alive", timeout=timeout)
+        names = {"/".join(str(reply.ok.key_expr).split("/")[1:3])
+                 for reply in replies if reply.ok is not None}
+        return sorted(names)
+
     def _decode_or_reject(self, decoder, topic: str, sample) -> Message | None:
         try:
             return decoder(sample.payload.to_bytes())
@@ -290,12 +311,8 @@ class Latest:
 
 def live_services(config: BusConfig | None = None, timeout: float = 1.0) -> list[str]:
     """The `<robot>/<service>` names whose liveliness tokens are present."""
-    config = config or BusConfig.from_env()
-    with zenoh.open(config.zenoh_config()) as session:
-        replies = session.liveliness().get("antcar/**/alive", timeout=timeout)
-        names = []
-        for reply in replies:
-            if reply.ok is not None:
-                parts = str(reply.ok.key_expr).split("/")
-                names.append("/".join(parts[1:3]))
-    return sorted(set(names))
+    bus = Bus("status", config).open(announce=False)
+    try:
+        return bus.live_services(timeout)
+    finally:
+        bus.close()

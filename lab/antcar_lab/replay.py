@@ -1,0 +1,217 @@
+"""`antcar replay`: republish an MCAP recording onto the bus, so services run on recorded input.
+
+    antcar replay run.mcap                              every recorded topic, at recorded speed
+    antcar replay run.mcap --rate max --topics thumbnail,home_vector,mushroom_control
+    antcar replay run.mcap --lockstep --topics thumbnail,home_vector,mushroom_control
+
+Topics are the names of `antcar.bus.TOPICS`; the keys are the recorded ones with the robot
+name replaced by the replay's (`--robot`, $ANTCAR_ROBOT). `--rate` is a speed factor on the
+recorded receive times, or `max` for no waiting. Services' `event` logs are not replayed.
+
+`--lockstep` is for a live mushroom service fed recorded views: after each lockstep thumbnail
+(step >= 0) the replay waits for the mushroom's MBState of that step before it publishes
+anything else, and a step's home vector goes out before the step's first thumbnail. So no view
+is dropped by the service's keep-latest reader and every view is paired and labelled as in the
+recorded run, and a deterministic mushroom reproduces the recorded states and commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from antcar.bus import TOPICS, Bus, BusConfig, Publisher
+from antcar.messages import Control, DriveCommand, HomeVector, MBState, Thumbnail
+from antcar_lab import recording
+from antcar_lab.recording import Recorded, RecordingError
+
+log = logging.getLogger("antcar_lab.replay")
+TOPIC_NAMES = {f"{service}/{topic}": name for name, (service, topic) in TOPICS.items()}
+ANSWER_TIMEOUT_S = 10.0  # how long a lockstep replay waits for the mushroom's answer
+
+
+@dataclass
+class ReplayResult:
+    published: Counter = field(default_factory=Counter)  # by topic name
+    unanswered_steps: list[int] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"published": dict(self.published), "unanswered_steps": self.unanswered_steps,
+                "wall_s": round(self.wall_s, 2)}
+
+
+def topic_name(item: Recorded) -> str | None:
+    """The TOPICS name of a recorded message (None for a key outside TOPICS, e.g. events)."""
+    return TOPIC_NAMES.get(item.topic)
+
+
+def lockstep_order(items: Sequence[Recorded]) -> list[Recorded]:
+    """`items` in the order the recorded mushroom acted on them.
+
+    Its loop picks a view up a little after the view lands, so a control recorded between a
+    view and the mushroom's answer to it was already in effect for it: each lockstep view moves
+    to just before its recorded answer (where MBStates were recorded). A step's home vectors
+    move just before the step's first view (the mushroom pairs them; recorded, a vector may
+    come a little after its view).
+    """
+    position = {i: float(i) for i in range(len(items))}
+    unanswered: dict[int, list[int]] = {}
+    for i, item in enumerate(items):
+        msg = item.message
+        if isinstance(msg, Thumbnail) and msg.step >= 0:
+            unanswered.setdefault(msg.step, []).append(i)
+        elif isinstance(msg, MBState) and msg.step in unanswered:
+            for view in unanswered.pop(msg.step):
+                position[view] = i - 0.5
+    first_view: dict[int, float] = {}
+    for i, item in enumerate(items):
+        if isinstance(item.message, Thumbnail) and item.message.step >= 0:
+            step = item.message.step
+            first_view[step] = min(first_view.get(step, math.inf), position[i])
+    for i, item in enumerate(items):
+        if isinstance(item.message, HomeVector) and item.message.step in first_view:
+            position[i] = min(position[i], first_view[item.message.step] - 0.25)
+    return [items[i] for i in sorted(position, key=lambda i: (position[i], i))]
+
+
+class Answers:
+    """MBStates of the mushroom being fed, counted so a wait sees only answers after a mark."""
+
+    def __init__(self):
+        self.count = 0
+        self._newest_by_step: dict[int, int] = {}
+        self._changed = threading.Condition()
+
+    def add(self, state: MBState) -> None:
+        with self._changed:
+            self.count += 1
+            self._newest_by_step[state.step] = self.count
+            self._changed.notify_all()
+
+    def mark(self) -> int:
+        with self._changed:
+            return self.count
+
+    def wait(self, step: int, after: int, timeout: float) -> bool:
+        with self._changed:
+            return self._changed.wait_for(
+                lambda: self._newest_by_step.get(step, -1) > after, timeout)
+
+
+class Replayer:
+    """Publishes recorded messages on `bus`; `rate` None is as fast as possible."""
+
+    def __init__(self, bus: Bus, rate: float | None = 1.0, lockstep: bool = False,
+                 topics: Iterable[str] | None = None,
+                 answer_timeout: float = ANSWER_TIMEOUT_S):
+        self.bus, self.rate, self.lockstep = bus, rate, lockstep
+        self.topics = set(TOPICS if topics is None else topics)
+        unknown = self.topics - set(TOPICS)
+        if unknown:
+            raise ValueError(f"unknown topics {sorted(unknown)}; choose from {', '.join(TOPICS)}")
+        self.answer_timeout = answer_timeout
+        self._publishers: dict[str, Publisher] = {}
+        self.answers = Answers()
+        if lockstep:
+            bus.subscribe("mb_state", MBState, self.answers.add)
+
+    def replay(self, items: Sequence[Recorded], stop: threading.Event | None = None
+               ) -> ReplayResult:
+        stop = stop or threading.Event()
+        result = ReplayResult()
+        items = lockstep_order(items) if self.lockstep else items
+        items = [item for item in items if topic_name(item) in self.topics]
+        started = time.monotonic()
+        first_ns = items[0].log_time_ns if items else 0
+        for item in items:
+            if stop.is_set():
+                break
+            if self.rate is not None:
+                due = started + (item.log_time_ns - first_ns) / 1e9 / self.rate
+                if stop.wait(max(0.0, due - time.monotonic())):
+                    break
+            name = topic_name(item)
+            mark = self.answers.mark()
+            self._publisher(name, item).put(item.message)
+            result.published[name] += 1
+            step = getattr(item.message, "step", -1)
+            if self.lockstep and isinstance(item.message, Thumbnail) and step >= 0 and \
+                    not self.answers.wait(step, mark, self.answer_timeout):
+                log.warning("no MBState for step %d within %.0f s", step, self.answer_timeout)
+                result.unanswered_steps.append(step)
+        result.wall_s = time.monotonic() - started
+        return result
+
+    def _publisher(self, name: str, item: Recorded) -> Publisher:
+        if name not in self._publishers:
+            command = isinstance(item.message, (Control, DriveCommand))
+            self._publishers[name] = self.bus.publisher(name, command=command)
+        return self._publishers[name]
+
+
+def load(path: Path, allow_truncated: bool = False) -> list[Recorded]:
+    """The recorded messages on TOPICS (not the services' event logs), in file order."""
+    items = [item for item in recording.read(path, allow_truncated)
+             if topic_name(item) is not None]
+    if not items:
+        raise RecordingError(f"{path}: no messages on antcar topics")
+    return items
+
+
+def parse_rate(text: str) -> float | None:
+    if text == "max":
+        return None
+    try:
+        rate = float(text)
+    except ValueError:
+        rate = float("nan")
+    if not rate > 0:
+        raise argparse.ArgumentTypeError(f"--rate must be a number > 0 or max, got {text!r}")
+    return rate
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path, help="an MCAP file from `antcar record`")
+    parser.add_argument("--topics", type=lambda text: [t for t in text.split(",") if t],
+                        help="comma-separated topic names to replay (default: every one)")
+    add_replay_arguments(parser)
+    parser.add_argument("--rate", type=parse_rate, default=1.0,
+                        help="speed factor on the recorded times, or max (default 1)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="wait for the mushroom's answer to every lockstep view")
+    parser.add_argument("--robot", help="robot to publish as (default $ANTCAR_ROBOT or antcar)")
+    parser.add_argument("--router", help="router endpoint(s) (default $ANTCAR_ROUTER)")
+
+
+def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options replay shares with relearn."""
+    parser.add_argument("--allow-truncated", action="store_true",
+                        help="read a recording that was not closed up to its last complete "
+                             "chunk")
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(name)s: %(message)s")
+    try:
+        items = load(args.recording, args.allow_truncated)
+        config = BusConfig.from_env(robot=args.robot, router=args.router)
+        with Bus("replay", config) as bus:
+            result = Replayer(bus, args.rate, args.lockstep, args.topics).replay(items)
+    except (RecordingError, ValueError) as exc:
+        print(f"antcar replay: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    print(json.dumps(result.to_dict(), indent=2))
+    return 1 if result.unanswered_steps else 0
