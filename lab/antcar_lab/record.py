@@ -4,10 +4,10 @@
     antcar record --robot car2 --out run.mcap --duration 60
 
 The format is antcar_lab.recording's. The file is chunked (`--chunk-kib`, zstd-compressed) and
-written unbuffered, so a recorder that is killed leaves every complete chunk readable
-(`antcar replay --allow-truncated`); a clean stop writes the summary and index that Foxglove
-and the `mcap` tools use to seek. A payload that is not a valid antcar message is counted
-(`rejected` in the status and the final summary) and not recorded.
+each finished chunk is flushed to the OS, so a recorder that is killed leaves every complete
+chunk readable (`antcar replay --allow-truncated`); a clean stop writes the summary and index
+that Foxglove and the `mcap` tools use to seek. A payload that is not a valid antcar message is
+counted (`not_recorded` in the status and the final summary) and not recorded.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class McapSink:
     def __init__(self, path: Path, chunk_size: int):
         self.path = path
         self.counts: Counter[str] = Counter()
-        self._stream = open(path, "wb", buffering=0)
+        self._stream = open(path, "wb")
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="antcar record (mcap-python)")
@@ -65,6 +65,9 @@ class McapSink:
                     {"antcar_type": msg.TYPE, "antcar_version": str(msg.VERSION)})
             self._writer.add_message(channel, log_time=log_time_ns, data=data,
                                      publish_time=msg.header.stamp_ns, sequence=msg.header.seq)
+            # A finished chunk reaches the OS at once (the open one is in the writer's memory),
+            # so a crash loses at most the open chunk.
+            self._stream.flush()
             self.counts[key] += 1
 
     def _schema(self, cls: type[Message]) -> int:

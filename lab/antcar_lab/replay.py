@@ -12,7 +12,8 @@ recorded receive times, or `max` for no waiting. Services' `event` logs are not 
 (step >= 0) the replay waits for the mushroom's MBState of that step before it publishes
 anything else, and a step's home vector goes out before the step's first thumbnail. So no view
 is dropped by the service's keep-latest reader and every view is paired and labelled as in the
-recorded run, and a deterministic mushroom reproduces the recorded states and commands.
+recorded run, and a deterministic mushroom reproduces the recorded states and commands. After
+each control it pauses `CONTROL_SETTLE_S`, as the recorded run did for a drive step.
 """
 
 from __future__ import annotations
@@ -37,6 +38,10 @@ from antcar_lab.recording import Recorded, RecordingError
 log = logging.getLogger("antcar_lab.replay")
 TOPIC_NAMES = {f"{service}/{topic}": name for name, (service, topic) in TOPICS.items()}
 ANSWER_TIMEOUT_S = 10.0  # how long a lockstep replay waits for the mushroom's answer
+# A lockstep replay's pause after a control. Recorded, a control was followed by a view only a
+# drive step and a render later; sent at once, the view could overtake it in the service (its
+# controls and views are handled on different threads).
+CONTROL_SETTLE_S = 0.1
 
 
 @dataclass
@@ -116,9 +121,6 @@ class Replayer:
                  answer_timeout: float = ANSWER_TIMEOUT_S):
         self.bus, self.rate, self.lockstep = bus, rate, lockstep
         self.topics = set(TOPICS if topics is None else topics)
-        unknown = self.topics - set(TOPICS)
-        if unknown:
-            raise ValueError(f"unknown topics {sorted(unknown)}; choose from {', '.join(TOPICS)}")
         self.answer_timeout = answer_timeout
         self._publishers: dict[str, Publisher] = {}
         self.answers = Answers()
@@ -144,6 +146,8 @@ class Replayer:
             mark = self.answers.mark()
             self._publisher(name, item).put(item.message)
             result.published[name] += 1
+            if self.lockstep and isinstance(item.message, Control):
+                stop.wait(CONTROL_SETTLE_S)
             step = getattr(item.message, "step", -1)
             if self.lockstep and isinstance(item.message, Thumbnail) and step >= 0 and \
                     not self.answers.wait(step, mark, self.answer_timeout):
@@ -168,6 +172,15 @@ def load(path: Path, allow_truncated: bool = False) -> list[Recorded]:
     return items
 
 
+def parse_topics(text: str) -> list[str]:
+    topics = [t for t in text.split(",") if t]
+    unknown = sorted(set(topics) - set(TOPICS))
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown topics {unknown}; choose from "
+                                         f"{', '.join(TOPICS)}")
+    return topics
+
+
 def parse_rate(text: str) -> float | None:
     if text == "max":
         return None
@@ -182,7 +195,7 @@ def parse_rate(text: str) -> float | None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", type=Path, help="an MCAP file from `antcar record`")
-    parser.add_argument("--topics", type=lambda text: [t for t in text.split(",") if t],
+    parser.add_argument("--topics", type=parse_topics,
                         help="comma-separated topic names to replay (default: every one)")
     add_replay_arguments(parser)
     parser.add_argument("--rate", type=parse_rate, default=1.0,

@@ -1,0 +1,151 @@
+"""The MCAP recording format on its own: every message type round-trips exactly, and a file
+that is not a usable recording gives a RecordingError naming the file and the problem."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from antcar.messages import (
+    Control,
+    DriveCommand,
+    Event,
+    GnssFix,
+    Header,
+    HomeVector,
+    MBState,
+    Pose,
+    Thumbnail,
+)
+from antcar_lab import recording
+from antcar_lab.record import McapSink
+from antcar_lab.recording import RecordingError
+
+
+def one_of_each(rng: np.random.Generator, seq: int) -> list:
+    header = Header.now("r", seq, "frame")
+    return [
+        Thumbnail(header, image=rng.normal(size=(32, 32)).astype(np.float32),
+                  mask=rng.random((32, 32)) > 0.3, deg_per_px=7.0, fov_deg=220.0, step=seq),
+        GnssFix(header, latitude=43.3, longitude=5.4, altitude=80.0, status=2, quality=4,
+                satellites=12, position_covariance=rng.random(9), covariance_type=2,
+                receiver_time_s=1.7e9),
+        HomeVector(header, valid=True, x=-2.0, y=3.5, heading=0.4, speed=0.3,
+                   heading_sigma=0.1, nest_bearing=-1.2, distance=4.0, label="left", step=seq),
+        DriveCommand(header, steering=-0.25, throttle=0.5, source="autonomous", step=seq),
+        MBState(header, unfamiliarity=rng.random(5).astype(np.float32), steering=0.1,
+                throttle=0.4, mode="home", learned="none", step=seq),
+        Pose(header, x=1.5, y=-2.5, yaw=2.0, speed=0.3, steering_angle=0.1, step=seq),
+        Control(header, action="set_mode", value="home"),
+        Event(header, level="info", source="test", text="hello"),
+    ]
+
+
+@pytest.fixture()
+def written(tmp_path):
+    """(path, messages in write order) of a small recording, closed cleanly."""
+    rng = np.random.default_rng(0)
+    path = tmp_path / "run.mcap"
+    sink = McapSink(path, chunk_size=4096)
+    messages = []
+    for seq in range(20):
+        for msg in one_of_each(rng, seq):
+            sink.write(f"antcar/r/test/{msg.TYPE.lower()}", msg, time.time_ns())
+            messages.append(msg)
+    sink.close()
+    return path, messages
+
+
+def test_every_message_type_reads_back_exactly(written):
+    path, messages = written
+    read = list(recording.read(path))
+    assert [item.message.encode() for item in read] == [msg.encode() for msg in messages]
+
+
+def test_the_mcap_library_reads_the_schemas_foxglove_needs(written):
+    path, messages = written
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        names = {channel.topic: summary.schemas[channel.schema_id].name
+                 for channel in summary.channels.values()}
+        assert names["antcar/r/test/thumbnail"] == "foxglove.RawImage"
+        assert names["antcar/r/test/gnssfix"] == "foxglove.LocationFix"
+        assert names["antcar/r/test/pose"] == "foxglove.PoseInFrame"
+        assert names["antcar/r/test/mbstate"] == "antcar.MBState"
+        assert summary.statistics.message_count == len(messages)
+        assert summary.statistics.chunk_count > 1
+        for schema, _, message in reader.iter_messages(topics=["antcar/r/test/thumbnail"]):
+            image = json.loads(message.data)
+            assert json.loads(schema.data)["title"] == "foxglove.RawImage"
+            assert image["width"] * image["height"] == 32 * 32 == image["step"] * 32
+            assert image["antcar"]["type"] == "Thumbnail"
+
+
+def test_a_truncated_file_is_refused_unless_asked_for_its_complete_chunks(written, tmp_path):
+    path, messages = written
+    cut = tmp_path / "cut.mcap"
+    data = path.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(RecordingError, match="cut.mcap.*--allow-truncated"):
+        list(recording.read(cut))
+    complete = list(recording.read(cut, allow_truncated=True))
+    assert 0 < len(complete) < len(messages)
+    assert [i.message.encode() for i in complete] == \
+        [m.encode() for m in messages[: len(complete)]]
+
+
+def test_a_file_that_is_not_mcap_is_refused(tmp_path):
+    path = tmp_path / "notes.mcap"
+    path.write_text("not a recording at all\n" * 10)
+    with pytest.raises(RecordingError, match="notes.mcap: not an MCAP file"):
+        list(recording.read(path))
+
+
+def test_an_mcap_file_of_another_profile_is_refused(tmp_path):
+    path = tmp_path / "ros.mcap"
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2", library="test")
+        writer.finish()
+    with pytest.raises(RecordingError, match="not an antcar recording.*ros2"):
+        list(recording.read(path))
+
+
+def test_a_channel_of_another_schema_version_is_refused(tmp_path, written):
+    path, _ = written
+    newer = tmp_path / "newer.mcap"
+    with open(newer, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile=recording.PROFILE, library="a later antcar")
+        schema = writer.register_schema("antcar.DriveCommand", "jsonschema", b"{}")
+        channel = writer.register_channel("antcar/r/mushroom/drive_cmd", "json", schema,
+                                          {"antcar_type": "DriveCommand", "antcar_version": "2"})
+        writer.add_message(channel, log_time=1, data=b"{}", publish_time=1)
+        writer.finish()
+    with pytest.raises(RecordingError, match="DriveCommand schema version 2.*reads version 1"):
+        list(recording.read(newer))
+
+
+def test_a_record_that_fails_validation_names_the_message(tmp_path):
+    path = tmp_path / "bad.mcap"
+    header = Header.now("r", 0)
+    good = json.loads(recording.to_record(
+        DriveCommand(header, steering=0.1, throttle=0.2, source="teleop")))
+    good["steering"] = 3.0  # out of range: the bus would drop it
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile=recording.PROFILE, library="test")
+        schema = writer.register_schema("antcar.DriveCommand", "jsonschema", b"{}")
+        channel = writer.register_channel("antcar/r/teleop/drive_cmd", "json", schema,
+                                          {"antcar_type": "DriveCommand", "antcar_version": "1"})
+        writer.add_message(channel, log_time=1, data=json.dumps(good).encode(), publish_time=1)
+        writer.finish()
+    with pytest.raises(RecordingError, match="message 0 on antcar/r/teleop/drive_cmd: "
+                                             "DriveCommand.steering"):
+        list(recording.read(path))
