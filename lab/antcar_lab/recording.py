@@ -174,12 +174,16 @@ def _stamp(msg: Message) -> dict:
     return {"sec": msg.header.stamp_ns // 10**9, "nsec": msg.header.stamp_ns % 10**9}
 
 
-def _raw_image(msg: Thumbnail) -> dict:
+def grey_levels(msg: Thumbnail) -> np.ndarray:
     """The thumbnail as an 8-bit image for a viewer: |filtered value| scaled to its maximum,
     masked-out pixels black."""
     magnitude = np.where(msg.mask, np.abs(msg.image), 0.0)
     peak = float(magnitude.max()) or 1.0
-    pixels = np.round(magnitude / peak * 255).astype(np.uint8)
+    return np.round(magnitude / peak * 255).astype(np.uint8)
+
+
+def _raw_image(msg: Thumbnail) -> dict:
+    pixels = grey_levels(msg)
     height, width = pixels.shape
     return {"timestamp": _stamp(msg), "frame_id": msg.header.frame_id or "camera",
             "width": width, "height": height, "encoding": "mono8", "step": width,
