@@ -5,6 +5,8 @@
 #   docker compose -f compose.yaml -f compose.robot.yaml up -d router camera pi drive mushroom
 #                                    on the robot, with the hardware mapped
 #   compose.offboard.yaml            the mushroom service alone on another machine
+#   docker compose --profile record up -d recorder     record every topic (antcar record)
+#   docker compose --profile monitor up -d monitor     the live view in a browser (port 8080)
 #
 # Every image is a target of the one Dockerfile at the root. Every container uses the host's
 # network: zenoh endpoints are explicit (no multicast scouting), and the build machines have no
@@ -17,6 +19,7 @@
 #   ANTCAR_UID, ANTCAR_GID   who the mission runs as (default: the owner of ANTCAR_OUT, so
 #                            that the results are written there and stay theirs)
 #   ANTCAR_DATA_DIR          the data kit with the simulated worlds (default ../shared/data)
+#   ANTCAR_MONITOR_PORT      the monitor's HTTP port (default 8080)
 name: antcar
 
 x-client: &client
@@ -41,6 +44,13 @@ x-data: &data
   source: ${ANTCAR_DATA_DIR:-../shared/data}
   target: /data
   read_only: true
+  bind:
+    create_host_path: false
+
+x-out: &out
+  type: bind
+  source: ${ANTCAR_OUT:-./out}
+  target: /out
   bind:
     create_host_path: false
 
@@ -105,17 +115,38 @@ services:
     volumes:
       - *config
       - *data
-      - type: bind
-        source: ${ANTCAR_OUT:-./out}
-        target: /out
-        bind:
-          create_host_path: false
+      - *out
     # Healthy = the service's liveliness token is up (see the HEALTHCHECK of each image).
     depends_on:
       camera: {condition: service_healthy}
       pi: {condition: service_healthy}
       mushroom: {condition: service_healthy}
       drive: {condition: service_healthy}
+
+  # `docker compose --profile record up -d recorder`: every topic into $ANTCAR_OUT/run-<UTC>.mcap
+  # until `docker compose stop recorder` (SIGTERM: the file is closed cleanly).
+  recorder:
+    <<: *client
+    image: antcar/lab:${ANTCAR_TAG:-dev}
+    build: {context: ., dockerfile: lab/Dockerfile, network: host}
+    profiles: [record]
+    user: "${ANTCAR_UID:-1000}:${ANTCAR_GID:-1000}"
+    command: ["antcar", "record", "--out", "/out/run-%Y%m%dT%H%M%SZ.mcap"]
+    environment: *client-env
+    volumes:
+      - *config
+      - *out
+
+  # `docker compose --profile monitor up -d monitor`: the live view on http://<host>:8080/
+  monitor:
+    <<: *client
+    image: antcar/lab:${ANTCAR_TAG:-dev}
+    build: {context: ., dockerfile: lab/Dockerfile, network: host}
+    profiles: [monitor]
+    command: ["antcar", "monitor", "--host", "0.0.0.0", "--port", "${ANTCAR_MONITOR_PORT:-8080}"]
+    environment: *client-env
+    volumes:
+      - *config
 
 volumes:
   memory: {}   # the mushroom body's learned views, kept across restarts

@@ -57,7 +57,7 @@ def test_every_service_has_a_unit_running_its_module():
 
 
 @pytest.mark.parametrize("unit", [f"antcar-{name}@.service" for name in SERVICES]
-                         + ["antcar-zenohd.service"])
+                         + ["antcar-zenohd.service", "antcar-record@.service"])
 def test_unit_passes_systemd_analyze_verify(unit, tmp_path):
     tool = systemd_analyze()
     shutil.copy(DEPLOY / unit, tmp_path / unit)

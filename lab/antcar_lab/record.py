@@ -2,6 +2,7 @@
 
     antcar record --out run.mcap                 the default robot ($ANTCAR_ROBOT), $ANTCAR_ROUTER
     antcar record --robot car2 --out run.mcap --duration 60
+    antcar record --out 'runs/run-%Y%m%dT%H%M%SZ.mcap'   strftime fields: the UTC start time
 
 The format is antcar_lab.recording's. The file is chunked (`--chunk-kib`, zstd-compressed) and
 each finished chunk is flushed to the OS, so a recorder that is killed leaves every complete
@@ -107,7 +108,9 @@ class Recorder:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, required=True, help="the MCAP file to write")
+    parser.add_argument("--out", type=lambda text: Path(time.strftime(text, time.gmtime())),
+                        required=True,
+                        help="the MCAP file to write (strftime fields: the UTC start time)")
     parser.add_argument("--robot", help="robot name in key expressions (default $ANTCAR_ROBOT "
                                         "or antcar)")
     parser.add_argument("--router", help="router endpoint(s) (default $ANTCAR_ROUTER)")

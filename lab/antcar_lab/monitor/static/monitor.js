@@ -99,7 +99,9 @@ function drawTrack(track, learned) {
   ctx.beginPath();
   track.forEach((p, i) => {
     const [x, y] = at(p);
-    if (i === 0) ctx.moveTo(x, y); else ctx.lineTo(x, y);
+    // A jump (the car placed at a release point) starts a new line.
+    const jump = i === 0 || Math.hypot(p[0] - track[i - 1][0], p[1] - track[i - 1][1]) > 1;
+    if (jump) ctx.moveTo(x, y); else ctx.lineTo(x, y);
   });
   ctx.stroke();
 }
