@@ -117,17 +117,22 @@ def test_an_mcap_file_of_another_profile_is_refused(tmp_path):
         list(recording.read(path))
 
 
-def test_a_channel_of_another_schema_version_is_refused(tmp_path, written):
-    path, _ = written
-    newer = tmp_path / "newer.mcap"
-    with open(newer, "wb") as stream:
+def write_drive_command(path, version: str, data: bytes) -> None:
+    """An antcar-profile file with one DriveCommand record `data` on a channel of `version`."""
+    with open(path, "wb") as stream:
         writer = Writer(stream)
-        writer.start(profile=recording.PROFILE, library="a later antcar")
+        writer.start(profile=recording.PROFILE, library="test")
         schema = writer.register_schema("antcar.DriveCommand", "jsonschema", b"{}")
-        channel = writer.register_channel("antcar/r/mushroom/drive_cmd", "json", schema,
-                                          {"antcar_type": "DriveCommand", "antcar_version": "2"})
-        writer.add_message(channel, log_time=1, data=b"{}", publish_time=1)
+        channel = writer.register_channel("antcar/r/teleop/drive_cmd", "json", schema,
+                                          {"antcar_type": "DriveCommand",
+                                           "antcar_version": version})
+        writer.add_message(channel, log_time=1, data=data, publish_time=1)
         writer.finish()
+
+
+def test_a_channel_of_another_schema_version_is_refused(tmp_path):
+    newer = tmp_path / "newer.mcap"
+    write_drive_command(newer, "2", b"{}")
     with pytest.raises(RecordingError, match="DriveCommand schema version 2.*reads version 1"):
         list(recording.read(newer))
 
@@ -135,17 +140,10 @@ def test_a_channel_of_another_schema_version_is_refused(tmp_path, written):
 def test_a_record_that_fails_validation_names_the_message(tmp_path):
     path = tmp_path / "bad.mcap"
     header = Header.now("r", 0)
-    good = json.loads(recording.to_record(
+    record = json.loads(recording.to_record(
         DriveCommand(header, steering=0.1, throttle=0.2, source="teleop")))
-    good["steering"] = 3.0  # out of range: the bus would drop it
-    with open(path, "wb") as stream:
-        writer = Writer(stream)
-        writer.start(profile=recording.PROFILE, library="test")
-        schema = writer.register_schema("antcar.DriveCommand", "jsonschema", b"{}")
-        channel = writer.register_channel("antcar/r/teleop/drive_cmd", "json", schema,
-                                          {"antcar_type": "DriveCommand", "antcar_version": "1"})
-        writer.add_message(channel, log_time=1, data=json.dumps(good).encode(), publish_time=1)
-        writer.finish()
+    record["steering"] = 3.0  # out of range: the bus would drop it
+    write_drive_command(path, "1", json.dumps(record).encode())
     with pytest.raises(RecordingError, match="message 0 on antcar/r/teleop/drive_cmd: "
                                              "DriveCommand.steering"):
         list(recording.read(path))
