@@ -135,6 +135,23 @@ def test_relearn_reproduces_the_run_and_shows_what_another_n_kc_changes(demo):
         assert (demo.tmp / "other" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_relearn_renders_the_views_again_for_other_optic_lobe_settings(demo):
+    same = antcar("relearn", demo.path, "--render", "--out", demo.tmp / "render-same")
+    assert same.returncode == 0, same.stdout + same.stderr
+    same = json.loads(same.stdout)
+    assert same["rendered"] and "thumbnail" not in same["replay"]["published"]
+    assert same["replay"]["published"]["pose"] > 0
+    assert same["steering"]["agreement"] == 1.0
+    assert all(m["mean_abs_difference"] == 0.0 for m in same["unfamiliarity"].values())
+
+    other = antcar("relearn", demo.path, "--render", "--set", 'camera.normalisation="none"',
+                   "--out", demo.tmp / "render-none")
+    assert other.returncode == 0, other.stdout + other.stderr
+    other = json.loads(other.stdout)
+    assert other["steps_compared"] == same["steps_compared"]
+    assert max(m["mean_abs_difference"] for m in other["unfamiliarity"].values()) > 0
+
+
 def test_replay_and_relearn_refuse_bad_input_with_a_clear_error(demo, tmp_path):
     foreign = tmp_path / "photo.mcap"
     foreign.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(100))

@@ -15,6 +15,12 @@ Compared, step by step, with the recorded MBStates (`DIR/relearn.json`, printed)
 - the five MBON unfamiliarities: mean absolute difference and correlation per MBON;
 - the learned views per label.
 Plots: `familiarity.png` (each MBON's trace, recorded and re-run) and `steering.png`.
+
+`--render` (a recording of the simulated robot) replays the recorded poses instead of the
+views, to a simulated camera beside the mushroom, so camera and optic-lobe settings
+(`--set camera.normalisation='"none"'`) are re-run too; the world is the config's, as it was
+for the recorded run. Raw frames of the real camera are not on the bus, so a recording of the
+real robot re-runs the mushroom only.
 """
 
 from __future__ import annotations
@@ -30,12 +36,14 @@ import numpy as np
 
 from antcar.bus import Bus
 from antcar.files import write_atomically
-from antcar.messages import LABELS, MBON_NAMES, MBState
+from antcar.messages import LABELS, MBON_NAMES, MBState, Pose, Thumbnail
 from antcar_lab.recording import RecordingError
 from antcar_lab.replay import Replayer, add_replay_arguments, load, topic_name
 from antcar_lab.stack import Stack, StackError, override_strings
 
 INPUTS = ("thumbnail", "home_vector", "mushroom_control")
+# With --render: the simulated camera renders the views again from the recorded poses.
+RENDER_INPUTS = ("pose", "home_vector", "mushroom_control")
 STRAIGHT = 0.02  # |steering| below this counts as going straight
 
 
@@ -130,9 +138,13 @@ def plot(recorded: dict[int, MBState], rerun: dict[int, MBState], out: Path,
 
 
 def relearn(path: Path, out: Path, overrides: list[str], config_path: str | None = None,
-            allow_truncated: bool = False) -> dict:
-    """Re-run the recording through a fresh mushroom; writes relearn.json and the plots."""
+            allow_truncated: bool = False, render: bool = False) -> dict:
+    """Re-run the recording through a fresh mushroom (with `render`, a simulated camera and a
+    fresh mushroom); writes relearn.json and the plots."""
     items = load(path, allow_truncated)
+    if render and not any(topic_name(item) == "pose" for item in items):
+        raise RecordingError(f"{path}: no poses recorded: --render needs a recording of the "
+                             "simulated robot")
     recorded = States()
     for item in items:
         if topic_name(item) == "mb_state":
@@ -143,13 +155,16 @@ def relearn(path: Path, out: Path, overrides: list[str], config_path: str | None
     settings = [*overrides, *override_strings(
         {"mushroom.memory_path": str((state / "memory.acmb").resolve())})]
     rerun = States()
+    services, inputs, view = (["camera", "mushroom"], RENDER_INPUTS, Pose) if render else \
+        (["mushroom"], INPUTS, Thumbnail)
     with Stack(settings, robot="relearn", log_dir=out / "logs", config_path=config_path,
-               services=["mushroom"]) as stack:
-        stack.wait_live(60)
+               services=services) as stack:
+        stack.wait_live(120)
         with Bus("relearn", stack.bus_config()) as bus:
             bus.subscribe("mb_state", MBState, rerun.add)
-            replayed = Replayer(bus, rate=None, lockstep=True, topics=INPUTS).replay(items)
-    results = {"recording": str(path), "overrides": overrides,
+            replayed = Replayer(bus, rate=None, lockstep=True, topics=inputs,
+                                view=view).replay(items)
+    results = {"recording": str(path), "overrides": overrides, "rendered": render,
                "replay": replayed.to_dict(),
                **compare(recorded.snapshot(), rerun.snapshot())}
     label = "re-run: " + (", ".join(overrides) or "same config")
@@ -165,13 +180,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="TOML config file (default: config/antcar.toml)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="TABLE.KEY=VALUE", help="the config value to try (repeatable)")
+    parser.add_argument("--render", action="store_true",
+                        help="render the views again from the recorded poses with the simulated "
+                             "camera, so camera and optic-lobe settings are re-run too "
+                             "(recordings of the simulated robot)")
     add_replay_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         results = relearn(args.recording, args.out, args.overrides, args.config,
-                          args.allow_truncated)
+                          args.allow_truncated, args.render)
     except (RecordingError, ValueError, StackError) as exc:
         print(f"antcar relearn: {exc}", file=sys.stderr)
         return 1

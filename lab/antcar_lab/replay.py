@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from antcar.bus import TOPICS, Bus, BusConfig, Publisher
-from antcar.messages import Control, DriveCommand, HomeVector, MBState, Thumbnail
+from antcar.messages import Control, DriveCommand, HomeVector, MBState, Message, Thumbnail
 from antcar_lab import recording
 from antcar_lab.recording import Recorded, RecordingError
 
@@ -60,27 +60,28 @@ def topic_name(item: Recorded) -> str | None:
     return TOPIC_NAMES.get(item.topic)
 
 
-def lockstep_order(items: Sequence[Recorded]) -> list[Recorded]:
+def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
+                   ) -> list[Recorded]:
     """`items` in the order the recorded mushroom acted on them.
 
     Its loop picks a view up a little after the view lands, so a control recorded between a
-    view and the mushroom's answer to it was already in effect for it: each lockstep view moves
-    to just before its recorded answer (where MBStates were recorded). A step's home vectors
-    move just before the step's first view (the mushroom pairs them; recorded, a vector may
-    come a little after its view).
+    view and the mushroom's answer to it was already in effect for it: each lockstep view (a
+    Thumbnail, or the Pose a simulated camera renders it from) moves to just before its
+    recorded answer (where MBStates were recorded). A step's home vectors move just before the
+    step's first view (the mushroom pairs them; recorded, a vector may come a little after).
     """
     position = {i: float(i) for i in range(len(items))}
     unanswered: dict[int, list[int]] = {}
     for i, item in enumerate(items):
         msg = item.message
-        if isinstance(msg, Thumbnail) and msg.step >= 0:
+        if isinstance(msg, view) and msg.step >= 0:
             unanswered.setdefault(msg.step, []).append(i)
         elif isinstance(msg, MBState) and msg.step in unanswered:
-            for view in unanswered.pop(msg.step):
-                position[view] = i - 0.5
+            for waiting in unanswered.pop(msg.step):
+                position[waiting] = i - 0.5
     first_view: dict[int, float] = {}
     for i, item in enumerate(items):
-        if isinstance(item.message, Thumbnail) and item.message.step >= 0:
+        if isinstance(item.message, view) and item.message.step >= 0:
             step = item.message.step
             first_view[step] = min(first_view.get(step, math.inf), position[i])
     for i, item in enumerate(items):
@@ -114,12 +115,13 @@ class Answers:
 
 
 class Replayer:
-    """Publishes recorded messages on `bus`; `rate` None is as fast as possible."""
+    """Publishes recorded messages on `bus`; `rate` None is as fast as possible. In lockstep,
+    `view` is the message type whose steps the mushroom answers (Pose: through a camera)."""
 
     def __init__(self, bus: Bus, rate: float | None = 1.0, lockstep: bool = False,
-                 topics: Iterable[str] | None = None,
+                 topics: Iterable[str] | None = None, view: type[Message] = Thumbnail,
                  answer_timeout: float = ANSWER_TIMEOUT_S):
-        self.bus, self.rate, self.lockstep = bus, rate, lockstep
+        self.bus, self.rate, self.lockstep, self.view = bus, rate, lockstep, view
         self.topics = set(TOPICS if topics is None else topics)
         self.answer_timeout = answer_timeout
         self._publishers: dict[str, Publisher] = {}
@@ -131,7 +133,7 @@ class Replayer:
                ) -> ReplayResult:
         stop = stop or threading.Event()
         result = ReplayResult()
-        items = lockstep_order(items) if self.lockstep else items
+        items = lockstep_order(items, self.view) if self.lockstep else items
         items = [item for item in items if topic_name(item) in self.topics]
         started = time.monotonic()
         first_ns = items[0].log_time_ns if items else 0
@@ -149,7 +151,7 @@ class Replayer:
             if self.lockstep and isinstance(item.message, Control):
                 stop.wait(CONTROL_SETTLE_S)
             step = getattr(item.message, "step", -1)
-            if self.lockstep and isinstance(item.message, Thumbnail) and step >= 0 and \
+            if self.lockstep and isinstance(item.message, self.view) and step >= 0 and \
                     not self.answers.wait(step, mark, self.answer_timeout):
                 log.warning("no MBState for step %d within %.0f s", step, self.answer_timeout)
                 result.unanswered_steps.append(step)
