@@ -37,6 +37,7 @@ from antcar_lab.recording import Recorded, RecordingError
 
 log = logging.getLogger("antcar_lab.replay")
 TOPIC_NAMES = {f"{service}/{topic}": name for name, (service, topic) in TOPICS.items()}
+ANSWERS = ("autonomous_cmd", "mb_state")  # what the mushroom publishes for a view, in order
 ANSWER_TIMEOUT_S = 10.0  # how long a lockstep replay waits for the mushroom's answer
 # A lockstep replay's pause after a control. Recorded, a control was followed by a view only a
 # drive step and a render later; sent at once, the view could overtake it in the service (its
@@ -67,8 +68,9 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
     Its loop picks a view up a little after the view lands, so a control recorded between a
     view and the mushroom's answer to it was already in effect for it: each lockstep view (a
     Thumbnail, or the Pose a simulated camera renders it from) moves to just before its
-    recorded answer (where MBStates were recorded). A step's home vectors move just before the
-    step's first view (the mushroom pairs them; recorded, a vector may come a little after).
+    recorded answer (its drive command or MBState, whichever came first, where they were
+    recorded). A step's home vectors move just before the step's first view (the mushroom pairs
+    them; recorded, a vector may come a little after).
     """
     position = {i: float(i) for i in range(len(items))}
     unanswered: dict[int, list[int]] = {}
@@ -76,7 +78,7 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
         msg = item.message
         if isinstance(msg, view) and msg.step >= 0:
             unanswered.setdefault(msg.step, []).append(i)
-        elif isinstance(msg, MBState) and msg.step in unanswered:
+        elif topic_name(item) in ANSWERS and msg.step in unanswered:
             for waiting in unanswered.pop(msg.step):
                 position[waiting] = i - 0.5
     first_view: dict[int, float] = {}
