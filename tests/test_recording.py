@@ -23,7 +23,7 @@ from antcar.messages import (
     Thumbnail,
 )
 from antcar_lab import recording
-from antcar_lab.record import McapSink
+from antcar_lab.record import McapSink, Recorder
 from antcar_lab.recording import RecordingError
 
 
@@ -147,3 +147,18 @@ def test_a_record_that_fails_validation_names_the_message(tmp_path):
     with pytest.raises(RecordingError, match="message 0 on antcar/r/teleop/drive_cmd: "
                                              "DriveCommand.steering"):
         list(recording.read(path))
+
+
+def test_the_recorder_counts_and_skips_what_is_not_an_antcar_message(tmp_path):
+    sink = McapSink(tmp_path / "run.mcap", chunk_size=4096)
+    recorder = Recorder(sink)
+    command = DriveCommand(Header.now("r", 0), steering=0.1, throttle=0.2, source="teleop")
+    recorder.on_payload("antcar/r/teleop/drive_cmd", b"\x00 not msgpack")
+    recorder.on_payload("antcar/r/teleop/drive_cmd", command.encode())
+    recorder.on_payload("antcar/r/other/thing", b'{"json": "from another tool"}')
+    sink.close()
+    assert recorder.status()["not_recorded"] == {"antcar/r/teleop/drive_cmd": 1,
+                                                 "antcar/r/other/thing": 1}
+    read = list(recording.read(tmp_path / "run.mcap"))
+    assert [(i.key, i.message.encode()) for i in read] == \
+        [("antcar/r/teleop/drive_cmd", command.encode())]
