@@ -66,7 +66,11 @@ def monitor(stack, tmp_path_factory):
 @pytest.fixture()
 def browser():
     if not (CHROMIUM and CHROMEDRIVER):
-        pytest.fail("needs chromium and chromedriver: apt-get install chromium chromium-driver")
+        # As for systemd-analyze (test_deploy.py): CI installs them (.ci/run), so there it fails.
+        message = "needs chromium and chromedriver: apt-get install chromium chromium-driver"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
     for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
