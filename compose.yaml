@@ -128,9 +128,10 @@ services:
   recorder:
     <<: *client
     image: antcar/lab:${ANTCAR_TAG:-dev}
-    build: {context: ., dockerfile: lab/Dockerfile, network: host}
+    build: {context: ., target: lab, network: host}
     profiles: [record]
-    user: "${ANTCAR_UID:-1000}:${ANTCAR_GID:-1000}"
+    # As the mission: root by default, and the entry point records as the owner of ANTCAR_OUT.
+    user: "${ANTCAR_UID:-0}:${ANTCAR_GID:-0}"
     command: ["antcar", "record", "--out", "/out/run-%Y%m%dT%H%M%SZ.mcap"]
     environment: *client-env
     volumes:
@@ -141,7 +142,7 @@ services:
   monitor:
     <<: *client
     image: antcar/lab:${ANTCAR_TAG:-dev}
-    build: {context: ., dockerfile: lab/Dockerfile, network: host}
+    build: {context: ., target: lab, network: host}
     profiles: [monitor]
     command: ["antcar", "monitor", "--host", "0.0.0.0", "--port", "${ANTCAR_MONITOR_PORT:-8080}"]
     environment: *client-env
