@@ -31,7 +31,8 @@ def one_of_each(rng: np.random.Generator, seq: int) -> list:
     header = Header.now("r", seq, "frame")
     return [
         Thumbnail(header, image=rng.normal(size=(32, 32)).astype(np.float32),
-                  mask=rng.random((32, 32)) > 0.3, deg_per_px=7.0, fov_deg=220.0, step=seq),
+                  mask=rng.random((32, 32)) > 0.3, deg_per_px=7.0, fov_deg=220.0,
+                  normalisation="ring", mask_outer=0.97, mask_inner=0.0, step=seq),
         GnssFix(header, latitude=43.3, longitude=5.4, altitude=80.0, status=2, quality=4,
                 satellites=12, position_covariance=rng.random(9), covariance_type=2,
                 receiver_time_s=1.7e9),
