@@ -12,7 +12,7 @@ $(STAMP): $(PYPROJECTS) requirements-dev.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -r requirements-dev.txt \
-		-e shared -e services/mushroom -e 'services/camera[sim]' -e 'services/pi[plot]' \
+		-e shared -e 'services/mushroom[fast]' -e 'services/camera[sim]' -e 'services/pi[plot]' \
 		-e 'services/drive[hw]' -e lab
 	touch $(STAMP)
 

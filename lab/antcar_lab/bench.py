@@ -5,14 +5,18 @@
 prints one JSON document:
 
 - ``mb``: per layer size N (default 5,000, 10,000 and 50,000 KCs per hemisphere), the median
-  time per view of the gather model and of a dense reference (``pn @ W`` with the same wiring
-  as a float32 matrix, then the same k-WTA, `antcar_mushroom.reference`), and dense / gather
-  speed-ups. ``step_single_ms`` is `MushroomBody.step` (both hemispheres, five MBONs, steering
-  and throttle) on one view; ``kc_layer_single_ms`` one hemisphere's `KCLayer.activate`;
+  time per view of the gather model (``gather``: the KC kernel the config picks, named in
+  ``kernel``; ``numpy``: the numpy path forced, the fallback without numba) and of a dense
+  reference (``pn @ W`` with the same wiring as a float32 matrix, then the same k-WTA,
+  `antcar_mushroom.reference`), and dense / gather (``speedup``) and numpy / gather
+  (``speedup_vs_numpy``) ratios, all measured in the same run, one view after the other.
+  ``step_single_ms`` is `MushroomBody.step` (both hemispheres, five MBONs, steering and
+  throttle) on one view; ``kc_layer_single_ms`` one hemisphere's `KCLayer.activate`;
   ``batch_ms_per_view`` `unfamiliarity_batch` on a batch, divided by its size. Views are
   random PN vectors of ``n_pn`` values, cycled so that no timing reuses one view's caches.
   ``dense_identical`` checks that both give the same active KCs (integer-valued views, so
-  float32 sums are exact in any order).
+  float32 sums are exact in any order), ``numpy_identical`` that the kernel and the numpy path
+  give the same active KCs and unfamiliarities on random views.
 - ``learning``: median time to learn one view alone and in a batch (N = 5,000).
 - ``memory``: for N = 5,000 after learning several numbers of views, the memory file size, the
   bit-packed weights alone, and the CSR layout the paper uses (8.74 kB reported for N = 5,000).
@@ -25,6 +29,7 @@ Progress goes to stderr. Without ``--json`` a short table is printed instead of 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import inspect
 import json
 import os
@@ -107,12 +112,14 @@ def bench_size(n_kc: int, n_pn: int, batch: int, repeats: int, batch_repeats: in
                progress: Progress) -> dict:
     config = MBConfig(n_pn=n_pn, n_kc=n_kc)
     mb = _trained(config, 60)
+    numpy_mb = _trained(dataclasses.replace(config, kernel="numpy"), 60)
     dense = dense_mushroom_body(mb)
     pool = _views(64, n_pn, seed=n_kc)
     batch_views = _views(batch, n_pn, seed=n_kc + 1)
-    result: dict = {"n_kc": n_kc, "k": mb.k, "n_pn": n_pn, "batch": batch}
-    for name, model in (("gather", mb), ("dense", dense)):
-        model_repeats = repeats if name == "gather" else max(10, repeats // 10)
+    result: dict = {"n_kc": n_kc, "k": mb.k, "n_pn": n_pn, "batch": batch,
+                    "kernel": mb.hemispheres[0].kernel}
+    for name, model in (("gather", mb), ("numpy", numpy_mb), ("dense", dense)):
+        model_repeats = repeats if name != "dense" else max(10, repeats // 10)
         progress(f"N={n_kc} {name} single-view step and KC layer")
         result.setdefault("step_single_ms", {})[name] = median_ms(
             lambda i, m=model: m.step(pool[i % len(pool)]), model_repeats)
@@ -125,6 +132,10 @@ def bench_size(n_kc: int, n_pn: int, batch: int, repeats: int, batch_repeats: in
         ) / batch
     for key in ("step_single_ms", "kc_layer_single_ms", "batch_ms_per_view"):
         result[key]["speedup"] = result[key]["dense"] / result[key]["gather"]
+        result[key]["speedup_vs_numpy"] = result[key]["numpy"] / result[key]["gather"]
+    result["numpy_identical"] = bool(
+        np.array_equal(mb.kc_active_batch(pool), numpy_mb.kc_active_batch(pool))
+        and np.array_equal(mb.unfamiliarity_batch(pool), numpy_mb.unfamiliarity_batch(pool)))
     grey = np.random.default_rng(1).integers(0, 16, (8, n_pn)).astype(np.float32)
     result["dense_identical"] = bool(
         np.array_equal(mb.kc_active_batch(grey), dense.kc_active_batch(grey)))
@@ -197,7 +208,7 @@ def machine() -> dict:
 def benchmark(sizes=DEFAULT_SIZES, n_pn: int = N_PN, batch: int = 256, quick: bool = False,
               ) -> dict:
     repeats, batch_repeats = (50, 2) if quick else (400, 7)
-    progress = Progress(total=2 * 2 * len(sizes) + 3)
+    progress = Progress(total=3 * 2 * len(sizes) + 3)
     return {
         "note": "figures measured on this machine only (see machine); medians over repeats",
         "quick": quick,
@@ -210,12 +221,14 @@ def benchmark(sizes=DEFAULT_SIZES, n_pn: int = N_PN, batch: int = 256, quick: bo
 
 
 def _table(doc: dict) -> str:
-    lines = [f"antcar bench ({doc['machine']['cpu_count']} CPUs, numpy {doc['machine']['numpy']})",
-             f"{'N':>7} {'step ms':>9} {'dense':>9} {'x':>6} {'layer ms':>9} {'x':>6} "
-             f"{'batch ms/view':>14} {'x':>6}"]
+    lines = [f"antcar bench ({doc['machine']['cpu_count']} CPUs, numpy {doc['machine']['numpy']};"
+             f" x: dense / gather, np: numpy path / gather)",
+             f"{'N':>7} {'kernel':>6} {'step ms':>9} {'numpy':>9} {'dense':>9} {'x':>6} "
+             f"{'np':>5} {'layer ms':>9} {'x':>6} {'batch ms/view':>14} {'x':>6}"]
     for row in doc["mb"]:
         s, k, b = row["step_single_ms"], row["kc_layer_single_ms"], row["batch_ms_per_view"]
-        lines.append(f"{row['n_kc']:>7} {s['gather']:9.3f} {s['dense']:9.3f} {s['speedup']:6.1f} "
+        lines.append(f"{row['n_kc']:>7} {row['kernel']:>6} {s['gather']:9.3f} {s['numpy']:9.3f} "
+                     f"{s['dense']:9.3f} {s['speedup']:6.1f} {s['speedup_vs_numpy']:5.2f} "
                      f"{k['gather']:9.3f} {k['speedup']:6.1f} {b['gather']:14.3f} "
                      f"{b['speedup']:6.1f}")
     learning = doc["learning"]

@@ -1,8 +1,9 @@
 """AntCar mushroom-body service: sparse Kenyon-cell memory and five MBONs.
 
-The model (numpy only, so it runs on a Raspberry Pi):
+The model (numpy only, so it runs on a Raspberry Pi; numba, the `[fast]` extra, speeds it up):
 
-- `KCLayer`: fixed random PN -> KC expansion with k-winner-take-all (`kc.py`).
+- `KCLayer`: fixed random PN -> KC expansion with k-winner-take-all (`kc.py`), computed with
+  numpy or by the compiled kernel (`kernel.py`), with the same results.
 - `MushroomBody` / `MBConfig`: two hemispheres, five MBONs, learning, steering and throttle
   (`model.py`); `PerfectMemory` is the store-everything baseline on the same `VisualMemory`
   interface.

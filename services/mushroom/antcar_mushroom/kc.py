@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from antcar_mushroom import kernel as compiled
+from antcar_mushroom.kernel import compact_wiring, resolve_kernel, sample_stride
 from antcar_mushroom.pn_transforms import PNTransform, check_pn, resolve_pn_transform
 
 # Candidate pre-selection for k-WTA: sample about this many KCs per winner...
@@ -134,6 +136,7 @@ class KCLayer:
     n_pn: PN vector length. n_kc: number of KCs. pn_per_kc: distinct PNs summed by each KC.
     seed: int or sequence of ints for numpy's default_rng. sparsity: how many KCs fire.
     pn_transform: a `PN_TRANSFORMS` name or a callable applied to PN vectors first.
+    kernel: 'auto', 'numpy' or 'numba' (`antcar_mushroom.kernel`); `self.kernel` is the one used.
     """
 
     def __init__(
@@ -144,6 +147,7 @@ class KCLayer:
         seed: int | Sequence[int] = 0,
         sparsity: Sparsity = DEFAULT_SPARSITY,
         pn_transform: str | PNTransform = "none",
+        kernel: str = "auto",
     ) -> None:
         if n_pn < 1 or n_kc < 1:
             raise ValueError(f"n_pn and n_kc must be positive; got n_pn={n_pn}, n_kc={n_kc}")
@@ -159,6 +163,11 @@ class KCLayer:
         self._first_counts = np.bincount(self.wiring[:, 0], minlength=self.n_pn)
         self._other_columns = np.ascontiguousarray(self.wiring[:, 1:].T, dtype=np.intp)
         self._scratch = np.empty(self.n_kc, dtype=np.float32)
+        self.kernel = kernel_name = resolve_kernel(kernel)
+        if kernel_name == "numba":
+            self._compact_wiring = compact_wiring(self.wiring, self.n_pn)
+            self._stride = sample_stride(self.n_kc, self.k)
+            self._candidates = np.empty(self.n_kc, dtype=np.int32)
 
     def fingerprint(self) -> int:
         """CRC32 of the wiring: detects a wiring that the same seed no longer reproduces."""
@@ -187,12 +196,23 @@ class KCLayer:
 
     def activate(self, pn: np.ndarray) -> np.ndarray:
         """kc_active: indices (int32, ascending) of the k winning KCs for one PN vector."""
-        return top_k_indices(self.drive(pn), self.k)
+        if self.kernel == "numpy":
+            return top_k_indices(self.drive(pn), self.k)
+        x = np.asarray(self.pn_transform(check_pn(pn, self.n_pn, batch=False)), np.float32)
+        out = np.empty(self.k, dtype=np.int32)
+        compiled.activate(np.ascontiguousarray(x), self._compact_wiring, self.k, self._stride,
+                         self._candidates, self._scratch, out)
+        return out
 
     def activate_batch(self, pns: np.ndarray) -> np.ndarray:
         """kc_active for each of B PN vectors: int32 (B, k), each row ascending."""
         pns = check_pn(pns, self.n_pn, batch=True)
         out = np.empty((pns.shape[0], self.k), dtype=np.int32)
+        if self.kernel == "numba":
+            xs = np.ascontiguousarray(self.pn_transform(pns), dtype=np.float32)
+            compiled.activate_batch(xs, self._compact_wiring, self.k, self._stride,
+                                     self._candidates, self._scratch, out)
+            return out
         chunk = _BATCH_ELEMENTS // self.n_kc
         if chunk < _MIN_BATCH_CHUNK:
             for row, pn in enumerate(pns):

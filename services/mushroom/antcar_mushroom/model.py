@@ -51,6 +51,7 @@ import numpy as np
 from antcar.config import not_a_setting
 from antcar.pn_code import PNCode
 from antcar_mushroom.kc import DEFAULT_SPARSITY, KCLayer, Sparsity
+from antcar_mushroom.kernel import resolve_kernel
 from antcar_mushroom.labels import LABEL_MBONS, MBON_NAMES, N_MBONS, Label, parse_labels
 from antcar_mushroom.learning import (
     LEARNING_RULES,
@@ -88,6 +89,7 @@ class MBConfig:
     depression_levels: int = 4
     pn_adaptation: str = "none"
     nest_learning_rule: str | None = None  # None: the same rule as the other MBONs
+    kernel: str = "auto"  # KC layer code: auto | numpy | numba (antcar_mushroom.kernel)
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     throttle: ThrottleConfig = field(default_factory=ThrottleConfig)
 
@@ -122,6 +124,7 @@ class MBConfig:
             raise ValueError(f"mushroom.nest_hemisphere must be 1 or 2; got "
                              f"{self.nest_hemisphere!r}")
         self.sparsity.active_kcs(self.n_kc)  # raises when k does not fit the layer
+        resolve_kernel(self.kernel)  # raises on an unknown kernel, or numba asked and missing
 
     @property
     def k(self) -> int:
@@ -180,7 +183,7 @@ class MushroomBody(VisualMemory):
         if kc_layers is None:
             kc_layers = [
                 KCLayer(config.n_pn, config.n_kc, config.pn_per_kc, (config.seed, hemisphere),
-                        config.sparsity, config.pn_transform)
+                        config.sparsity, config.pn_transform, config.kernel)
                 for hemisphere in (1, 2)
             ]
         self.hemispheres = tuple(kc_layers)
