@@ -29,6 +29,13 @@ def test_bench_loop_quick_prints_its_json_document():
     assert latency["n"] + latency["lost"] == 60  # 2 s at 30 Hz, every view accounted for
     assert latency["n"] >= 50
     assert 0.0 < latency["p50_ms"] <= latency["p99_ms"] <= latency["max_ms"] < 1000.0
+    hops = latency["hops_ms"]  # every measured thumbnail, hop by hop, each hop forward in time
+    assert hops["n"] == latency["n"]
+    assert set(hops) == {"n", "publish_to_receive", "receive_to_loop", "decode", "step",
+                         "publish", "publish_to_drive"}
+    for hop in set(hops) - {"n"}:
+        assert 0.0 <= hops[hop]["p50_ms"] <= hops[hop]["p99_ms"] <= latency["max_ms"], hop
+    assert hops["step"]["p50_ms"] > 0.0 and hops["decode"]["p50_ms"] > 0.0
 
     loop = doc["lockstep"]
     assert loop["world"] == "seville" and loop["n_kc"] == 5000

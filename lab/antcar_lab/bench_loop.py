@@ -75,7 +75,7 @@ def _control(bus: Bus, publisher, action: str, value: str = "") -> None:
 
 
 class CommandTimer:
-    """Arrival times (perf_counter_ns) of autonomous DriveCommands, by header stamp."""
+    """Arrival times (time.time_ns) of autonomous DriveCommands, by header stamp."""
 
     def __init__(self, bus: Bus):
         self.arrived: dict[int, int] = {}
@@ -83,7 +83,7 @@ class CommandTimer:
         bus.subscribe("autonomous_cmd", DriveCommand, self._on_command)
 
     def _on_command(self, command: DriveCommand) -> None:
-        now = time.perf_counter_ns()
+        now = time.time_ns()
         with self._lock:
             self.arrived.setdefault(command.header.stamp_ns, now)
 
@@ -126,22 +126,56 @@ def bench_latency(config_overrides: list[str], rate_hz: float, seconds: float,
                 raise RuntimeError("the mushroom service answered no thumbnail in 10 s")
             published = send(count)
             time.sleep(0.5)
-            latencies, lost = [], 0
+            latencies, lost, arrivals = [], 0, {}
             for stamp, sent in published:
                 arrived = timer.get(stamp)
                 if arrived is None:
                     lost += 1
                 else:
                     latencies.append(arrived - sent)
+                    arrivals[stamp] = (sent, arrived)
+            mushroom = service_status(bus, "mushroom") or {}
     if not latencies:
         raise RuntimeError("no DriveCommand came back from the mushroom service")
     return {"rate_hz": rate_hz, "n": len(latencies), "lost": lost, **_ms(latencies),
-            "n_pn": int(mask.sum())}
+            "n_pn": int(mask.sum()), "hops_ms": hop_breakdown(mushroom.get("hops"), arrivals)}
+
+
+HOPS = {  # name: (from mark, to mark); "sent" and "drive" are the bench's own times
+    "publish_to_receive": ("sent", "arrived"),
+    "receive_to_loop": ("arrived", "taken"),
+    "decode": ("taken", "decoded"),
+    "step": ("decoded", "stepped"),
+    "publish": ("stepped", "published"),
+    "publish_to_drive": ("published", "drive"),
+}
+
+
+def hop_breakdown(hops: dict | None, arrivals: dict[int, tuple[int, int]]) -> dict | None:
+    """p50 / p99 per hop (`HOPS`) over the thumbnails in both the mushroom's marks and
+    `arrivals` (stamp: (sent, DriveCommand arrival)); None without marks."""
+    if not hops or not hops.get("rows"):
+        return None
+    names = hops["marks"]
+    durations: dict[str, list[int]] = {hop: [] for hop in HOPS}
+    for row in hops["rows"]:
+        marks = dict(zip(names, row, strict=True))
+        if marks["stamp"] not in arrivals or not marks["published"]:
+            continue  # a warm-up thumbnail, or one without an answer
+        marks["sent"], marks["drive"] = arrivals[marks["stamp"]]
+        for hop, (start, end) in HOPS.items():
+            durations[hop].append(marks[end] - marks[start])
+    if not durations["step"]:
+        return None
+    result = {hop: {key: value for key, value in _ms(values).items() if key != "max_ms"}
+              for hop, values in durations.items()}
+    result["n"] = len(durations["step"])
+    return result
 
 
 class ThumbnailSender:
     """Publishes synthetic Thumbnails on a fixed schedule; a call sends `count` of them and
-    returns (header stamp, perf_counter_ns just before the put) for each."""
+    returns (header stamp, time.time_ns() just before the put) for each."""
 
     def __init__(self, bus: Bus, images: np.ndarray, mask: np.ndarray, lobe_config,
                  rate_hz: float):
@@ -160,7 +194,7 @@ class ThumbnailSender:
                             image=self.images[self.sent % len(self.images)], mask=self.mask,
                             **self.lobes.thumbnail_fields())
             self.sent += 1
-            published.append((stamp, time.perf_counter_ns()))
+            published.append((stamp, time.time_ns()))
             self.publisher.put(msg)
         return published
 
@@ -280,6 +314,9 @@ def _summary(doc: dict) -> str:
         f"latency thumbnail -> DriveCommand at {lat['rate_hz']:g} Hz: p50 {lat['p50_ms']:.2f} ms,"
         f" p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms ({lat['n']} views, "
         f"{lat['lost']} lost); targets p50 <= 2, p99 <= 10 ms",
+        "  hops p50 (p99) ms: " + ", ".join(
+            f"{hop} {lat['hops_ms'][hop]['p50_ms']:.3f} ({lat['hops_ms'][hop]['p99_ms']:.3f})"
+            for hop in HOPS) if lat["hops_ms"] else "  hops: the mushroom reported no marks",
         f"lockstep {loop['world']} N={loop['n_kc']}: {loop['steps_per_s']:.0f} steps/s "
         f"(min {loop['steps_per_s_min']:.0f}, max {loop['steps_per_s_max']:.0f}; "
         f"{loop['realtime_factor']:.0f}x real time); target >= 300 steps/s",

@@ -227,15 +227,14 @@ class Bus:
     def latest(self, name: str, cls: type[Message]) -> Latest:
         """A keep-latest (RingChannel(1)) reader of a sensor stream.
 
-        A second, callback subscriber on the same key only sets an event, so that a waiting
-        reader wakes as soon as a sample lands instead of polling the ring.
+        A second, callback subscriber on the same key only notes the arrival, so that a
+        waiting reader wakes as soon as a sample lands instead of polling the ring.
         """
         topic = topic_key(self.robot, name)
-        arrived = threading.Event()
         sub = self.session.declare_subscriber(topic, zenoh.handlers.RingChannel(1))
-        wake = self.session.declare_subscriber(topic, lambda _sample: arrived.set())
-        self._declared += [sub, wake]
-        return Latest(self, sub, arrived, DECODERS[cls], topic)
+        reader = Latest(self, sub, DECODERS[cls], topic)
+        self._declared += [sub, self.session.declare_subscriber(topic, reader.on_arrival)]
+        return reader
 
     def subscribe_payloads(self, key_expr: str, callback: Callable[[str, bytes], None]):
         """Call `callback(key, payload)` for every sample on `key_expr` (wildcards allowed),
@@ -285,11 +284,23 @@ class Publisher:
 
 
 class Latest:
-    """Reads the newest valid message of a RingChannel(1) subscriber."""
+    """Reads the newest valid message of a RingChannel(1) subscriber.
 
-    def __init__(self, bus: Bus, sub, arrived: threading.Event, decoder, topic: str):
-        self._bus, self._sub, self._arrived = bus, sub, arrived
+    `marks` are the time.time_ns() of the message `recv` returned last: when a sample last
+    arrived, when `recv` took it from the ring, and when it was decoded (`antcar bench-loop`
+    reports the hops between them).
+    """
+
+    def __init__(self, bus: Bus, sub, decoder, topic: str):
+        self._bus, self._sub = bus, sub
         self._decoder, self._topic = decoder, topic
+        self._arrived = threading.Event()
+        self._arrived_ns = 0
+        self.marks = (0, 0, 0)
+
+    def on_arrival(self, _sample) -> None:
+        self._arrived_ns = time.time_ns()
+        self._arrived.set()
 
     def recv(self, timeout: float | None = None) -> Message | None:
         """The next message, waiting up to `timeout` seconds (None: forever)."""
@@ -299,8 +310,10 @@ class Latest:
             self._arrived.clear()
             sample = self._sub.handler.try_recv()
             if sample is not None:
+                taken_ns = time.time_ns()
                 msg = self._bus._decode_or_reject(self._decoder, self._topic, sample)
                 if msg is not None:
+                    self.marks = (self._arrived_ns, taken_ns, time.time_ns())
                     return msg
                 continue
             remaining = None if deadline is None else deadline - time.monotonic()

@@ -327,10 +327,9 @@ def _checked_value(type_name: str, f: dataclasses.Field, raw):
     meta, name, kind = f.metadata, f.name, f.type
     if kind == "np.ndarray":
         value = _array_from_wire(type_name, name, raw, meta)
-        finite_values = value if value.dtype == bool else value[np.isfinite(value)]
-        if value.dtype != bool and finite_values.size != value.size:
+        if value.dtype != bool and not np.isfinite(value).all():
             raise MessageError(type_name, name, "contains NaN or infinity")
-        _check_range(type_name, name, finite_values, meta)
+        _check_range(type_name, name, value, meta)
         return value
     if kind == "bool":
         if not isinstance(raw, bool):
@@ -397,4 +396,5 @@ def _array_from_wire(type_name, name, raw, meta) -> np.ndarray:
         raise MessageError(type_name, name, f"dtype {dtype} is not {meta['dtype']}")
     if len(data) != count * dtype.itemsize:
         raise MessageError(type_name, name, f"{len(data)} bytes for shape {tuple(shape)}")
-    return np.frombuffer(data, dtype).astype(meta["dtype"]).reshape(shape)
+    # Zero-copy: a read-only view of the payload's bytes (a copy only to swap byte order).
+    return np.frombuffer(data, dtype).astype(meta["dtype"], copy=False).reshape(shape)

@@ -49,6 +49,7 @@ import json
 import logging
 import math
 import threading
+import time
 from collections import Counter, OrderedDict
 
 import numpy as np
@@ -56,6 +57,7 @@ import numpy as np
 from antcar.bus import Bus, topic_key
 from antcar.messages import MODES, Control, DriveCommand, HomeVector, MBState, Thumbnail
 from antcar_mushroom import memory_file
+from antcar_mushroom.hops import HopMarks
 from antcar_mushroom.labels import MBON_NAMES, Label
 from antcar_mushroom.memory_file import MemoryFileError, MemoryStore
 from antcar_mushroom.model import MushroomBody
@@ -174,6 +176,8 @@ class MushroomService:
         self._generation = 0  # counts _forget_last_step calls
         self._lock = threading.Lock()  # the memory and the mode: loop, controls and queries
         self._bus: Bus | None = None
+        self.hops = HopMarks()
+        self._publish_marks = (0, 0)  # time.time_ns() before and after the newest answer's put
 
     # --- memory file ---------------------------------------------------------------------
     def _open_memory(self, reset: bool) -> MushroomBody | None:
@@ -239,7 +243,10 @@ class MushroomService:
         while not stop.is_set():
             thumbnail = self._thumbnails.recv(RECV_TIMEOUT_S)
             if thumbnail is not None:
+                self._publish_marks = (0, 0)  # stays so when the thumbnail is rejected
                 self.on_thumbnail(thumbnail)
+                self.hops.add(thumbnail.header.stamp_ns, *self._thumbnails.marks,
+                              *self._publish_marks)
 
     def shutdown(self) -> None:
         self._memory_queryable.undeclare()
@@ -358,8 +365,10 @@ class MushroomService:
         return False
 
     def _publish(self, state: MBState, command: DriveCommand | None) -> None:
+        start_ns = time.time_ns()
         if command is not None:
             self._cmd_pub.put(command)
+        self._publish_marks = (start_ns, time.time_ns())
         self._state_pub.put(state)
 
     # --- controls ----------------------------------------------------------------------------
@@ -456,6 +465,7 @@ class MushroomService:
                 "unsaved_views": self._unsaved,
                 "save_error": self.save_error,
                 "memory": memory,
+                "hops": self.hops.recent(),
             }
 
 
