@@ -108,12 +108,14 @@ def test_kernel_ties_go_to_the_lowest_kc_and_fixed_sparsity_works():
     assert one.activate(view).tolist() == [int(np.argmax(one.drive(view)))]
 
 
-@pytest.mark.parametrize("rule, adaptation", [("partial_depression", "mean"),
-                                              ("one_shot_depression", "none")])
-def test_learning_and_unfamiliarity_are_bit_identical_on_both_paths(rule, adaptation):
+@pytest.mark.parametrize("rule, adaptation, nest_hemisphere", [
+    ("partial_depression", "mean", 1), ("one_shot_depression", "none", 2)])
+def test_learning_and_unfamiliarity_are_bit_identical_on_both_paths(rule, adaptation,
+                                                                     nest_hemisphere):
     pytest.importorskip("numba")
     models = [MushroomBody(MBConfig(n_kc=5000, pn_per_kc=8, learning_rule=rule,
-                                    pn_adaptation=adaptation, kernel=name))
+                                    pn_adaptation=adaptation, nest_hemisphere=nest_hemisphere,
+                                    kernel=name))
               for name in ("numba", "numpy")]
     walk = views(seed=11, count=20)
     labels = [Label(i % 3) for i in range(len(walk))]

@@ -204,6 +204,22 @@ class KCLayer:
                          self._candidates, self._scratch, out)
         return out
 
+    def compiled_with(self, other: object) -> bool:
+        """Whether this layer and `other` can run as one compiled pair (`activate_pair`)."""
+        return (self.kernel == "numba" and isinstance(other, KCLayer) and other.kernel == "numba"
+                and other.pn_transform is self.pn_transform
+                and (other.n_pn, other.n_kc, other.k) == (self.n_pn, self.n_kc, self.k))
+
+    def activate_pair(self, other: KCLayer, pn: np.ndarray) -> np.ndarray:
+        """int32 (2, k): `activate` of this layer and of `other` (`compiled_with` it) for the
+        same PN vector, in one kernel call (half the per-call work of two)."""
+        x = np.asarray(self.pn_transform(check_pn(pn, self.n_pn, batch=False)), np.float32)
+        out = np.empty((2, self.k), dtype=np.int32)
+        compiled.activate_pair(np.ascontiguousarray(x), self._compact_wiring,
+                               other._compact_wiring, self.k, self._stride, self._candidates,
+                               self._scratch, out)
+        return out
+
     def activate_batch(self, pns: np.ndarray) -> np.ndarray:
         """kc_active for each of B PN vectors: int32 (B, k), each row ascending."""
         pns = check_pn(pns, self.n_pn, batch=True)

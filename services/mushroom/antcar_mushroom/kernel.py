@@ -158,3 +158,24 @@ def _activate_batch(xs, wiring, k, stride, indices, values, out):
 
 
 activate_batch = _kernel(_activate_batch)
+
+
+def _activate_pair(x, wiring_1, wiring_2, k, stride, indices, values, out):
+    """kc_active (2, k) of both hemispheres for the same view, in one call."""
+    activate(x, wiring_1, k, stride, indices, values, out[0])
+    activate(x, wiring_2, k, stride, indices, values, out[1])
+
+
+activate_pair = _kernel(_activate_pair)
+
+
+def _synapse_weights(kc_active, mbon_hemisphere, depression, gains, out):
+    """The weight (float32, `out` (5, k)) of each MBON's synapse from each active KC of its
+    hemisphere: gains[row, depression[row, kc]]."""
+    for row in range(out.shape[0]):
+        active = kc_active[mbon_hemisphere[row]]
+        for i in range(out.shape[1]):
+            out[row, i] = gains[row, depression[row, active[i]]]
+
+
+synapse_weights = _kernel(_synapse_weights)

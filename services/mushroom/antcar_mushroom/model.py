@@ -50,6 +50,7 @@ import numpy as np
 
 from antcar.config import not_a_setting
 from antcar.pn_code import PNCode
+from antcar_mushroom import kernel as compiled
 from antcar_mushroom.kc import DEFAULT_SPARSITY, KCLayer, Sparsity
 from antcar_mushroom.kernel import resolve_kernel
 from antcar_mushroom.labels import LABEL_MBONS, MBON_NAMES, N_MBONS, Label, parse_labels
@@ -207,6 +208,9 @@ class MushroomBody(VisualMemory):
                                 for rule in self.rules])
         # Hemisphere (0 or 1) whose KCs each MBON reads.
         self.mbon_hemisphere = np.array([0, 0, 1, 1, config.nest_hemisphere - 1])
+        # Both hemispheres in one compiled call when they see the same view.
+        self._compiled_pair = (hemisphere_views is None and isinstance(self.hemispheres[0], KCLayer)
+                               and self.hemispheres[0].compiled_with(self.hemispheres[1]))
         self.depression = np.zeros((N_MBONS, config.n_kc), dtype=np.uint8)
         self.adapts = config.pn_adaptation == "mean"
         self.pn_baseline = np.zeros(config.n_pn, dtype=np.float16)
@@ -218,6 +222,8 @@ class MushroomBody(VisualMemory):
     def kc_active(self, pn: np.ndarray) -> np.ndarray:
         """int32 (2, k): the active KCs of hemisphere 1 and 2 for one PN vector."""
         pn = self._adapted(np.asarray(pn, dtype=np.float32), self.pn_baseline)
+        if self._compiled_pair:
+            return self.hemispheres[0].activate_pair(self.hemispheres[1], pn)
         return np.stack([layer.activate(view(pn)) for layer, view
                          in zip(self.hemispheres, self.hemisphere_views, strict=True)])
 
@@ -253,6 +259,12 @@ class MushroomBody(VisualMemory):
 
     def _readout(self, kc_active: np.ndarray) -> np.ndarray:
         """Unfamiliarity (..., 5) from kc_active (2, ..., k)."""
+        if self._compiled_pair and kc_active.ndim == 2:
+            weights = np.empty((N_MBONS, self.k), dtype=np.float32)
+            compiled.synapse_weights(kc_active, self.mbon_hemisphere, self.depression,
+                                     self._gains, weights)
+            # numpy's sum, as below: the same float32 rounding order
+            return weights.sum(axis=-1, dtype=np.float32) / np.float32(self.k)
         per_mbon = kc_active[self.mbon_hemisphere]  # (5, ..., k)
         # Index the flattened levels (row offset + KC): one gather instead of 2-D indexing.
         offsets = (np.arange(N_MBONS) * self.depression.shape[1]).reshape(
