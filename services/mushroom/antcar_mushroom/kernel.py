@@ -78,7 +78,11 @@ def _kernel(function, **options):
     """numba's compiled version (cached on disk so services start fast), or None without it."""
     if numba is None:
         return None
-    return numba.njit(cache=True, nogil=True, boundscheck=False, **options)(function)
+    settings = {"nogil": True, "boundscheck": False, **options}
+    try:
+        return numba.njit(cache=True, **settings)(function)
+    except RuntimeError:  # no writable cache folder (read-only install, no home directory):
+        return numba.njit(**settings)(function)  # compile at each start rather than fail
 
 
 def _drive_of(x, wiring, kc):
