@@ -17,6 +17,10 @@ How it is fast (one view of N = 50,000 KCs is 200,000 gathers):
   `_CANDIDATE_MARGIN` x k KCs exceed; the full pass then keeps only the KCs at or above it, so
   no array of n_kc drives is written or partitioned. When fewer than k KCs pass (unlucky sample,
   or ties), the exact full selection runs instead, so the shortcut never changes the result.
+- A single view's two hemispheres run in one call (`activate_pair`), and the MBONs' synapse
+  weights are gathered here too (`synapse_weights`); numpy then sums them, so the float32
+  rounding of the unfamiliarities is numpy's own. Each call from Python costs microseconds,
+  which at N = 5,000 is as much as the work.
 """
 
 from __future__ import annotations
