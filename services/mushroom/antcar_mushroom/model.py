@@ -353,5 +353,5 @@ class MushroomBody(VisualMemory):
         """(unfamiliarity (5,), steering in [-1, 1], throttle) for the newest view."""
         unfamiliarity = self.unfamiliarity(pn)
         steering = self.steering.update(unfamiliarity)
-        throttle = self.throttle(unfamiliarity[MBON_NAMES.index("nest")])
+        throttle = self.throttle.update(unfamiliarity[MBON_NAMES.index("nest")])
         return unfamiliarity, steering, throttle

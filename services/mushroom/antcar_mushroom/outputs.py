@@ -77,12 +77,22 @@ class ThrottleConfig:
     u = 0. The curve is steepest at `midpoint`; a small `width` makes it close to a step. There
     is no stop rule: stopping near the nest is only the continuous slowing. Throttles are
     fractions of the forward range (drive maps them to the ESC).
+
+    smoothing: EMA weight of the newest nest unfamiliarity (1 = none). With k = 50 active KCs
+    the nest MBON reads in steps of 0.02 and one view metres out can dip as low as the views at
+    the nest; a car that slows on such a dip sees the same view again and stays, so a single
+    view should not decide. Averaging over the last second or so of driving (0.8 m at full
+    speed) lets only a lasting drop stop the car. The average starts from u = 1 (nothing seen
+    yet: drive), so a release view that happens to look like the nest does not pin the car
+    where it was released either. The paper does not say how its speed was filtered; this is
+    our choice. (The weight is per view, so its time constant depends on the loop's rate.)
     """
 
     max_throttle: float = 0.5
     min_throttle: float = 0.0
     midpoint: float = 0.3
     width: float = 0.1
+    smoothing: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_throttle <= self.max_throttle <= 1.0:
@@ -94,10 +104,13 @@ class ThrottleConfig:
             raise ValueError(f"throttle.width must be positive; got {self.width!r}")
         if not math.isfinite(self.midpoint):
             raise ValueError(f"throttle.midpoint must be finite; got {self.midpoint!r}")
+        if not 0.0 < self.smoothing <= 1.0:
+            raise ValueError(f"throttle.smoothing must be in (0, 1]; got {self.smoothing!r}")
 
 
 class Throttle:
-    """Forward throttle from the nest MBON's unfamiliarity (see ThrottleConfig for the shape)."""
+    """Forward throttle from the nest MBON's unfamiliarity (see ThrottleConfig for the shape).
+    Calling it maps one unfamiliarity through the curve; `update` first smooths the stream."""
 
     def __init__(
         self,
@@ -105,10 +118,12 @@ class Throttle:
         min_throttle: float = ThrottleConfig.min_throttle,
         midpoint: float = ThrottleConfig.midpoint,
         width: float = ThrottleConfig.width,
+        smoothing: float = ThrottleConfig.smoothing,
     ):
-        self.config = ThrottleConfig(max_throttle, min_throttle, midpoint, width)
+        self.config = ThrottleConfig(max_throttle, min_throttle, midpoint, width, smoothing)
         self._at_0 = self._logistic(0.0)
         self._at_1 = self._logistic(1.0)
+        self._smoothed = 1.0
 
     @classmethod
     def from_config(cls, config: ThrottleConfig) -> Throttle:
@@ -124,3 +139,13 @@ class Throttle:
         s = (self._logistic(u) - self._at_0) / (self._at_1 - self._at_0)
         throttle = c.min_throttle + (c.max_throttle - c.min_throttle) * s
         return float(throttle) if throttle.ndim == 0 else throttle
+
+    def reset(self) -> None:
+        """Forget the views seen (when homing starts): the average restarts from unfamiliar."""
+        self._smoothed = 1.0
+
+    def update(self, nest_unfamiliarity: float) -> float:
+        """Throttle for the newest view: the curve at the smoothed nest unfamiliarity."""
+        weight = self.config.smoothing
+        self._smoothed = weight * float(nest_unfamiliarity) + (1.0 - weight) * self._smoothed
+        return self(self._smoothed)

@@ -386,6 +386,7 @@ class MushroomService:
                     raise ValueError(f"mode must be one of {', '.join(MODES)}")
                 if value == "home" and self.mb is not None:
                     self.mb.steering.reset()
+                    self.mb.throttle.reset()
                     if self.mode != "home":
                         self._fit_throttle()
                 self.mode = value
