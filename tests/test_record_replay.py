@@ -110,6 +110,9 @@ def test_a_lockstep_replay_into_a_fresh_mushroom_reproduces_the_drive_commands(d
             done = antcar("replay", demo.path, "--lockstep", "--rate", "max", "--topics",
                           "thumbnail,home_vector,mushroom_control", env=env)
             assert done.returncode == 0, done.stdout + done.stderr
+            # The replay saw every answer; the observer's copy of the last may still be on
+            # its way.
+            wait_until(lambda: set(recorded) <= {c.step for c in commands.messages})
             replayed = {c.step: (c.steering, c.throttle) for c in commands.messages}
     assert json.loads(done.stdout)["unanswered_steps"] == []
     assert replayed == recorded
