@@ -14,7 +14,6 @@ every test module without an import; import the helpers (`Collector`, `wait_unti
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -157,17 +156,11 @@ class Collector:
 def query(bus: Bus, key_expr: str, payload: bytes | None = None,
           timeout: float = 2.0) -> tuple[bytes | None, bytes | None]:
     """One zenoh get: (ok payload, None) or (None, error payload); (None, None) if no reply."""
-    kwargs = {"timeout": timeout}
-    if payload is not None:
-        kwargs["payload"] = payload
-    for reply in bus.session.get(key_expr, **kwargs):
-        if reply.ok is not None:
-            return reply.ok.payload.to_bytes(), None
-        return None, reply.err.payload.to_bytes()
+    for reply in bus.get(key_expr, payload, timeout):
+        return (reply.payload, None) if reply.ok else (None, reply.payload)
     return None, None
 
 
 def query_status(bus: Bus, service: str, timeout: float = 2.0) -> dict | None:
     """The JSON status of a service, or None when it does not answer."""
-    ok, _ = query(bus, f"antcar/{bus.robot}/{service}/status", timeout=timeout)
-    return json.loads(ok) if ok else None
+    return bus.status_of(service, timeout)

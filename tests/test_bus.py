@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from antcar.bus import Bus, BusConfig, live_services, router_config, topic_key
+from antcar.bus import Bus, BusConfig, QueryRefused, live_services, router_config, topic_key
 from antcar.messages import Control, MBState
 
 
@@ -45,7 +45,7 @@ def test_typed_pub_sub_counts_and_drops_garbage(router):
         listener.subscribe("mb_state", MBState, received.append)
         pub = talker.publisher("mb_state")
         time.sleep(0.2)
-        talker.session.put(topic_key("bustest", "mb_state"), b"\x00not a message")
+        talker.put_bytes("mb_state", b"\x00not a message")
         pub.put(_state(talker, 0.5))
         assert wait_until(lambda: received and listener.rejected)
         assert [msg.steering for msg in received] == [0.5]
@@ -70,10 +70,33 @@ def test_latest_keeps_only_the_newest(router):
 def test_liveliness_and_status(router):
     with Bus("pi", router, status=lambda: {"fix_quality": 4}) as pi:
         assert wait_until(lambda: "bustest/pi" in live_services(router, timeout=0.5))
-        replies = list(pi.session.get("antcar/bustest/pi/status", timeout=1.0))
-        body = json.loads(replies[0].ok.payload.to_bytes())
+        replies = pi.get("antcar/bustest/pi/status", timeout=1.0)
+        assert [reply.ok for reply in replies] == [True]
+        body = json.loads(replies[0].payload)
         assert body["service"] == "pi" and body["fix_quality"] == 4 and body["rejected"] == {}
     assert "bustest/pi" not in live_services(router, timeout=0.5)
+
+
+def test_queryable_answers_refuses_and_survives_a_failing_handler(router):
+    def answer(payload):
+        if payload is None:
+            return b"the memory"
+        if payload == b"bad":
+            raise QueryRefused("not a memory")
+        raise RuntimeError("a handler bug")
+
+    with Bus("mushroom", router) as server, Bus("tool", router) as client:
+        server.queryable("memory", answer)
+        key_expr = topic_key("bustest", "memory")
+        assert wait_until(lambda: client.get(key_expr, timeout=0.5))
+        assert [(r.ok, r.payload) for r in client.get(key_expr)] == [(True, b"the memory")]
+        assert [(r.ok, r.payload) for r in client.get(key_expr, b"bad")] == [
+            (False, b"not a memory")]
+        [failed] = client.get(key_expr, b"boom")
+        assert not failed.ok and b"internal error" in failed.payload
+        assert client.get(key_expr)[0].payload == b"the memory"  # still serving
+        assert client.status_of("mushroom")["service"] == "mushroom"
+        assert client.status_of("nobody", timeout=0.3) is None
 
 
 def test_env_config(monkeypatch):

@@ -18,7 +18,7 @@ def test_sim_stack_needs_neither_smbus2_nor_evdev():
         from antcar.config import load
         from antcar_drive.service import make_part
         part = make_part(argparse.Namespace(backend="sim", realtime=False), load())
-        print(part.backend, part.lockstep)
+        print(part.backend, part.core.clock.lockstep)
         try:
             make_part(argparse.Namespace(backend="hw", realtime=False), load())
         except ModuleNotFoundError as exc:

@@ -150,23 +150,22 @@ def test_sigterm_leaves_neutral_and_exits(drive):
 
 def test_garbage_inputs_are_counted_survived_and_never_move_the_car(drive):
     proc, probe = drive()
-    session = probe.bus.session
+    bus = probe.bus
     robot = probe.bus.robot
     garbage = [b"", b"\x00\xff garbage", b"\x93\x01\x02\x03"]
     bad_teleop = DriveCommand(Header(0, 0, robot), 0.5, 0.5, "autonomous")  # wrong source
     for name in ("teleop_cmd", "autonomous_cmd", "estop", "drive_control"):
         for payload in garbage:
-            session.put(topic_key(robot, name), payload)
+            bus.put_bytes(name, payload)
     body = msgpack.unpackb(DriveCommand(Header(0, 0, robot), 0.5, 0.5, "teleop").encode())
     body["steering"] = float("nan")
-    session.put(topic_key(robot, "teleop_cmd"), msgpack.packb(body))
-    session.put(topic_key(robot, "teleop_cmd"), bad_teleop.encode())
+    bus.put_bytes("teleop_cmd", msgpack.packb(body))
+    bus.put_bytes("teleop_cmd", bad_teleop.encode())
     for control in (Control(Header(0, 0, robot), "set_mode", "home"),
                     Control(Header(0, 0, robot), "estop", "maybe")):
-        session.put(topic_key(robot, "estop"), control.encode())
+        bus.put_bytes("estop", control.encode())
     for value in ("1 2", "a b c", "nan 0 0", "1e9 0 0"):
-        session.put(topic_key(robot, "drive_control"),
-                    Control(Header(0, 0, robot), "set_pose", value).encode())
+        bus.put_bytes("drive_control", Control(Header(0, 0, robot), "set_pose", value).encode())
     time.sleep(0.8)
     status = query_status(probe.bus, "drive")
     assert status is not None and proc.poll() is None, proc.log()

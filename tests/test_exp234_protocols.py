@@ -24,7 +24,7 @@ from antcar_drive.bicycle import BicycleModel, BicycleState
 from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_lab import demo, exp2, exp3, exp4
 from antcar_lab.closed_loop.protocol import choose_nest, learning_script, release_points
-from antcar_mushroom.service import ViewSpacing
+from antcar_mushroom.labelling import ViewSpacing
 from antcar_mushroom.settings import MushroomSettings
 
 NEST = (50.0, 50.0)

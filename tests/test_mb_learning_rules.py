@@ -75,7 +75,7 @@ def test_pn_adaptation_baseline_is_the_running_mean_of_learned_views():
     assert np.allclose(mb.pn_baseline, views[:10].mean(axis=0), atol=2e-3)
     frozen = mb.pn_baseline.copy()
     mb.unfamiliarity_batch(views[10:])  # reading never moves it
-    mb.step(views[11])
+    mb.unfamiliarity(views[11])
     assert np.array_equal(mb.pn_baseline, frozen)
     mb.learn(views[10], "nest")
     assert np.allclose(mb.pn_baseline, views[:11].mean(axis=0), atol=2e-3)

@@ -9,6 +9,7 @@ from helpers_mb import random_views
 from antcar_mushroom import (
     Label,
     MushroomBody,
+    OutputStage,
     Steering,
     Throttle,
     steering_signal,
@@ -22,9 +23,10 @@ def test_steering_turns_towards_the_side_of_the_learned_views():
     mb.learn_batch(right_views, [Label.RIGHT] * 10)
     assert (steering_signal(mb.unfamiliarity_batch(left_views)) > 0).all()
     assert (steering_signal(mb.unfamiliarity_batch(right_views)) < 0).all()
-    _, steer_left, _ = mb.step(left_views[0])
-    mb.steering.reset()
-    _, steer_right, _ = mb.step(right_views[0])
+    outputs = OutputStage(mb.config.steering, mb.config.throttle)
+    steer_left, _ = outputs(mb.unfamiliarity(left_views[0]))
+    outputs.reset()
+    steer_right, _ = outputs(mb.unfamiliarity(right_views[0]))
     assert steer_left > 0 > steer_right
 
 
@@ -78,7 +80,8 @@ def test_step_slows_down_on_familiar_nest_views():
     mb = MushroomBody()
     nest_views = random_views(5, seed=3)
     mb.learn_batch(nest_views, [Label.NEST] * 5)
-    _, _, at_nest = mb.step(nest_views[0])
-    _, _, away = mb.step(random_views(1, seed=4)[0])
-    assert at_nest == pytest.approx(mb.throttle.config.min_throttle)
+    outputs = OutputStage(mb.config.steering, mb.config.throttle)
+    _, at_nest = outputs(mb.unfamiliarity(nest_views[0]))
+    _, away = outputs(mb.unfamiliarity(random_views(1, seed=4)[0]))
+    assert at_nest == pytest.approx(mb.config.throttle.min_throttle)
     assert away > at_nest

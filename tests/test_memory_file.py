@@ -153,7 +153,7 @@ def test_parameter_and_wiring_mismatches(tmp_path):
         mf.decode(with_header(data, pn_transform="sharpen"), "unknown")
     # A steering change is not a memory mismatch.
     other_outputs = MBConfig(steering=SteeringConfig(gain=0.3))
-    assert mf.load(path, expected_config=other_outputs).steering.config.gain == 0.3
+    assert mf.load(path, expected_config=other_outputs).config.steering.gain == 0.3
     with pytest.raises(MemoryFileError, match="cannot be read"):
         mf.load(tmp_path / "missing.acmb")
 

@@ -143,7 +143,7 @@ def test_learns_paired_home_vector_labels_once_per_step(mushroom):
     for step, (image, label) in enumerate(zip(images, labels, strict=True)):
         if step == 3:  # the vector may also come after its thumbnail: the service waits for it
             client.thumbnail(image, step)
-            time.sleep(0.1)
+            assert wait_until(lambda: client.status()["awaited_home_vector"] == 3, 5.0)
             client.vector(step, label)
         else:
             client.vector(step + 100, "right")  # another step's vector must not be used
@@ -265,14 +265,13 @@ def test_thumbnail_with_another_pn_code_is_rejected_naming_both(mushroom):
 
 def test_garbage_on_every_topic_is_counted_and_survived(mushroom):
     client, proc, _ = mushroom
-    session = client.bus.session
     topics = ["thumbnail", "home_vector", "mushroom_control"]
     for name in topics:
         for garbage in (b"\xc1garbage", b"\x93\x01\x02\x03", Control(
                 client.bus.header("x"), action="set_mode", value="home").encode()):
             if name == "mushroom_control" and garbage[:1] not in (b"\xc1", b"\x93"):
                 continue  # a valid Control is not garbage on the control topic
-            session.put(topic_key(client.bus.robot, name), garbage)
+            client.bus.put_bytes(name, garbage)
             time.sleep(0.05)  # thumbnails are keep-latest: give each its turn to be read
     _, error = query(client.bus, topic_key(client.bus.robot, "memory"), payload=b"ACMB\x01junk")
     assert error is not None and b"memory put" in error

@@ -10,7 +10,7 @@ import time
 import pytest
 from helpers_bus import Collector, query_status, wait_until
 
-from antcar.bus import Bus, topic_key
+from antcar.bus import Bus
 from antcar.messages import Control, GnssFix, HomeVector, Pose
 
 EARTH_RADIUS = 6371000.0
@@ -122,7 +122,7 @@ def test_sim_backend_answers_each_pose_step_with_the_right_nest_side(router, spa
             assert labels[False].count("left") >= 0.95 * len(labels[False])
             assert labels[True].count("right") >= 0.95 * len(labels[True])
             # garbage on the pose topic is counted and survived
-            bus.session.put(topic_key(bus.robot, "pose"), b"\x00garbage")
+            bus.put_bytes("pose", b"\x00garbage")
             status = wait_until(lambda: (s := query_status(bus, "pi")) and s["published"] and s,
                                 5)
             assert proc.poll() is None

@@ -54,13 +54,12 @@ def test_garbage_on_every_topic_is_counted_and_the_loop_survives(tmp_path):
         with Bus("vandal", stack.bus_config()) as bus:
             link = TeleopLink(bus, lockstep=True, dt=DT)
             before = link.pose()  # the stack is up and idle, waiting for a command
-            session = bus.session
             for name in TOPICS:
                 if name == "memory":
                     continue
                 for payload in (b"\xc1 not msgpack", b"\x93\x01\x02\x03",
                                 wrong_type_payload(bus, name)):
-                    session.put(topic_key(bus.robot, name), payload)
+                    bus.put_bytes(name, payload)
                     time.sleep(0.05)  # keep-latest readers see each one
             _, error = query(bus, topic_key(bus.robot, "memory"), payload=b"\x00garbage")
             assert error is not None

@@ -10,10 +10,11 @@ prints one JSON document:
   reference (``pn @ W`` with the same wiring as a float32 matrix, then the same k-WTA,
   `antcar_mushroom.reference`), and dense / gather (``speedup``) and numpy / gather
   (``speedup_vs_numpy``) ratios, all measured in the same run, one view after the other.
-  ``step_single_ms`` is `MushroomBody.step` (both hemispheres, five MBONs, steering and
-  throttle) on one view; ``kc_layer_single_ms`` one hemisphere's `KCLayer.activate`;
-  ``batch_ms_per_view`` `unfamiliarity_batch` on a batch, divided by its size. Views are
-  random PN vectors of ``n_pn`` values, cycled so that no timing reuses one view's caches.
+  ``step_single_ms`` is `MushroomBody.unfamiliarity` (both hemispheres, five MBONs; the
+  output stage is the same for all) on one view; ``kc_layer_single_ms`` one hemisphere's
+  `KCLayer.activate`; ``batch_ms_per_view`` `unfamiliarity_batch` on a batch, divided by its
+  size. Views are random PN vectors of ``n_pn`` values, cycled so that no timing reuses one
+  view's caches.
   ``dense_identical`` checks that both give the same active KCs (integer-valued views, so
   float32 sums are exact in any order), ``numpy_identical`` that the kernel and the numpy path
   give the same active KCs and unfamiliarities on random views.
@@ -122,7 +123,7 @@ def bench_size(n_kc: int, n_pn: int, batch: int, repeats: int, batch_repeats: in
         model_repeats = repeats if name != "dense" else max(10, repeats // 10)
         progress(f"N={n_kc} {name} single-view step and KC layer")
         result.setdefault("step_single_ms", {})[name] = median_ms(
-            lambda i, m=model: m.step(pool[i % len(pool)]), model_repeats)
+            lambda i, m=model: m.unfamiliarity(pool[i % len(pool)]), model_repeats)
         layer = model.hemispheres[0]
         result.setdefault("kc_layer_single_ms", {})[name] = median_ms(
             lambda i, lay=layer: lay.activate(pool[i % len(pool)]), model_repeats)

@@ -256,16 +256,12 @@ class Camera:
                                   value=value))
 
     def status(self, timeout: float = 2.0) -> dict | None:
-        key = f"antcar/{self.bus.robot}/mushroom/status"
-        for reply in self.bus.session.get(key, timeout=timeout):
-            if reply.ok is not None:
-                return json.loads(reply.ok.payload.to_bytes())
-        return None
+        return self.bus.status_of("mushroom", timeout)
 
     def memory(self, timeout: float = 2.0) -> bytes | None:
-        for reply in self.bus.session.get(topic_key(self.bus.robot, "memory"), timeout=timeout):
-            if reply.ok is not None:
-                return reply.ok.payload.to_bytes()
+        for reply in self.bus.get(topic_key(self.bus.robot, "memory"), timeout=timeout):
+            if reply.ok:
+                return reply.payload
         return None
 
     def close(self) -> None:

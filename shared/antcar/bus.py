@@ -12,6 +12,9 @@ It encodes what was measured with eclipse-zenoh 1.10 on the project's machines:
 - commands go out with high priority and `express=True`;
 - every service declares a liveliness token and a status queryable.
 
+Services, the lab and the tests reach zenoh only through `Bus` (its publishers, subscribers,
+`queryable`, `get` and `put_bytes`); nothing else touches the session.
+
 Sessions must never be opened before a fork (start child processes with the
 `spawn` method) and must always be closed: use `Bus` as a context manager.
 
@@ -152,8 +155,9 @@ class Bus:
         open), so `antcar status` and health checks never see it early.
         """
         base = key(self.robot, self.service, "")
-        self._declared.append(self.session.liveliness().declare_token(base + "alive"))
-        self._declared.append(self.session.declare_queryable(base + "status", self._on_status))
+        session = self._open_session
+        self._declared.append(session.liveliness().declare_token(base + "alive"))
+        self._declared.append(session.declare_queryable(base + "status", self._on_status))
 
     def close(self) -> None:
         for entity in reversed(self._declared):
@@ -173,7 +177,7 @@ class Bus:
         self.close()
 
     @property
-    def session(self) -> zenoh.Session:
+    def _open_session(self) -> zenoh.Session:
         if self._session is None:
             raise RuntimeError(f"bus of {self.service} is not open")
         return self._session
@@ -202,7 +206,7 @@ class Bus:
                 "express": True,
                 "congestion_control": zenoh.CongestionControl.BLOCK,
             }
-        pub = self.session.declare_publisher(topic_key(self.robot, name), **kwargs)
+        pub = self._open_session.declare_publisher(topic_key(self.robot, name), **kwargs)
         self._declared.append(pub)
         return Publisher(pub)
 
@@ -220,7 +224,7 @@ class Bus:
                 except Exception:  # a handler bug must not kill zenoh's callback thread
                     log.exception("%s: handler for %s failed", self.service, topic)
 
-        sub = self.session.declare_subscriber(topic, on_sample)
+        sub = self._open_session.declare_subscriber(topic, on_sample)
         self._declared.append(sub)
         return sub
 
@@ -231,9 +235,9 @@ class Bus:
         waiting reader wakes as soon as a sample lands instead of polling the ring.
         """
         topic = topic_key(self.robot, name)
-        sub = self.session.declare_subscriber(topic, zenoh.handlers.RingChannel(1))
+        sub = self._open_session.declare_subscriber(topic, zenoh.handlers.RingChannel(1))
         reader = Latest(self, sub, DECODERS[cls], topic)
-        self._declared += [sub, self.session.declare_subscriber(topic, reader.on_arrival)]
+        self._declared += [sub, self._open_session.declare_subscriber(topic, reader.on_arrival)]
         return reader
 
     def subscribe_payloads(self, key_expr: str, callback: Callable[[str, bytes], None]):
@@ -246,13 +250,13 @@ class Bus:
             except Exception:  # a handler bug must not kill zenoh's callback thread
                 log.exception("%s: handler for %s failed", self.service, key_expr)
 
-        sub = self.session.declare_subscriber(key_expr, on_sample)
+        sub = self._open_session.declare_subscriber(key_expr, on_sample)
         self._declared.append(sub)
         return sub
 
     def live_services(self, timeout: float = 1.0) -> list[str]:
         """The `<robot>/<service>` names whose liveliness tokens are present."""
-        replies = self.session.liveliness().get("antcar/**/alive", timeout=timeout)
+        replies = self._open_session.liveliness().get("antcar/**/alive", timeout=timeout)
         names = {"/".join(str(reply.ok.key_expr).split("/")[1:3])
                  for reply in replies if reply.ok is not None}
         return sorted(names)
@@ -265,6 +269,49 @@ class Bus:
             log.warning("%s: dropped a message on %s: %s", self.service, topic, exc)
             return None
 
+    # --- queries --------------------------------------------------------------
+    def queryable(self, name: str, answer: Callable[[bytes | None], bytes | str]) -> None:
+        """Serve gets on topic `name` of TOPICS: `answer(payload)` (None for a get without one)
+        returns the reply; a `QueryRefused` it raises is answered as an error reply."""
+        def on_query(query: zenoh.Query) -> None:
+            payload = None if query.payload is None else query.payload.to_bytes()
+            try:
+                query.reply(query.key_expr, answer(payload))
+            except QueryRefused as exc:
+                query.reply_err(str(exc).encode())
+            except Exception:  # a handler bug must not kill zenoh's callback thread
+                log.exception("%s: query on %s failed", self.service, query.key_expr)
+                query.reply_err(b"internal error; see the service's log")
+            finally:
+                # The get ends when the query is dropped; a logged traceback that keeps this
+                # frame alive would otherwise leave the caller waiting for its timeout.
+                query.drop()
+
+        self._declared.append(self._open_session.declare_queryable(topic_key(self.robot, name),
+                                                             on_query))
+
+    def get(self, key_expr: str, payload: bytes | None = None,
+            timeout: float = 2.0) -> list[Reply]:
+        """Every reply to one get on `key_expr` (waiting up to `timeout` seconds for them)."""
+        kwargs = {"timeout": timeout} if payload is None else {"timeout": timeout,
+                                                               "payload": payload}
+        replies = []
+        for reply in self._open_session.get(key_expr, **kwargs):
+            sample = reply.ok if reply.ok is not None else reply.err
+            replies.append(Reply(reply.ok is not None, sample.payload.to_bytes()))
+        return replies
+
+    def status_of(self, service: str, timeout: float = 2.0) -> dict | None:
+        """A service's JSON status (its status queryable), or None when it does not answer."""
+        for reply in self.get(key(self.robot, service, "status"), timeout=timeout):
+            if reply.ok:
+                return json.loads(reply.payload)
+        return None
+
+    def put_bytes(self, name: str, payload: bytes) -> None:
+        """Put raw bytes on topic `name`, bypassing message encoding (tools and tests)."""
+        self._open_session.put(topic_key(self.robot, name), payload)
+
     # --- status -------------------------------------------------------------
     def _on_status(self, query: zenoh.Query) -> None:
         try:
@@ -273,6 +320,18 @@ class Bus:
             query.reply(query.key_expr, json.dumps(body, default=str))
         except Exception:
             log.exception("%s: status query failed", self.service)
+
+
+class QueryRefused(Exception):
+    """Raised by a queryable's answer function: the get is answered with this error."""
+
+
+@dataclass(frozen=True)
+class Reply:
+    """One reply to a get: `ok` False for an error reply; the payload either way."""
+
+    ok: bool
+    payload: bytes
 
 
 class Publisher:

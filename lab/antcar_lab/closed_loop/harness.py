@@ -58,10 +58,7 @@ class Interrupted(RuntimeError):
 
 def service_status(bus: Bus, service: str, timeout: float = 2.0) -> dict | None:
     """A service's JSON status (its status queryable), or None when it does not answer."""
-    for reply in bus.session.get(f"antcar/{bus.robot}/{service}/status", timeout=timeout):
-        if reply.ok is not None:
-            return json.loads(reply.ok.payload.to_bytes())
-    return None
+    return bus.status_of(service, timeout)
 
 
 class ClosedLoop:

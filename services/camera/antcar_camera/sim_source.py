@@ -19,6 +19,7 @@ import logging
 import time
 
 from antcar.bus import Bus
+from antcar.lockstep import StepAnswers
 from antcar.messages import Pose
 from antcar.sim_settings import SimSettings
 from antcar_camera.settings import RendererSettings
@@ -44,8 +45,7 @@ class SimSource:
         self.fov_deg = fov_deg
         self.renderer = None
         self._poses = None
-        self._last_key: tuple | None = None
-        self._last_image = None
+        self._frames: StepAnswers = StepAnswers()  # the image rendered for the newest step
         self._counts = {"rendered": 0, "repeated": 0, "render_ms": None}
 
     def start(self, bus: Bus) -> None:
@@ -66,15 +66,16 @@ class SimSource:
         if pose is None:
             return None
         t_capture = time.monotonic()
-        key = (pose.step, pose.x, pose.y, pose.yaw)
-        if pose.step >= 0 and key == self._last_key:
+        place = (pose.x, pose.y, pose.yaw)
+        image = self._frames.repeat(pose.step, place)
+        if image is not None:
             self._counts["repeated"] += 1
         else:
-            self._last_image = self.renderer.render(pose.x, pose.y, pose.yaw)
-            self._last_key = key
+            image = self.renderer.render(*place)
+            self._frames.remember(pose.step, image, place)
             self._counts["rendered"] += 1
             self._counts["render_ms"] = round((time.monotonic() - t_capture) * 1e3, 3)
-        return Frame(self._last_image, t_capture, pose.header.stamp_ns, pose.step)
+        return Frame(image, t_capture, pose.header.stamp_ns, pose.step)
 
     def close(self) -> None:
         self._poses = None

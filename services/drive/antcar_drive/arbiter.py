@@ -20,6 +20,7 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 
+from antcar.lockstep import ByStep
 from antcar.messages import DriveCommand
 
 SOURCES = ("teleop", "autonomous")
@@ -54,7 +55,9 @@ class CommandArbiter:
         self.teleop_timeout_s = teleop_timeout_s
         self.speed_cap = speed_cap
         self._latest: dict[str, _Received] = {}
-        self._steps: dict[str, dict[int, DriveCommand]] = {}
+        # By step, so that an answer to another step (late, or garbage from the future) never
+        # hides the current step's.
+        self._steps = {source: ByStep[DriveCommand](STEPS_KEPT) for source in SOURCES}
         self._estop = False
         self._lock = threading.Lock()
 
@@ -63,13 +66,7 @@ class CommandArbiter:
         """Store a validated command; `command.source` must be one of SOURCES."""
         with self._lock:
             self._latest[command.source] = _Received(command, now)
-            if command.step >= 0:
-                # By step, so that an answer to another step (late, or garbage from the
-                # future) never hides the current step's.
-                answers = self._steps.setdefault(command.source, {})
-                answers[command.step] = command
-                while len(answers) > STEPS_KEPT:
-                    del answers[next(iter(answers))]
+            self._steps[command.source].add(command.step, command)
 
     def engage_estop(self) -> None:
         with self._lock:
@@ -79,7 +76,8 @@ class CommandArbiter:
         with self._lock:
             self._estop = False
             self._latest.clear()
-            self._steps.clear()
+            for answers in self._steps.values():
+                answers.clear()
 
     @property
     def estopped(self) -> bool:
@@ -88,7 +86,7 @@ class CommandArbiter:
     def answered(self, source: str, step: int) -> bool:
         """Whether `source` sent a command for lockstep `step`."""
         with self._lock:
-            return step in self._steps.get(source, {})
+            return step in self._steps[source]
 
     # --- realtime ---------------------------------------------------------------
     def decide(self, now: float) -> Decision:
@@ -112,9 +110,9 @@ class CommandArbiter:
     def decide_step(self, step: int, accept_autonomous: bool = True) -> Decision | None:
         """The decision for lockstep `step`, or None while no usable command for it arrived."""
         with self._lock:
-            chosen = self._steps.get("teleop", {}).get(step)
+            chosen = self._steps["teleop"].get(step)
             if chosen is None and accept_autonomous:
-                chosen = self._steps.get("autonomous", {}).get(step)
+                chosen = self._steps["autonomous"].get(step)
             if chosen is None:
                 return None
             return ESTOP if self._estop else self._capped(chosen)

@@ -4,9 +4,10 @@ The model (numpy only, so it runs on a Raspberry Pi; numba, the `[fast]` extra, 
 
 - `KCLayer`: fixed random PN -> KC expansion with k-winner-take-all (`kc.py`), computed with
   numpy or by the compiled kernel (`kernel.py`), with the same results.
-- `MushroomBody` / `MBConfig`: two hemispheres, five MBONs, learning, steering and throttle
-  (`model.py`); `PerfectMemory` is the store-everything baseline on the same `VisualMemory`
-  interface.
+- `MushroomBody` / `MBConfig`: two hemispheres, five MBONs and learning (`model.py`);
+  `OutputStage`: steering and throttle from the MBONs (`outputs.py`); `PerfectMemory` is the
+  store-everything baseline on the same `VisualMemory` interface.
+- `MushroomCore`: the service's rules without a bus (`core.py`); `service.py` is its adapter.
 - `memory_file`: compact, checked memory files and `MemoryStore`.
 - `reference`: the dense matrix version of the KC layer, for tests and benchmarks.
 """
@@ -17,6 +18,7 @@ from antcar_mushroom.learning import LEARNING_RULES, LearningRule, OneShotDepres
 from antcar_mushroom.memory import VisualMemory
 from antcar_mushroom.model import MBConfig, MushroomBody
 from antcar_mushroom.outputs import (
+    OutputStage,
     Steering,
     SteeringConfig,
     Throttle,
@@ -40,6 +42,7 @@ __all__ = [
     "PN_TRANSFORMS",
     "PerfectMemory",
     "Sparsity",
+    "OutputStage",
     "Steering",
     "SteeringConfig",
     "Throttle",

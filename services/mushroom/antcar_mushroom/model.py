@@ -53,7 +53,7 @@ from antcar.pn_code import PNCode
 from antcar_mushroom import kernel as compiled
 from antcar_mushroom.kc import DEFAULT_SPARSITY, KCLayer, Sparsity
 from antcar_mushroom.kernel import resolve_kernel
-from antcar_mushroom.labels import LABEL_MBONS, MBON_NAMES, N_MBONS, Label, parse_labels
+from antcar_mushroom.labels import LABEL_MBONS, N_MBONS, Label, parse_labels
 from antcar_mushroom.learning import (
     LEARNING_RULES,
     LearningRule,
@@ -61,7 +61,7 @@ from antcar_mushroom.learning import (
     make_learning_rule,
 )
 from antcar_mushroom.memory import VisualMemory
-from antcar_mushroom.outputs import Steering, SteeringConfig, Throttle, ThrottleConfig
+from antcar_mushroom.outputs import SteeringConfig, ThrottleConfig
 from antcar_mushroom.pn_transforms import PN_TRANSFORMS, PNTransform, check_pn, identity
 
 HemisphereViews = tuple[PNTransform, PNTransform]
@@ -165,7 +165,8 @@ class MBConfig:
 
 
 class MushroomBody(VisualMemory):
-    """The MB model (module docstring) plus its steering and throttle outputs.
+    """The MB model (module docstring). Its outputs' state (the steering and throttle filters)
+    is not part of the memory: `outputs.OutputStage` turns its unfamiliarity into commands.
 
     config: all parameters. hemisphere_views: optional per-hemisphere view functions.
     kc_layers: optional pre-built pair of layers with the `KCLayer` interface (the dense
@@ -215,8 +216,6 @@ class MushroomBody(VisualMemory):
         self.adapts = config.pn_adaptation == "mean"
         self.pn_baseline = np.zeros(config.n_pn, dtype=np.float16)
         self._n_views = dict.fromkeys(Label, 0)
-        self.steering = Steering.from_config(config.steering)
-        self.throttle = Throttle.from_config(config.throttle)
 
     # --- coding ---------------------------------------------------------------------------
     def kc_active(self, pn: np.ndarray) -> np.ndarray:
@@ -347,11 +346,3 @@ class MushroomBody(VisualMemory):
                 raise ValueError(f"the PN baseline must be {self.n_pn} finite values")
             self.pn_baseline = pn_baseline.copy()
         self._n_views = {label: int(n_views.get(label, 0)) for label in Label}
-
-    # --- service step ----------------------------------------------------------------------
-    def step(self, pn: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """(unfamiliarity (5,), steering in [-1, 1], throttle) for the newest view."""
-        unfamiliarity = self.unfamiliarity(pn)
-        steering = self.steering.update(unfamiliarity)
-        throttle = self.throttle.update(unfamiliarity[MBON_NAMES.index("nest")])
-        return unfamiliarity, steering, throttle

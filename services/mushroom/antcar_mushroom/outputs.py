@@ -13,6 +13,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from antcar_mushroom.labels import MBON_NAMES
+
+NEST_MBON = MBON_NAMES.index("nest")
+
 
 def steering_signal(unfamiliarity: np.ndarray) -> np.ndarray:
     """Raw steering in [-2, 2] for unfamiliarity arrays (..., 5) in `MBON_NAMES` order:
@@ -149,3 +153,23 @@ class Throttle:
         weight = self.config.smoothing
         self._smoothed = weight * float(nest_unfamiliarity) + (1.0 - weight) * self._smoothed
         return self(self._smoothed)
+
+
+class OutputStage:
+    """The motor side of the mushroom body: steering and throttle from each view's unfamiliarity
+    (five values, `MBON_NAMES` order), with the state of their filters. The memory itself holds
+    no output state, so one memory can be read by several output stages (or none)."""
+
+    def __init__(self, steering: SteeringConfig, throttle: ThrottleConfig):
+        self.steering = Steering.from_config(steering)
+        self.throttle = Throttle.from_config(throttle)
+
+    def __call__(self, unfamiliarity: np.ndarray) -> tuple[float, float]:
+        """(steering in [-1, 1], throttle) for the newest view."""
+        return (self.steering.update(unfamiliarity),
+                self.throttle.update(unfamiliarity[NEST_MBON]))
+
+    def reset(self) -> None:
+        """Forget the steering and throttle filters' state (homing restarts)."""
+        self.steering.reset()
+        self.throttle.reset()

@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from antcar.bus import Bus
+from antcar.lockstep import FREE_RUNNING
 from antcar.messages import Control, DriveCommand, GnssFix, HomeVector, Pose
 from antcar_pi.integrator import HomeEstimate, PathIntegrator
 from antcar_pi.nest import NestStore
@@ -41,7 +42,7 @@ log = logging.getLogger("antcar_pi.service")
 BACKENDS = ("sim", "hw", "replay")  # hw: the real receiver on a serial port
 
 
-def home_vector_message(estimate: HomeEstimate, header, step: int = -1) -> HomeVector:
+def home_vector_message(estimate: HomeEstimate, header, step: int = FREE_RUNNING) -> HomeVector:
     """The bus message of an estimate; values beyond the message's ranges mean no vector."""
     in_range = abs(estimate.x) < 1e6 and abs(estimate.y) < 1e6 and abs(estimate.speed) < 50
     valid = estimate.valid and in_range
@@ -93,7 +94,7 @@ class PiService:
         self.reversing = False
         self.receiver = None
         self.bus: Bus | None = None
-        self.last_pose: tuple[float, int] | None = None
+        self.last_pose_t: float | None = None  # sim time of the newest Pose
         self.last_xy: tuple[float, float] | None = None
         self.published = 0
         self.control_rejected = 0
@@ -193,14 +194,14 @@ class PiService:
     def on_pose(self, pose: Pose) -> None:
         t = pose.header.stamp_ns * 1e-9
         with self.lock:
-            if self.last_pose is not None and t < self.last_pose[0]:
-                self._restart_filter(f"sim time went back ({self.last_pose[0]:.3f} -> {t:.3f} s)")
+            if self.last_pose_t is not None and t < self.last_pose_t:
+                self._restart_filter(f"sim time went back ({self.last_pose_t:.3f} -> {t:.3f} s)")
             elif self.last_xy is not None and math.dist(self.last_xy, (pose.x, pose.y)) > (
                     self.settings.sim_teleport_m):
                 # A placement (set_pose) is a teleport no receiver could follow: the filter
                 # would read it as a multi-metre jump and label views with a wrong heading.
                 self._restart_filter(f"robot placed at ({pose.x:.2f}, {pose.y:.2f})")
-            self.last_pose = (t, pose.step)
+            self.last_pose_t = t
             self.last_xy = (pose.x, pose.y)
             epochs = self.sim.fixes(t, pose.x, pose.y)
             for epoch in epochs:
@@ -223,7 +224,7 @@ class PiService:
             self.pub_fix.put(gnss_fix_message(epoch, self.settings,
                                               self.bus.header("fix", stamp_ns=stamp_ns)))
 
-    def _publish_vector(self, now: float | None, step: int = -1,
+    def _publish_vector(self, now: float | None, step: int = FREE_RUNNING,
                         stamp_ns: int | None = None) -> None:
         estimate = self.integrator.home_vector(now)
         header = self.bus.header("home_vector", frame_id="nest_enu", stamp_ns=stamp_ns)
@@ -233,7 +234,7 @@ class PiService:
     def _receiver_now(self) -> float | None:
         """Receiver time now: the last epoch's time advanced by the local clock."""
         if self.backend == "sim":
-            return None if self.last_pose is None else self.last_pose[0]
+            return self.last_pose_t
         if self._epoch_clock is None:
             return None
         receiver_t, wall = self._epoch_clock

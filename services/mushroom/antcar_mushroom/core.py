@@ -1,0 +1,248 @@
+"""The mushroom service's core, without a bus: a thumbnail and its home vector in, the answer
+out, the mode and the memory kept in between (the rules are in antcar_mushroom.service's
+docstring; the service is the bus adapter around this).
+
+Each part has one job: `StepAnswers` (antcar.lockstep) answers a repeated lockstep step and
+tells a step's first offering, `Labeller` and `ViewSpacing` (antcar_mushroom.labelling) choose
+what is learned, `MemoryKeeper` keeps the memory and its file, `OutputStage` turns unfamiliarity
+into steering and throttle, `ThrottleCalibration` fits the throttle curve. `MushroomCore` runs
+them under one lock, so a control can never fall between reading the mode and answering.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from antcar.lockstep import StepAnswers
+from antcar.messages import MODES, HomeVector, Thumbnail
+from antcar.pn_code import PNCode
+from antcar_mushroom.labelling import Labeller, ViewSpacing
+from antcar_mushroom.labels import MBON_NAMES, Label
+from antcar_mushroom.memory_file import MemoryFileError
+from antcar_mushroom.memory_keeper import MemoryKeeper, views
+from antcar_mushroom.model import MushroomBody
+from antcar_mushroom.outputs import NEST_MBON, OutputStage, Throttle
+from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCalibration
+
+log = logging.getLogger("antcar_mushroom")
+
+
+@dataclass(frozen=True)
+class Answer:
+    """What the service publishes for one thumbnail: an MBState, and in home mode a
+    DriveCommand with the same steering and throttle."""
+
+    step: int
+    stamp_ns: int
+    unfamiliarity: np.ndarray  # float32 (5,), MBON_NAMES order
+    steering: float
+    throttle: float
+    mode: str
+    learned: str  # the label name the view was learned under, or "none"
+
+    @property
+    def drives(self) -> bool:
+        return self.mode == "home"
+
+
+class MushroomCore:
+    """The memory, the mode and the labelling; every method takes the one lock."""
+
+    def __init__(self, memory: MemoryKeeper, labeller: Labeller, learn_every: float,
+                 calibration: CalibrationConfig | None = None):
+        """calibration: the throttle calibration's settings; None or not `enabled`: the
+        configured throttle curve is kept."""
+        self.memory = memory
+        self.counts = memory.counts
+        self.mode = "idle"
+        self.labeller = labeller
+        self.learn_every = learn_every
+        self.spacing = ViewSpacing(learn_every)
+        self.calibration_config = calibration
+        self.calibration = self._new_calibration()
+        self.calibration_result: dict | None = None
+        self.answers: StepAnswers[Answer] = StepAnswers()
+        self.outputs = self._output_stage(memory.mb)
+        self._lock = threading.Lock()
+
+    # --- thumbnails -------------------------------------------------------------------------
+    def wants_home_vector(self, step: int) -> bool:
+        """Whether the view of `step` is labelled from path integration, so its home vector is
+        worth waiting for (learn mode, no nest spin, labels from pi, a step not answered)."""
+        with self._lock:
+            return (self.mode == "learn" and not self.labeller.learning_nest
+                    and self.labeller.source == "pi" and self.answers.repeat(step) is None)
+
+    def handle(self, thumbnail: Thumbnail, vector: HomeVector | None) -> Answer | None:
+        """The answer to one thumbnail (None: rejected, logged and counted). A repeated lockstep
+        step gets the step's answer again; only a step's first offering can be learned."""
+        step = thumbnail.step
+        with self._lock:
+            repeat = self.answers.repeat(step)
+            if repeat is not None:
+                self.counts["repeated_steps"] += 1
+                return repeat
+            pn = thumbnail.pn()
+            if not self._accept_pn_code(pn.size, thumbnail.pn_code(), step):
+                return None
+            mb = self.memory.mb
+            unfamiliarity = mb.unfamiliarity(pn)
+            steering, throttle = self.outputs(unfamiliarity)
+            learned = "none"
+            if self.answers.first(step) and self.mode == "learn":
+                self._calibrate_on(unfamiliarity[NEST_MBON], vector)
+                label = self.labeller.label(thumbnail, vector) if self._learning_moment() else None
+                if label is not None:
+                    mb.learn(pn, label)
+                    learned = label.name.lower()
+                    self.memory.learned()
+            self.counts["steps"] += 1
+            answer = Answer(step, thumbnail.header.stamp_ns, unfamiliarity.astype(np.float32),
+                            steering, throttle, self.mode, learned)
+            self.answers.remember(step, answer)
+            return answer
+
+    def _learning_moment(self) -> bool:
+        """Whether this learn-mode view is learned at all: every nest-spin view is, the others
+        one per `learn_every`."""
+        if self.labeller.learning_nest or self.spacing.take():
+            return True
+        self.counts["spaced_out_views"] += 1
+        return False
+
+    def _accept_pn_code(self, n_pn: int, code: PNCode, step: int) -> bool:
+        """Create the memory on the first thumbnail; refuse one with another PN count or PN
+        code. A memory whose code is unknown (format 3) takes the thumbnail's."""
+        mb = self.memory.mb
+        if mb is None:
+            try:
+                self.outputs = self._output_stage(self.memory.create(n_pn, code))
+            except ValueError as exc:
+                return self._reject(step, f"cannot build a memory for {n_pn} PNs: {exc}")
+            return True
+        if n_pn != mb.n_pn:
+            return self._reject(step, f"Thumbnail.mask: {n_pn} PNs, but the memory has "
+                                      f"{mb.n_pn}")
+        if mb.config.pn_code is None:
+            log.info("the memory's PN code was unknown: now %s (from the thumbnail)", code)
+            mb.config = mb.config.for_views(n_pn, code)
+        elif code != mb.config.pn_code:
+            return self._reject(step, f"Thumbnail PN code {code}, but the memory was learned "
+                                      f"with {mb.config.pn_code}")
+        return True
+
+    def _reject(self, step: int, problem: str) -> bool:
+        self.counts["rejected_thumbnails"] += 1
+        rejected = self.counts["rejected_thumbnails"]
+        if rejected in (1, 10, 100, 1000) or rejected % 10000 == 0:
+            log.error("dropped thumbnail step %d (%d so far): %s", step, rejected, problem)
+        return False
+
+    # --- throttle calibration ---------------------------------------------------------------
+    def _new_calibration(self) -> ThrottleCalibration | None:
+        config = self.calibration_config
+        return ThrottleCalibration(config) if config is not None and config.enabled else None
+
+    def _calibrate_on(self, nest_unfamiliarity: float, vector: HomeVector | None) -> None:
+        """Record a learn-mode view for the throttle calibration. Walk views count only once
+        nest views exist: before, every view is unfamiliar to the nest MBON whatever its
+        distance."""
+        if self.calibration is None or self.labeller.learning_nest:
+            return
+        if vector is not None and vector.valid and self.memory.mb.n_views[Label.NEST] > 0:
+            self.calibration.add_walk_view(nest_unfamiliarity, vector.distance)
+
+    def _fit_throttle(self) -> None:
+        """At the switch to homing: the fitted throttle curve, or the configured one."""
+        mb = self.memory.mb
+        if self.calibration is None or mb is None:
+            return
+        result = self.calibration.fit(mb.config.throttle)
+        self.calibration_result = result.to_dict()
+        self.outputs.throttle = Throttle.from_config(result.throttle or mb.config.throttle)
+        log.info("throttle calibration: %s", self.calibration_result)
+
+    @staticmethod
+    def _output_stage(mb: MushroomBody | None) -> OutputStage | None:
+        return None if mb is None else OutputStage(mb.config.steering, mb.config.throttle)
+
+    # --- controls ---------------------------------------------------------------------------
+    def control(self, action: str, value: str) -> None:
+        """Apply a `Control` on mushroom_control; raises ValueError for one it does not take.
+        Any control makes the next thumbnail be processed afresh, even of the same step."""
+        with self._lock:
+            if action == "set_mode":
+                if value not in MODES:
+                    raise ValueError(f"mode must be one of {', '.join(MODES)}")
+                if value == "home" and self.outputs is not None:
+                    self.outputs.reset()
+                    if self.mode != "home":
+                        self._fit_throttle()
+                self.mode = value
+            elif action == "set_label":
+                if value not in Labeller.SOURCES:
+                    raise ValueError(f"label must be one of {', '.join(Labeller.SOURCES)}")
+                self.labeller.source = value
+            elif action == "learn_nest":
+                if value not in ("start", "stop"):
+                    raise ValueError("learn_nest takes start or stop")
+                self.labeller.learning_nest = value == "start"
+            elif action == "reset_memory":
+                self.outputs = self._output_stage(self.memory.reset())
+                self.spacing = ViewSpacing(self.learn_every)
+                self.calibration = self._new_calibration()
+                self.calibration_result = None
+            else:
+                raise ValueError("not a mushroom control")
+            self.answers.forget()
+
+    # --- the memory as bytes ----------------------------------------------------------------
+    def memory_bytes(self) -> bytes | None:
+        with self._lock:
+            return self.memory.encoded()
+
+    def replace_memory(self, data: bytes) -> dict[str, int]:
+        """Replace the memory by file bytes after the checks of a file at start; the views
+        learned in it. Raises MemoryFileError (counted) when they do not fit."""
+        with self._lock:
+            try:
+                mb = self.memory.replace(data, "memory put")
+            except MemoryFileError:
+                self.counts["rejected_memory_puts"] += 1
+                raise
+            self.outputs = self._output_stage(mb)
+            self.answers.forget()
+            return views(mb)
+
+    def flush(self) -> None:
+        with self._lock:
+            self.memory.flush()
+
+    # --- status -------------------------------------------------------------------------------
+    def status(self) -> dict:
+        with self._lock:
+            mb = self.memory.mb
+            memory = None if mb is None else {
+                "n_pn": mb.n_pn, "n_kc": mb.config.n_kc, "k": mb.k, "views": views(mb),
+                "depressed_fraction": dict(zip(MBON_NAMES, (round(float(f), 6) for f in
+                                                            mb.depressed_fraction()),
+                                               strict=True)),
+            }
+            return {
+                "mode": self.mode,
+                "label_source": self.labeller.source,
+                "learning_nest": self.labeller.learning_nest,
+                "learn_every": self.spacing.every,
+                "throttle_calibration": self.calibration_result,
+                "last_step": self.answers.step,
+                "counts": dict(self.counts),
+                "refused": dict(self.labeller.refused),
+                "memory_path": str(self.memory.store.path),
+                "unsaved_views": self.memory.unsaved,
+                "save_error": self.memory.save_error,
+                "memory": memory,
+            }

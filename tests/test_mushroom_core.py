@@ -1,0 +1,174 @@
+"""`MushroomCore` without a bus: thumbnails and home vectors in, answers out.
+
+Expected answers come from an independent replay with the model package (a `MushroomBody` and
+an `OutputStage` fed the same views and labels), so the test checks what the core did, not
+numbers it restates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from antcar.messages import Header, HomeVector, Thumbnail
+from antcar.pn_code import PNCode
+from antcar_mushroom import memory_file
+from antcar_mushroom.core import MushroomCore
+from antcar_mushroom.labelling import Labeller
+from antcar_mushroom.labels import Label
+from antcar_mushroom.memory_file import MemoryFileError
+from antcar_mushroom.memory_keeper import MemoryKeeper
+from antcar_mushroom.model import MBConfig, MushroomBody
+from antcar_mushroom.outputs import OutputStage, SteeringConfig
+
+SIDE = 24
+MASK = np.hypot(*np.mgrid[:SIDE, :SIDE] - (SIDE - 1) / 2) <= SIDE / 2 - 0.5
+N_PN = int(MASK.sum())
+DT_NS = 125_000_000
+# Smoothing < 1 gives the steering filter a state, so a reset (or a lost one) shows.
+STEERING = SteeringConfig(gain=2.0, smoothing=0.5)
+
+
+CODE = PNCode(SIDE, "green", "ring", 0.97, 0.0)  # what the test's thumbnails say they are
+
+
+def config(n_pn: int, code: PNCode | None = CODE) -> MBConfig:
+    return MBConfig(n_kc=600, steering=STEERING).for_views(n_pn, code)
+
+
+def images(n: int, seed: int) -> np.ndarray:
+    out = np.random.default_rng(seed).random((n, SIDE, SIDE), dtype=np.float32)
+    out[:, ~MASK] = 0.0
+    return out
+
+
+def thumbnail(image: np.ndarray, step: int, mask=MASK) -> Thumbnail:
+    return Thumbnail(Header(max(step, 0) * DT_NS, 0, "test"), image=image, mask=mask,
+                     deg_per_px=7.0, fov_deg=220.0, channel=CODE.channel,
+                     normalisation=CODE.normalisation, mask_outer=CODE.mask_outer,
+                     mask_inner=CODE.mask_inner, step=step)
+
+
+def vector(step: int, label: str) -> HomeVector:
+    return HomeVector(Header(step * DT_NS, 0, "test"), valid=True, x=1.0, y=1.0, heading=0.0,
+                      speed=0.5, heading_sigma=0.05, nest_bearing=0.5, distance=1.4,
+                      label=label, fix_quality=4, step=step)
+
+
+def make_core(tmp_path, save_every: int = 50, learn_every: float = 1.0) -> MushroomCore:
+    memory = MemoryKeeper(tmp_path / "memory.acmb", save_every, config, Counter())
+    return MushroomCore(memory, Labeller(staleness_s=1.0), learn_every)
+
+
+def test_learns_each_step_once_under_its_home_vector_label(tmp_path):
+    core = make_core(tmp_path)
+    views = images(4, seed=1)
+    labels = ["left", "right", "nest", "left"]
+    core.control("set_mode", "learn")
+    replay = MushroomBody(config(N_PN))
+    for step, (view, label) in enumerate(zip(views, labels, strict=True)):
+        assert core.wants_home_vector(step)
+        expected = replay.unfamiliarity(thumbnail(view, step).pn())  # read before learning
+        answer = core.handle(thumbnail(view, step), vector(step, label))
+        replay.learn(thumbnail(view, step).pn(), label)
+        assert (answer.step, answer.learned, answer.mode) == (step, label, "learn")
+        np.testing.assert_array_equal(answer.unfamiliarity, expected)
+    # A repeated step gets the same answer and is not learned again (nor waits for a vector).
+    first = core.handle(thumbnail(views[3], 3), vector(3, "left"))
+    assert not core.wants_home_vector(3)
+    assert core.handle(thumbnail(views[3], 3), vector(3, "right")) is first
+    assert core.counts["repeated_steps"] == 2
+    # After a control the step is answered afresh, but its view is still not learned twice.
+    core.control("set_label", "pi")
+    again = core.handle(thumbnail(views[3], 3), vector(3, "left"))
+    assert again is not first and again.learned == "none"
+    assert core.memory.mb.n_views == replay.n_views
+    np.testing.assert_array_equal(core.memory.mb.depression, replay.depression)
+
+
+def test_refused_vectors_are_not_learned_and_say_why(tmp_path):
+    core = make_core(tmp_path)
+    view = images(1, seed=2)[0]
+    core.control("set_mode", "learn")
+    assert core.handle(thumbnail(view, 0), None).learned == "none"
+    stale = dataclasses.replace(vector(9, "left"), header=Header(0, 0, "test"))  # 1.125 s old
+    assert core.handle(thumbnail(view, 9), stale).learned == "none"
+    assert core.status()["refused"] == {"no_home_vector": 1, "stale_home_vector": 1}
+    assert sum(core.memory.mb.n_views.values()) == 0
+
+
+def test_home_mode_drives_with_the_output_stage_reset_on_entry(tmp_path):
+    core = make_core(tmp_path)
+    views = images(6, seed=3)
+    core.control("set_mode", "learn")
+    core.control("set_label", "left")
+    for step in range(3):
+        assert core.handle(thumbnail(views[step], step), None).learned == "left"
+    replay = MushroomBody(config(N_PN))
+    replay.learn_batch(np.stack([thumbnail(v, 0).pn() for v in views[:3]]), ["left"] * 3)
+    for _ in range(2):  # entering home again starts the steering filter afresh each time
+        core.control("set_mode", "home")
+        outputs = OutputStage(STEERING, replay.config.throttle)
+        for step in (3, 4, 5):
+            answer = core.handle(thumbnail(views[step], -1), None)
+            steering, throttle = outputs(replay.unfamiliarity(thumbnail(views[step], -1).pn()))
+            assert answer.drives and answer.learned == "none"
+            assert (answer.steering, answer.throttle) == (steering, throttle)
+        core.control("set_mode", "idle")
+        assert not core.handle(thumbnail(views[0], -1), None).drives
+
+
+def test_a_thumbnail_with_another_pn_count_is_rejected(tmp_path):
+    core = make_core(tmp_path)
+    core.handle(thumbnail(images(1, seed=4)[0], 0), None)
+    smaller = MASK.copy()
+    smaller[0:SIDE // 2] = False
+    assert core.handle(thumbnail(images(1, seed=5)[0], 1, mask=smaller), None) is None
+    assert core.counts["rejected_thumbnails"] == 1
+    assert core.status()["memory"]["n_pn"] == N_PN
+
+
+def test_memory_is_saved_every_save_every_views_and_replaced_only_when_it_fits(tmp_path):
+    core = make_core(tmp_path, save_every=3)
+    views = images(4, seed=6)
+    core.control("set_mode", "learn")
+    core.control("set_label", "right")
+    for step in range(4):
+        core.handle(thumbnail(views[step], step), None)
+    on_disk = memory_file.load(tmp_path / "memory.acmb")
+    assert on_disk.n_views[Label.RIGHT] == 3 and core.status()["unsaved_views"] == 1
+    core.flush()
+    assert memory_file.load(tmp_path / "memory.acmb").n_views[Label.RIGHT] == 4
+    # A memory of another PN count is refused and counted; one that fits replaces it.
+    other = memory_file.encode(MushroomBody(config(N_PN - 1)))
+    with pytest.raises(MemoryFileError, match="n_pn"):
+        core.replace_memory(other)
+    assert core.counts["rejected_memory_puts"] == 1
+    empty = memory_file.encode(MushroomBody(config(N_PN)))
+    assert core.replace_memory(empty) == {"left": 0, "right": 0, "nest": 0}
+    assert core.memory_bytes() == empty
+
+
+def test_reset_memory_forgets_views_and_restarts_the_spacing(tmp_path):
+    core = make_core(tmp_path, learn_every=2.0)
+    views = images(3, seed=7)
+    core.control("set_mode", "learn")
+    core.control("set_label", "left")
+    learned = [core.handle(thumbnail(views[s], s), None).learned for s in range(3)]
+    assert learned == ["left", "none", "left"]
+    core.control("reset_memory", "")
+    assert sum(core.memory.mb.n_views.values()) == 0
+    assert core.handle(thumbnail(views[0], 3), None).learned == "left"  # offered view 0 again
+
+
+@pytest.mark.parametrize(("action", "value"), [("set_mode", "fly"), ("set_label", "up"),
+                                               ("learn_nest", "maybe"), ("explode", "")])
+def test_bad_controls_raise_and_change_nothing(tmp_path, action, value):
+    core = make_core(tmp_path)
+    before = core.status()
+    with pytest.raises(ValueError):
+        core.control(action, value)
+    assert core.status() == before
