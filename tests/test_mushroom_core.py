@@ -22,7 +22,7 @@ from antcar_mushroom.labels import Label
 from antcar_mushroom.memory_file import MemoryFileError
 from antcar_mushroom.memory_keeper import MemoryKeeper
 from antcar_mushroom.model import MBConfig, MushroomBody
-from antcar_mushroom.outputs import OutputStage, SteeringConfig
+from antcar_mushroom.outputs import OutputStage, SteeringConfig, ThrottleConfig
 
 SIDE = 24
 MASK = np.hypot(*np.mgrid[:SIDE, :SIDE] - (SIDE - 1) / 2) <= SIDE / 2 - 0.5
@@ -30,13 +30,14 @@ N_PN = int(MASK.sum())
 DT_NS = 125_000_000
 # Smoothing < 1 gives the steering filter a state, so a reset (or a lost one) shows.
 STEERING = SteeringConfig(gain=2.0, smoothing=0.5)
+THROTTLE = ThrottleConfig(smoothing=0.5)  # likewise for the throttle's average
 
 
 CODE = PNCode(SIDE, "green", "ring", 0.97, 0.0)  # what the test's thumbnails say they are
 
 
 def config(n_pn: int, code: PNCode | None = CODE) -> MBConfig:
-    return MBConfig(n_kc=600, steering=STEERING).for_views(n_pn, code)
+    return MBConfig(n_kc=600, steering=STEERING, throttle=THROTTLE).for_views(n_pn, code)
 
 
 def images(n: int, seed: int) -> np.ndarray:
@@ -102,23 +103,26 @@ def test_refused_vectors_are_not_learned_and_say_why(tmp_path):
 
 def test_home_mode_drives_with_the_output_stage_reset_on_entry(tmp_path):
     core = make_core(tmp_path)
-    views = images(6, seed=3)
+    views = images(5, seed=3)
     core.control("set_mode", "learn")
     core.control("set_label", "left")
-    for step in range(3):
-        assert core.handle(thumbnail(views[step], step), None).learned == "left"
+    assert [core.handle(thumbnail(views[s], s), None).learned for s in (0, 1)] == ["left"] * 2
+    core.control("learn_nest", "start")  # a nest view: the nest MBON, and so the throttle, vary
+    assert core.handle(thumbnail(views[2], 2), None).learned == "nest"
+    core.control("learn_nest", "stop")
     replay = MushroomBody(config(N_PN))
-    replay.learn_batch(np.stack([thumbnail(v, 0).pn() for v in views[:3]]), ["left"] * 3)
-    for _ in range(2):  # entering home again starts the steering filter afresh each time
+    replay.learn_batch(np.stack([thumbnail(v, 0).pn() for v in views[:3]]),
+                       ["left", "left", "nest"])
+    for _ in range(2):  # entering home again starts both filters afresh each time
         core.control("set_mode", "home")
-        outputs = OutputStage(STEERING, replay.config.throttle)
-        for step in (3, 4, 5):
+        outputs = OutputStage(STEERING, THROTTLE)
+        for step in (2, 3, 4):
             answer = core.handle(thumbnail(views[step], -1), None)
             steering, throttle = outputs(replay.unfamiliarity(thumbnail(views[step], -1).pn()))
             assert answer.drives and answer.learned == "none"
             assert (answer.steering, answer.throttle) == (steering, throttle)
         core.control("set_mode", "idle")
-        assert not core.handle(thumbnail(views[0], -1), None).drives
+        assert not core.handle(thumbnail(views[2], -1), None).drives
 
 
 def test_a_thumbnail_with_another_pn_count_is_rejected(tmp_path):
