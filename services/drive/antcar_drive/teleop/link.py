@@ -14,8 +14,10 @@ needs (`set_mode learn`, `set_label <walk.label>`, `learn_nest start` for a spin
 the walk `learn_nest stop` and `set_mode <mode_after>`.
 
 Controls go out before the walk's first command, and the first view the mushroom can
-learn is that of the step after the command; commands are express and high priority on
-one session, so the controls arrive first.
+learn is that of the step after the command. Nothing orders a control against the views the
+camera sends (they reach the mushroom by another path and thread, and on a loaded machine a
+control was seen to land one view late), so in lockstep `mushroom()` waits until the
+mushroom's status shows the control applied: the same run learns the same views every time.
 """
 
 from __future__ import annotations
@@ -69,6 +71,14 @@ class _Newest:
             return self.message
 
 
+# Mushroom controls whose effect its status shows: action -> value -> (status field, value).
+_MUSHROOM_APPLIED: dict[str, Callable[[str], tuple[str, object]]] = {
+    "set_mode": lambda value: ("mode", value),
+    "set_label": lambda value: ("label_source", value),
+    "learn_nest": lambda value: ("learning_nest", value == "start"),
+}
+
+
 class TeleopLink:
     def __init__(self, bus: Bus, lockstep: bool, dt: float, step_timeout_s: float = 10.0):
         self.bus, self.lockstep, self.dt, self.step_timeout_s = bus, lockstep, dt, step_timeout_s
@@ -93,6 +103,22 @@ class TeleopLink:
 
     def mushroom(self, action: str, value: str = "") -> None:
         self.control("mushroom_control", action, value)
+        if self.lockstep and action in _MUSHROOM_APPLIED:
+            self._await_mushroom(action, value)
+
+    def _await_mushroom(self, action: str, value: str) -> None:
+        """Until the mushroom's status shows the control applied (no mushroom: no wait)."""
+        field, expected = _MUSHROOM_APPLIED[action](value)
+        deadline = time.monotonic() + self.step_timeout_s
+        while True:
+            status = self.bus.status_of("mushroom")
+            if status is None or status.get(field) == expected:
+                return
+            if time.monotonic() >= deadline:
+                raise WalkTimeout(f"the mushroom did not apply {action} {value!r} within "
+                                  f"{self.step_timeout_s} s (its {field} is "
+                                  f"{status.get(field)!r})")
+            time.sleep(0.002)
 
     def nest_here(self) -> None:
         """The pi's current filtered position becomes the nest."""
