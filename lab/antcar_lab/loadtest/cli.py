@@ -62,10 +62,13 @@ def make_hosts(args: argparse.Namespace, workdir: Path) -> Hosts:
 
         return NetnsHosts(workdir, args.loadgens)
     if args.hosts == "docker":
-        from antcar_lab.loadtest.docker_hosts import DockerHosts
+        from antcar_lab.loadtest.docker_hosts import DockerHosts, engines_or_none
 
-        return DockerHosts(workdir, args.loadgens, args.docker_host, args.docker_context,
-                           args.image)
+        clients = engines_or_none(args.docker_host, args.docker_context)
+        if clients is not None:
+            return DockerHosts(workdir, args.loadgens, clients, args.image)
+        print("[loadtest] no Docker engine (DOCKER_HOST or the local socket): running local "
+              "processes instead", file=sys.stderr, flush=True)
     return LocalHosts(workdir, args.loadgens)
 
 
