@@ -1,0 +1,164 @@
+"""`antcar loadtest`: the robots' ledger, the JSON on local processes, netns hosts end to end,
+the flood, and that hosts are always torn down (real routers, services and Locust processes)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from antcar.config import load
+from antcar_lab.loadtest import netns
+from antcar_lab.loadtest.hosts import HostError
+from antcar_lab.loadtest.ledger import RobotLedger
+from antcar_lab.loadtest.run import Plan, run_loadtest
+from antcar_lab.loadtest.views import ViewSet, render_views
+
+ANTCAR = [sys.executable, "-m", "antcar.cli"]
+needs_netns = pytest.mark.skipif(
+    os.geteuid() != 0 or shutil.which("ip") is None, reason="netns hosts need root and iproute2")
+MS = 1_000_000
+
+
+@pytest.fixture(scope="module")
+def views(tmp_path_factory) -> Path:
+    return render_views(load(None, []), 8).save(tmp_path_factory.mktemp("views") / "views.npz")
+
+
+def loadtest(args: list[str], out: Path, views: Path, timeout: float = 240) -> dict:
+    # No Docker engine for these runs: DOCKER_HOST points nowhere.
+    env = {**os.environ, "DOCKER_HOST": "unix:///nonexistent/docker.sock"}
+    result = subprocess.run([*ANTCAR, "loadtest", *args, "--views", str(views), "--out", str(out),
+                             "--json"], capture_output=True, text=True, timeout=timeout, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads(result.stdout)
+
+
+def our_namespaces() -> list[str]:
+    return [n for n in netns.namespaces() if n.startswith(netns.PREFIX)]
+
+
+def test_views_are_the_camera_optic_lobes(views):
+    from antcar_camera.optic_lobes import OpticLobes
+    from antcar_camera.settings import camera_settings
+
+    lobes = OpticLobes(camera_settings(load(None, [])).optic_lobes)
+    loaded = ViewSet.load(views)
+    assert loaded.mask.sum() == lobes.n_pn
+    assert (loaded.images[:, ~loaded.mask] == 0).all() and loaded.images.std() > 0
+    assert len({img.tobytes() for img in loaded.images}) == len(loaded.images)  # all different
+
+
+def test_ledger_answers_drops_and_forgets_late_answers():
+    ledger = RobotLedger(timeout_s=0.010)
+    ledger.sending(1, 0)
+    ledger.sending(2, 1 * MS)
+    ledger.answered(1, 3 * MS)
+    settled = ledger.settle(4 * MS)
+    assert settled.latencies_ms == [3.0] and settled.dropped == 0 and ledger.in_flight == 1
+    ledger.settle(20 * MS)  # view 2 is overdue
+    assert ledger.dropped == 1 and ledger.in_flight == 0
+    ledger.answered(2, 21 * MS)  # too late: not counted, and not kept
+    assert ledger.settle(22 * MS).latencies_ms == [] and ledger._arrived == {}
+    record = ledger.to_dict("r")
+    assert (record["sent"], record["answered"], record["dropped"]) == (2, 1, 1)
+
+
+def test_loadtest_json_on_local_processes(tmp_path, views):
+    doc = loadtest(["--robots", "2", "--rate", "10", "--duration", "3"], tmp_path, views)
+    assert (doc["robots"], doc["rate_hz"], doc["backend"]) == (2, 10.0, "local")
+    assert doc["sent"] > 0 and doc["answered"] + doc["dropped"] == doc["sent"]
+    lat = doc["latency_ms"]
+    assert 0 < lat["p50"] <= lat["p99"] <= lat["max"] < 1000 * doc["timeout_s"]
+    assert doc["mushroom"]["cpu_percent"] > 0 and doc["mushroom"]["rss_mb"] > 0
+    assert {h["role"] for h in doc["hosts"]} == {"router", "mushroom", "loadgen"}
+    assert all(h["address"] for h in doc["hosts"])
+    # Locust's own statistics count the same views as the robots' records, robot by robot.
+    with open(tmp_path / "run" / "locust_stats.csv") as stats:
+        rows = {row["Name"]: row for row in csv.DictReader(stats)}
+    for robot in doc["per_robot"]:
+        row = rows[robot["robot"]]
+        assert int(row["Request Count"]) == robot["answered"] + robot["dropped"]
+        assert int(row["Failure Count"]) == robot["dropped"]
+
+
+def test_a_flooding_robot_sends_ten_times_as_much_and_the_others_drop_nothing(tmp_path, views):
+    doc = loadtest(["--robots", "3", "--rate", "10", "--duration", "3", "--flood", "1"],
+                   tmp_path, views)
+    flooding = [r for r in doc["per_robot"] if r["flooding"]]
+    others = [r for r in doc["per_robot"] if not r["flooding"]]
+    assert len(flooding) == 1 and len(others) == 2
+    assert flooding[0]["rate_hz"] == 10 * others[0]["rate_hz"]
+    assert flooding[0]["sent"] > 5 * max(r["sent"] for r in others)
+    assert all(r["dropped"] == 0 and r["answered"] == r["sent"] for r in others)
+
+
+@needs_netns
+def test_three_robots_over_netns_hosts_end_to_end(tmp_path, views):
+    before = set(our_namespaces())
+    doc = loadtest(["--hosts", "netns", "--robots", "3", "--rate", "10", "--duration", "3"],
+                   tmp_path, views)
+    assert doc["backend"] == "netns" and doc["robots"] == 3
+    assert doc["sent"] > 0 and doc["answered"] > 0
+    addresses = {h["role"] + h["name"]: h["address"] for h in doc["hosts"]}
+    assert len(set(addresses.values())) == len(addresses)  # each host its own address
+    loadgens = {h["address"] for h in doc["hosts"] if h["role"] == "loadgen"}
+    assert len(loadgens) >= 2
+    # The robots ran on both load-generator hosts, and every one was answered from across the
+    # bridge (the namespaces share no loopback).
+    assert {r["host"] for r in doc["per_robot"]} == loadgens
+    assert all(r["answered"] > 0 for r in doc["per_robot"])
+    assert set(our_namespaces()) == before  # torn down
+
+
+@needs_netns
+def test_netns_hosts_that_cannot_be_made_leave_nothing(tmp_path):
+    hosts = netns.NetnsHosts(tmp_path, loadgens=2)
+    blocker = hosts.host("mushroom").name  # a namespace of that name exists: building fails
+    subprocess.run(["ip", "netns", "add", blocker], check=True)
+    try:
+        with pytest.raises(HostError, match=blocker), hosts:
+            pass
+        assert our_namespaces() == [blocker]
+    finally:
+        subprocess.run(["ip", "netns", "delete", blocker], check=True)
+
+
+@needs_netns
+def test_leftovers_of_a_dead_run_are_removed():
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    leftover = f"{netns.PREFIX}{dead.pid}-router"
+    subprocess.run(["ip", "netns", "add", leftover], check=True)
+    try:
+        assert leftover in netns.remove_leftovers()
+        assert leftover not in netns.namespaces()
+    finally:
+        if leftover in netns.namespaces():
+            subprocess.run(["ip", "netns", "delete", leftover], check=True)
+
+
+@needs_netns
+def test_a_service_that_dies_is_named_and_the_hosts_are_torn_down(tmp_path, views):
+    shutil.copyfile(views, tmp_path / "views.npz")
+    plan = Plan(robots=1, rate_hz=10, duration_s=2, overrides=("mushroom.save_every=0",))
+    with pytest.raises(HostError, match="mushroom-lt000 .* exited with status"):
+        run_loadtest(plan, netns.NetnsHosts(tmp_path, loadgens=2))
+    assert not [n for n in our_namespaces() if n.startswith(f"{netns.PREFIX}{os.getpid()}-")]
+
+
+@pytest.mark.skipif(shutil.which("unshare") is None, reason="needs unshare (util-linux)")
+def test_netns_without_root_is_a_clear_error(tmp_path, views):
+    # `unshare --user`: this process's uid becomes an unprivileged one (65534) in a new user
+    # namespace, as for any user who is not root.
+    result = subprocess.run(["unshare", "--user", *ANTCAR, "loadtest", "--hosts", "netns",
+                             "--views", str(views), "--out", str(tmp_path)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert "--hosts netns needs root" in result.stderr
