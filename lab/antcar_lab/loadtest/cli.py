@@ -42,6 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds after which an unanswered view is dropped (default 1)")
     parser.add_argument("--views", type=Path, help="rendered views (.npz) to reuse")
     parser.add_argument("--n-views", type=int, default=64, help="views to render (default 64)")
+    parser.add_argument("--render-only", action="store_true",
+                        help="only render the views into --out/views.npz (for other machines)")
     parser.add_argument("--out", type=Path, default=Path("out/loadtest"),
                         help="where the CSV, records, logs and plots go")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
@@ -108,6 +110,9 @@ def run(args: argparse.Namespace) -> int:
              timeout_s=args.timeout, flood=args.flood)  # bad values fail before any work
         args.out.mkdir(parents=True, exist_ok=True)
         views = prepare_views(args, args.out)
+        if args.render_only:
+            print(views)
+            return 0
         if not args.sweep:
             doc = run_once(args, args.robots, views, args.out / "run")
             print(json.dumps(doc, indent=2) if args.json else summary_line(doc))

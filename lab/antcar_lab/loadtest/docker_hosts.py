@@ -39,15 +39,13 @@ def _clients(hosts: list[str], contexts: list[str]) -> list:
     import docker
     from docker.context import ContextAPI
 
-    urls = list(hosts)
+    clients = [docker.DockerClient(base_url=url) for url in hosts]
     for name in contexts:
         context = ContextAPI.get_context(name)
         if context is None:
             raise HostError(f"no Docker context named {name!r} (`docker context ls`)")
-        urls.append(context.Host)
-    if not urls:
-        return [docker.from_env()]
-    return [docker.DockerClient(base_url=url) for url in urls]
+        clients.append(docker.DockerClient(base_url=context.Host, tls=context.TLSConfig or False))
+    return clients or [docker.from_env()]
 
 
 def engines_or_none(hosts: list[str], contexts: list[str]) -> list | None:
