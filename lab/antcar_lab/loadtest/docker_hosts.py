@@ -26,7 +26,7 @@ import tarfile
 from pathlib import Path
 from urllib.parse import urlparse
 
-from antcar_lab.loadtest.hosts import Host, HostError, Hosts, Part, Usage
+from antcar_lab.loadtest.hosts import Host, HostError, Hosts, Part, Usage, process_alive
 from antcar_lab.stack import free_port
 
 PART_DIR = "/tmp/loadtest"
@@ -82,20 +82,10 @@ def remove_leftovers(client) -> list[str]:
     machine = socket.gethostname()
     for container in client.containers.list(all=True, filters={"label": OWNER_LABEL}):
         host, _, pid = container.labels[OWNER_LABEL].rpartition(":")
-        if host == machine and pid.isdigit() and not _pid_alive(int(pid)):
+        if host == machine and pid.isdigit() and not process_alive(int(pid)):
             container.remove(force=True)
             removed.append(container.name)
     return removed
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass
-    return True
 
 
 def _inputs_tar(workdir: Path) -> bytes:

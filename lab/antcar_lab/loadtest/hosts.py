@@ -31,6 +31,17 @@ class HostError(RuntimeError):
     """A host or a part on it could not be made or started."""
 
 
+def process_alive(pid: int) -> bool:
+    """Whether a process of this machine still runs (the owner of a run's leftovers)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's: alive
+        pass
+    return True
+
+
 @dataclass(frozen=True)
 class Host:
     role: str  # router | mushroom | loadgen

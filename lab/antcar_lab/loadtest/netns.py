@@ -20,7 +20,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from antcar_lab.loadtest.hosts import Host, HostError, Hosts, Part, ProcessPart
+from antcar_lab.loadtest.hosts import Host, HostError, Hosts, Part, ProcessPart, process_alive
 
 PREFIX = "antcar-lt"
 SUBNET = "10.77.0"
@@ -38,22 +38,12 @@ def namespaces() -> list[str]:
     return [line.split()[0] for line in listing.splitlines() if line.strip()]
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def remove_leftovers() -> list[str]:
     """Delete the namespaces of load tests whose process no longer runs; returns their names."""
     removed = []
     for name in namespaces():
         owner = _OWNED.match(name)
-        if owner and not _alive(int(owner.group(1))):
+        if owner and not process_alive(int(owner.group(1))):
             _ip("netns", "delete", name)
             removed.append(name)
     return removed
