@@ -162,3 +162,37 @@ def test_netns_without_root_is_a_clear_error(tmp_path, views):
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2, result.stderr
     assert "--hosts netns needs root" in result.stderr
+
+
+def test_docker_hosts_without_an_engine_fall_back_to_local_processes(tmp_path, views):
+    result = subprocess.run(
+        [*ANTCAR, "loadtest", "--hosts", "docker", "--robots", "1", "--duration", "1",
+         "--views", str(views), "--out", str(tmp_path), "--json"],
+        capture_output=True, text=True, timeout=240,
+        env={**os.environ, "DOCKER_HOST": "unix:///nonexistent/docker.sock"})
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "no Docker engine" in result.stderr
+    doc = json.loads(result.stdout)
+    assert doc["backend"] == "local" and doc["answered"] > 0
+
+
+def test_a_named_docker_engine_that_does_not_answer_is_an_error():
+    from antcar_lab.loadtest.docker_hosts import engines_or_none
+
+    with pytest.raises(HostError, match="did not answer"):
+        engines_or_none(["unix:///nonexistent/docker.sock"], [])
+    with pytest.raises(HostError, match="no Docker context named"):
+        engines_or_none([], ["antcar-no-such-context"])
+
+
+def test_docker_parts_get_the_views_in_a_folder_their_user_can_write(tmp_path, views):
+    import io
+    import tarfile
+
+    from antcar_lab.loadtest.docker_hosts import IMAGE_UID, _inputs_tar
+
+    shutil.copyfile(views, tmp_path / "views.npz")
+    with tarfile.open(fileobj=io.BytesIO(_inputs_tar(tmp_path))) as tar:
+        folder, copied = tar.getmember("loadtest"), tar.getmember("loadtest/views.npz")
+        assert folder.isdir() and folder.mode & 0o002 and folder.uid == IMAGE_UID
+        assert tar.extractfile(copied).read() == views.read_bytes()
