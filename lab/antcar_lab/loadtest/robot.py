@@ -45,7 +45,7 @@ from antcar_lab.loadtest.ledger import RobotLedger
 from antcar_lab.loadtest.views import ViewSet
 
 FLOOD_FACTOR = 10
-WARMUP_TIMEOUT_S = 60.0
+WARMUP_TIMEOUT_S = 120.0  # many services starting at once on a small machine
 CLAIM_TIMEOUT_S = 30.0
 REQUEST_TYPE = "thumbnail->drive_cmd"
 
@@ -151,6 +151,7 @@ class ZenohRobot(User):
         self.period_s = 1.0 / (options.antcar_rate * (FLOOD_FACTOR if self.flooding else 1))
         self.ledger = RobotLedger(options.antcar_timeout)
         self.seq = 0
+        self.error = None
         self.finished = False
         session = FLEET.session
         self.declared = [
@@ -163,7 +164,12 @@ class ZenohRobot(User):
                                       congestion_control=zenoh.CongestionControl.BLOCK),
         ]
         _, self.thumbnails, self.vectors, self.controls = self.declared
-        self._warm_up()
+        self.started = time.monotonic()
+        self.measured_from = self.measured_to = time.time()
+        if not self._warm_up():
+            # Recorded and reported done, so the run ends now with an error naming the robot.
+            self.error = f"no DriveCommand in {WARMUP_TIMEOUT_S:.0f} s of warm-up"
+            raise StopUser()
         self.ledger = RobotLedger(options.antcar_timeout)  # the warm-up does not count
         self.started = time.monotonic()
         self.next_send = self.started
@@ -177,7 +183,8 @@ class ZenohRobot(User):
             return
         self.ledger.answered(command.header.stamp_ns, now)
 
-    def _warm_up(self) -> None:
+    def _warm_up(self) -> bool:
+        """Home mode and views until the first answer; False if none came in time."""
         deadline = time.monotonic() + WARMUP_TIMEOUT_S
         while time.monotonic() < deadline:
             self.controls.put(Control(header=self._header("control"), action="set_mode",
@@ -185,8 +192,8 @@ class ZenohRobot(User):
             self._send_view()
             gevent.sleep(0.5)
             if self.ledger.settle(time.perf_counter_ns()).latencies_ms:
-                return
-        raise RuntimeError(f"robot {self.robot}: no DriveCommand in {WARMUP_TIMEOUT_S:.0f} s")
+                return True
+        return False
 
     def _header(self, frame_id: str) -> Header:
         self.seq += 1
@@ -235,6 +242,7 @@ class ZenohRobot(User):
             entity.undeclare()
         record = {**self.ledger.to_dict(self.robot), "flooding": self.flooding,
                   "rate_hz": 1.0 / self.period_s, "host": FLEET.host,
-                  "measured_from": self.measured_from, "measured_to": self.measured_to}
+                  "measured_from": self.measured_from, "measured_to": self.measured_to,
+                  "error": self.error}
         (FLEET.results / f"{self.robot}.json").write_text(json.dumps(record))
         self.environment.runner.send_message("antcar_done", self.robot)

@@ -23,7 +23,7 @@ from antcar_lab.loadtest.ledger import latency_summary
 SAMPLE_PERIOD_S = 0.5
 # Start-up allowance on top of the measured time: interpreters, the mushroom services' first
 # view (the memory is created), the Locust workers joining.
-STARTUP_S = 90.0
+STARTUP_S = 150.0
 
 
 @dataclass(frozen=True)
@@ -145,6 +145,10 @@ def document(plan: Plan, hosts: Hosts, trace: UsageTrace) -> dict:
         f"{plan.prefix}*.json"))]
     if len(records) != plan.robots:
         raise HostError(f"{len(records)} of {plan.robots} robots wrote a record (see "
+                        f"{hosts.workdir / 'logs'})")
+    failed = [f"{r['robot']}: {r['error']}" for r in records if r["error"]]
+    if failed:
+        raise HostError("robots failed: " + "; ".join(failed) + f" (logs in "
                         f"{hosts.workdir / 'logs'})")
     latencies = [v for r in records for v in r.pop("latencies_ms")]
     start = max(r["measured_from"] for r in records)
