@@ -41,7 +41,7 @@ from locust.runners import MasterRunner
 
 from antcar.bus import BusConfig, topic_key
 from antcar.messages import DECODERS, Control, DriveCommand, Header, HomeVector, MessageError
-from antcar_lab.loadtest.ledger import RobotLedger
+from antcar_lab.loadtest.ledger import RobotLedger, latency_summary
 from antcar_lab.loadtest.views import ViewSet
 
 FLOOD_FACTOR = 10
@@ -173,6 +173,7 @@ class ZenohRobot(User):
         self.ledger = RobotLedger(options.antcar_timeout)  # the warm-up does not count
         self.started = time.monotonic()
         self.next_send = self.started
+        self.late_ms: list[float] = []  # how late each view went out: is the generator keeping up?
         self.measured_from = self.measured_to = time.time()
 
     def _on_command(self, sample: zenoh.Sample) -> None:
@@ -220,6 +221,7 @@ class ZenohRobot(User):
         if time.monotonic() - self.started >= FLEET.options.antcar_duration:
             gevent.sleep(FLEET.options.antcar_timeout)  # let the last views be answered
             raise StopUser()
+        self.late_ms.append(max(0.0, time.monotonic() - self.next_send) * 1e3)
         self._send_view()
         self.measured_to = time.time()
 
@@ -243,6 +245,6 @@ class ZenohRobot(User):
         record = {**self.ledger.to_dict(self.robot), "flooding": self.flooding,
                   "rate_hz": 1.0 / self.period_s, "host": FLEET.host,
                   "measured_from": self.measured_from, "measured_to": self.measured_to,
-                  "error": self.error}
+                  "error": self.error, "late_ms": latency_summary(getattr(self, "late_ms", []))}
         (FLEET.results / f"{self.robot}.json").write_text(json.dumps(record))
         self.environment.runner.send_message("antcar_done", self.robot)

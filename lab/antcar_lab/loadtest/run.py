@@ -160,6 +160,8 @@ def document(plan: Plan, hosts: Hosts, trace: UsageTrace) -> dict:
         "dropped": sum(r["dropped"] for r in records),
         "latency_ms": latency_summary(latencies),
         "mushroom": {**trace.summary(start, end), "processes": len(plan.robot_names())},
+        # The worst robot's p99 lateness of its sends: near zero while the generators keep up.
+        "loadgen_late_ms_p99": max(r["late_ms"]["p99"] or 0.0 for r in records),
         "hosts": [host_entry(h) for h in hosts.hosts],
         "backend": hosts.kind, "flood": plan.flood, "timeout_s": plan.timeout_s,
         "per_robot": records,
