@@ -196,3 +196,17 @@ def test_docker_parts_get_the_views_in_a_folder_their_user_can_write(tmp_path, v
         folder, copied = tar.getmember("loadtest"), tar.getmember("loadtest/views.npz")
         assert folder.isdir() and folder.mode & 0o002 and folder.uid == IMAGE_UID
         assert tar.extractfile(copied).read() == views.read_bytes()
+
+
+def test_sweep_counts_and_knee():
+    from antcar_lab.loadtest import sweep
+
+    assert sweep.parse_counts("1,5,10") == [1, 5, 10]
+    for bad in ("", "5,1", "0,2", "1,x", "2,2"):
+        with pytest.raises(ValueError, match="--sweep"):
+            sweep.parse_counts(bad)
+    robots = [1, 5, 10, 20, 30, 50]
+    bend = 20  # flat up to here, then steep: the knee is the bend
+    p99 = [5.0 + max(0, n - bend) * 3.0 for n in robots]
+    assert sweep.knee(robots, p99) == bend
+    assert sweep.knee(robots[:2], p99[:2]) is None
