@@ -26,7 +26,18 @@ import tarfile
 from pathlib import Path
 from urllib.parse import urlparse
 
-from antcar_lab.loadtest.hosts import Host, HostError, Hosts, Part, Usage, process_alive
+import docker
+from docker.context import ContextAPI
+
+from antcar_lab.loadtest.hosts import (
+    STOP_TIMEOUT_S,
+    Host,
+    HostError,
+    Hosts,
+    Part,
+    Usage,
+    process_alive,
+)
 from antcar_lab.stack import free_port
 
 PART_DIR = "/tmp/loadtest"
@@ -36,9 +47,6 @@ IMAGE_UID = 10001  # the images' `antcar` user (services/*/Dockerfile)
 
 
 def _clients(hosts: list[str], contexts: list[str]) -> list:
-    import docker
-    from docker.context import ContextAPI
-
     clients = [docker.DockerClient(base_url=url) for url in hosts]
     for name in contexts:
         context = ContextAPI.get_context(name)
@@ -52,8 +60,6 @@ def engines_or_none(hosts: list[str], contexts: list[str]) -> list | None:
     """Docker clients for the engines, each answering a ping; None where there is no engine
     (nothing given and none in the environment). A named engine that does not answer is an
     error, not a fallback."""
-    import docker
-
     try:
         clients = _clients(hosts, contexts)
         for client in clients:
@@ -119,11 +125,15 @@ class ContainerPart(Part):
         except KeyError:  # not running
             return None
 
-    def stop(self) -> None:
-        import docker
-
+    def terminate(self) -> None:
         try:
-            self.container.stop(timeout=5)
+            self.container.kill(signal="SIGTERM")
+        except docker.errors.APIError:  # not running
+            pass
+
+    def finish(self) -> None:
+        try:
+            self.container.stop(timeout=STOP_TIMEOUT_S)
             self._copy_back()
         except docker.errors.APIError:  # already gone: nothing to copy back
             pass
@@ -171,8 +181,6 @@ class DockerHosts(Hosts):
         return Host(role, name, engine_address(client))
 
     def __enter__(self) -> DockerHosts:
-        import docker
-
         for client in self.clients:
             remove_leftovers(client)
             try:
@@ -184,8 +192,6 @@ class DockerHosts(Hosts):
         return self
 
     def _start(self, host: Host, name: str, argv: list[str], env: dict[str, str]) -> Part:
-        import docker
-
         client = self.engine_of[host.name]
         container = None
         try:

@@ -67,7 +67,12 @@ class Part:
     def usage(self) -> Usage | None:
         raise NotImplementedError
 
-    def stop(self) -> None:
+    def terminate(self) -> None:
+        """Ask it to stop (SIGTERM); `finish` waits."""
+        raise NotImplementedError
+
+    def finish(self) -> None:
+        """Wait for it to stop (SIGKILL after STOP_TIMEOUT_S) and release it."""
         raise NotImplementedError
 
     def log_tail(self, lines: int = 20) -> str:
@@ -101,10 +106,11 @@ class ProcessPart(Part):
         except psutil.Error:  # exited meanwhile
             return None
 
-    def stop(self) -> None:
-        """SIGTERM, SIGKILL after STOP_TIMEOUT_S."""
+    def terminate(self) -> None:
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGTERM)
+
+    def finish(self) -> None:
         try:
             self.popen.wait(STOP_TIMEOUT_S)
         except subprocess.TimeoutExpired:
@@ -131,7 +137,6 @@ class Hosts:
         if loadgens < 1:
             raise HostError(f"at least one load-generator host is needed; got {loadgens}")
         self.workdir = workdir
-        self.n_loadgens = loadgens
         self.hosts: list[Host] = []
         self.parts: list[Part] = []
 
@@ -165,13 +170,13 @@ class Hosts:
     def _start(self, host: Host, name: str, argv: list[str], env: dict[str, str]) -> Part:
         raise NotImplementedError
 
-    def collect(self) -> None:
-        """Bring the parts' output files into `workdir` (nothing to do on a shared disk)."""
-
     def stop_parts(self) -> None:
+        """Stop every part: all are asked at once, then each is waited for."""
         for part in reversed(self.parts):
-            part.stop()
-        self.collect()
+            part.terminate()
+        for part in reversed(self.parts):
+            part.finish()
+        self.parts.clear()
 
     def __enter__(self) -> Hosts:
         return self
