@@ -148,7 +148,7 @@ def test_leftovers_of_a_dead_run_are_removed():
 def test_a_service_that_dies_is_named_and_the_hosts_are_torn_down(tmp_path, views):
     shutil.copyfile(views, tmp_path / "views.npz")
     plan = Plan(robots=1, rate_hz=10, duration_s=2, overrides=("mushroom.save_every=0",))
-    with pytest.raises(HostError, match="mushroom-lt000 .* exited with status"):
+    with pytest.raises(HostError, match="mushroom-lt0-000 .* exited with status"):
         run_loadtest(plan, netns.NetnsHosts(tmp_path, loadgens=2))
     assert not [n for n in our_namespaces() if n.startswith(f"{netns.PREFIX}{os.getpid()}-")]
 

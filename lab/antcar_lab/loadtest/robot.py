@@ -3,8 +3,8 @@
 Run it through `python -m antcar_lab.loadtest.locust_main` (Locust's own command line with this
 file as the locustfile). Each user:
 
-1. gets its robot name from the master (`antcar_claim` / `antcar_robot` messages), so names are
-   `<prefix>000`, `<prefix>001`, ... across every worker on every machine;
+1. gets its index from the master (`antcar_claim` / `antcar_robot` messages), so its name
+   (names.py: `lt0-000`, `lt0-001`, ...) is unique across every worker on every machine;
 2. puts its mushroom service in home mode and sends views until the first DriveCommand comes
    back (the warm-up: the service creates the robot's memory on its first view);
 3. for `--antcar-duration` seconds publishes a HomeVector and a Thumbnail (the rendered views of
@@ -42,6 +42,7 @@ from locust.runners import MasterRunner
 from antcar.bus import BusConfig, topic_key
 from antcar.messages import DECODERS, Control, DriveCommand, Header, HomeVector, MessageError
 from antcar_lab.loadtest.ledger import RobotLedger, latency_summary
+from antcar_lab.loadtest.names import robot_name
 from antcar_lab.loadtest.views import ViewSet
 
 FLOOD_FACTOR = 10
@@ -59,7 +60,9 @@ def _options(parser) -> None:
     group = parser.add_argument_group("antcar", "the simulated robots")
     group.add_argument("--antcar-views", default="views.npz", help="rendered views (.npz)")
     group.add_argument("--antcar-results", default="results", help="folder for robot records")
-    group.add_argument("--antcar-prefix", default="lt", help="robot names: PREFIX000, ...")
+    group.add_argument("--antcar-prefix", default="lt", help="robot names: PREFIX0-000, ...")
+    group.add_argument("--antcar-shards", type=int, default=1,
+                       help="mushroom shards the names are spread over (names.py)")
     group.add_argument("--antcar-rate", type=float, default=10.0, help="views per second")
     group.add_argument("--antcar-duration", type=float, default=10.0, help="measured seconds")
     group.add_argument("--antcar-timeout", type=float, default=1.0,
@@ -146,7 +149,7 @@ class ZenohRobot(User):
     def on_start(self) -> None:
         options = FLEET.options
         self.index = FLEET.claim()
-        self.robot = f"{options.antcar_prefix}{self.index:03d}"
+        self.robot = robot_name(options.antcar_prefix, self.index, options.antcar_shards)
         self.flooding = self.index < options.antcar_flood
         self.period_s = 1.0 / (options.antcar_rate * (FLOOD_FACTOR if self.flooding else 1))
         self.ledger = RobotLedger(options.antcar_timeout)

@@ -14,11 +14,13 @@ the robots' records are merged into the document `antcar loadtest --json` prints
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, field
 
 from antcar_lab.loadtest.hosts import Host, HostError, Hosts, Part
 from antcar_lab.loadtest.ledger import latency_summary
+from antcar_lab.loadtest.names import robot_name
 
 SAMPLE_PERIOD_S = 0.5
 # Start-up allowance on top of the measured time: interpreters, the mushroom services' first
@@ -34,19 +36,20 @@ class Plan:
     timeout_s: float = 1.0  # a view unanswered this long is dropped
     flood: int = 0  # how many robots send at 10x the rate
     overrides: tuple[str, ...] = ()  # `--set` values for the mushroom services
-    prefix: str = "lt"  # robot names: PREFIX000, PREFIX001, ...
+    prefix: str = "lt"  # robot names (names.py)
+    shards: int = 1  # mushroom shards the robots are spread over
 
     def __post_init__(self) -> None:
         if self.robots < 1:
             raise ValueError(f"--robots must be at least 1; got {self.robots}")
-        if not self.rate_hz > 0 or not self.duration_s > 0 or not self.timeout_s > 0:
+        if not all(0 < v < math.inf for v in (self.rate_hz, self.duration_s, self.timeout_s)):
             raise ValueError(f"rate ({self.rate_hz}), duration ({self.duration_s}) and timeout "
                              f"({self.timeout_s}) must be positive")
         if not 0 <= self.flood <= self.robots:
             raise ValueError(f"--flood {self.flood} must be between 0 and --robots")
 
     def robot_names(self) -> list[str]:
-        return [f"{self.prefix}{i:03d}" for i in range(self.robots)]
+        return [robot_name(self.prefix, i, self.shards) for i in range(self.robots)]
 
 
 @dataclass
@@ -74,7 +77,8 @@ class UsageTrace:
 def locust_options(plan: Plan) -> list[str]:
     """The robots' own options (robot.py), for the master and every worker."""
     return ["--antcar-views", "views.npz", "--antcar-results", "results",
-            "--antcar-prefix", plan.prefix, "--antcar-rate", repr(plan.rate_hz),
+            "--antcar-prefix", plan.prefix, "--antcar-shards", str(plan.shards),
+            "--antcar-rate", repr(plan.rate_hz),
             "--antcar-duration", repr(plan.duration_s), "--antcar-timeout", repr(plan.timeout_s),
             "--antcar-flood", str(plan.flood)]
 
