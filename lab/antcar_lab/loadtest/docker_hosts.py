@@ -43,7 +43,7 @@ from antcar_lab.stack import free_port
 PART_DIR = "/tmp/loadtest"
 OWNER_LABEL = "antcar.loadtest.owner"
 OUTPUTS = ("results/", "locust_")
-IMAGE_UID = 10001  # the images' `antcar` user (services/*/Dockerfile)
+IMAGE_UID = 10001  # the images' `antcar` user (the Dockerfile)
 
 
 def _clients(hosts: list[str], contexts: list[str]) -> list:
@@ -188,7 +188,7 @@ class DockerHosts(Hosts):
             except docker.errors.ImageNotFound:
                 raise HostError(f"image {self.image} is not on the engine at "
                                 f"{client.api.base_url}: build it there first "
-                                "(docker build -f lab/Dockerfile -t antcar/lab:dev .)") from None
+                                "(docker build --target lab -t antcar/lab:dev .)") from None
         return self
 
     def _start(self, host: Host, name: str, argv: list[str], env: dict[str, str]) -> Part:
