@@ -79,6 +79,11 @@ def test_loadtest_json_on_local_processes(tmp_path, views):
     assert doc["mushroom"]["cpu_percent"] > 0 and doc["mushroom"]["rss_mb"] > 0
     assert {h["role"] for h in doc["hosts"]} == {"router", "mushroom", "loadgen"}
     assert all(h["address"] for h in doc["hosts"])
+    # Where the time goes inside the service: every hop measured, together less than the worst
+    # whole round trip.
+    hops = doc["service_hops_ms"]
+    assert set(hops) == {"to_service", "queued", "decode", "step", "publish"}
+    assert all(v >= 0 for v in hops.values()) and sum(hops.values()) < lat["max"]
     # Locust's own statistics count the same views as the robots' records, robot by robot.
     with open(tmp_path / "run" / "locust_stats.csv") as stats:
         rows = {row["Name"]: row for row in csv.DictReader(stats)}

@@ -85,3 +85,22 @@ def latency_summary(latencies_ms: list[float]) -> dict:
     return {"p50": round(float(np.percentile(values, 50)), 3),
             "p99": round(float(np.percentile(values, 99)), 3),
             "max": round(float(values.max()), 3)}
+
+
+# The mushroom service's time marks of a thumbnail (antcar_mushroom.hops), as hop names.
+HOPS = {"to_service": ("stamp", "arrived"), "queued": ("arrived", "taken"),
+        "decode": ("taken", "decoded"), "step": ("decoded", "stepped"),
+        "publish": ("stepped", "published")}
+
+
+def hop_medians(hops: dict | None) -> dict | None:
+    """Median ms of each hop inside the service, from its status's `hops` (None without)."""
+    if not hops or not hops.get("rows"):
+        return None
+    rows = np.asarray(hops["rows"], dtype=np.int64)
+    rows = rows[(rows > 0).all(axis=1)]  # rejected thumbnails have no publish marks
+    if not len(rows):
+        return None
+    column = {name: i for i, name in enumerate(hops["marks"])}
+    return {hop: round(float(np.median(rows[:, column[b]] - rows[:, column[a]])) / 1e6, 4)
+            for hop, (a, b) in HOPS.items()}

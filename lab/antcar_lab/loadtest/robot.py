@@ -41,7 +41,7 @@ from locust.runners import MasterRunner
 
 from antcar.bus import BusConfig, topic_key
 from antcar.messages import DECODERS, Control, DriveCommand, Header, HomeVector, MessageError
-from antcar_lab.loadtest.ledger import RobotLedger, latency_summary
+from antcar_lab.loadtest.ledger import RobotLedger, hop_medians, latency_summary
 from antcar_lab.loadtest.names import robot_name
 from antcar_lab.loadtest.views import ViewSet
 
@@ -238,15 +238,27 @@ class ZenohRobot(User):
                  response_length=0, context={},
                  exception=DroppedView(f"no DriveCommand in {FLEET.options.antcar_timeout} s"))
 
+    def _service_status(self) -> dict:
+        """The mushroom service's status for this robot ({} when it does not answer)."""
+        replies = FLEET.session.get(f"antcar/{self.robot}/mushroom/status", timeout=2.0)
+        deadline = time.monotonic() + 2.5
+        while time.monotonic() < deadline:  # polled: a blocking receive would stall gevent
+            reply = replies.try_recv()
+            if reply is not None:
+                return json.loads(reply.ok.payload.to_bytes()) if reply.ok is not None else {}
+            gevent.sleep(0.01)
+        return {}
+
     def on_stop(self) -> None:
         if getattr(self, "finished", True):  # never started, or already written
             return
         self.finished = True
         self._report(self.ledger.settle(time.perf_counter_ns()))
+        hops = hop_medians(self._service_status().get("hops"))
         for entity in self.declared:
             entity.undeclare()
-        record = {**self.ledger.to_dict(self.robot), "flooding": self.flooding,
-                  "rate_hz": 1.0 / self.period_s, "host": FLEET.host,
+        record = {**self.ledger.to_dict(self.robot), "service_hops_ms": hops,
+                  "flooding": self.flooding, "rate_hz": 1.0 / self.period_s, "host": FLEET.host,
                   "measured_from": self.measured_from, "measured_to": self.measured_to,
                   "error": self.error, "late_ms": latency_summary(getattr(self, "late_ms", []))}
         (FLEET.results / f"{self.robot}.json").write_text(json.dumps(record))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 import time
 from dataclasses import dataclass, field
 
@@ -166,11 +167,20 @@ def document(plan: Plan, hosts: Hosts, trace: UsageTrace) -> dict:
         "mushroom": {**trace.summary(start, end), "processes": len(plan.robot_names())},
         # The worst robot's p99 lateness of its sends: near zero while the generators keep up.
         "loadgen_late_ms_p99": max(r["late_ms"]["p99"] or 0.0 for r in records),
+        "service_hops_ms": median_hops([r["service_hops_ms"] for r in records]),
         "hosts": [host_entry(h) for h in hosts.hosts],
         "backend": hosts.kind, "flood": plan.flood, "timeout_s": plan.timeout_s,
         "per_robot": records,
         "locust_csv": sorted(str(p) for p in hosts.workdir.glob("locust_*.csv")),
     }
+
+
+def median_hops(per_robot: list[dict | None]) -> dict | None:
+    """Each hop's median over the robots whose service reported its time marks."""
+    known = [hops for hops in per_robot if hops]
+    if not known:
+        return None
+    return {hop: round(statistics.median(h[hop] for h in known), 4) for hop in known[0]}
 
 
 def host_entry(host: Host) -> dict:
