@@ -308,6 +308,13 @@ class Bus:
                 return json.loads(reply.payload)
         return None
 
+    def put_to(self, robot: str, name: str, msg: Message, command: bool = False) -> None:
+        """Put `msg` on topic `name` of another robot (a service serving many robots);
+        `command` as for `publisher`."""
+        kwargs = {"priority": zenoh.Priority.INTERACTIVE_HIGH, "express": True,
+                  "congestion_control": zenoh.CongestionControl.BLOCK} if command else {}
+        self._open_session.put(topic_key(robot, name), msg.encode(), **kwargs)
+
     def put_bytes(self, name: str, payload: bytes) -> None:
         """Put raw bytes on topic `name`, bypassing message encoding (tools and tests)."""
         self._open_session.put(topic_key(self.robot, name), payload)

@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loadgens", type=int, default=2,
                         help="load-generator hosts, one Locust worker each (default 2)")
     parser.add_argument("--sweep", metavar="N,N,...", help="one test per robot count")
+    parser.add_argument("--mushroom", choices=("per-robot", "fleet"), default="per-robot",
+                        help="one service process per robot, or the fleet service "
+                             "(antcar_mushroom.fleet)")
+    parser.add_argument("--shards", type=int, default=1,
+                        help="fleet service processes, robots split by name (default 1)")
     parser.add_argument("--flood", type=int, default=0,
                         help="how many robots send at 10x the rate (default 0)")
     parser.add_argument("--timeout", type=float, default=1.0,
@@ -90,7 +95,8 @@ def run_once(args: argparse.Namespace, robots: int, views: Path, workdir: Path) 
     workdir.mkdir(parents=True)
     shutil.copyfile(views, workdir / "views.npz")
     plan = Plan(robots=robots, rate_hz=args.rate, duration_s=args.duration,
-                timeout_s=args.timeout, flood=args.flood, overrides=tuple(args.overrides))
+                timeout_s=args.timeout, flood=args.flood, overrides=tuple(args.overrides),
+                mushroom=args.mushroom, shards=args.shards)
     print(f"[loadtest] {robots} robots at {args.rate:g} Hz for {args.duration:g} s on "
           f"{args.hosts} hosts", file=sys.stderr, flush=True)
     return run_loadtest(plan, make_hosts(args, workdir))
@@ -107,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         counts = sweep.parse_counts(args.sweep) if args.sweep else [args.robots]
         Plan(robots=max(counts), rate_hz=args.rate, duration_s=args.duration,
-             timeout_s=args.timeout, flood=args.flood)  # bad values fail before any work
+             timeout_s=args.timeout, flood=args.flood, mushroom=args.mushroom,
+             shards=args.shards)  # bad values fail before any work
         args.out.mkdir(parents=True, exist_ok=True)
         views = prepare_views(args, args.out)
         if args.render_only:

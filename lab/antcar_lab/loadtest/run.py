@@ -21,12 +21,13 @@ from dataclasses import dataclass, field
 
 from antcar_lab.loadtest.hosts import Host, HostError, Hosts, Part
 from antcar_lab.loadtest.ledger import latency_summary
-from antcar_lab.loadtest.names import robot_name
+from antcar_lab.loadtest.names import robot_name, shard_robots
 
 SAMPLE_PERIOD_S = 0.5
 # Start-up allowance on top of the measured time: interpreters, the mushroom services' first
 # view (the memory is created), the Locust workers joining.
 STARTUP_S = 150.0
+MUSHROOM_KINDS = ("per-robot", "fleet")
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,8 @@ class Plan:
     flood: int = 0  # how many robots send at 10x the rate
     overrides: tuple[str, ...] = ()  # `--set` values for the mushroom services
     prefix: str = "lt"  # robot names (names.py)
-    shards: int = 1  # mushroom shards the robots are spread over
+    mushroom: str = "per-robot"  # one service process per robot, or the fleet service
+    shards: int = 1  # fleet service processes, the robots split between them by name
 
     def __post_init__(self) -> None:
         if self.robots < 1:
@@ -46,6 +48,11 @@ class Plan:
         if not all(0 < v < math.inf for v in (self.rate_hz, self.duration_s, self.timeout_s)):
             raise ValueError(f"rate ({self.rate_hz}), duration ({self.duration_s}) and timeout "
                              f"({self.timeout_s}) must be positive")
+        if self.mushroom not in MUSHROOM_KINDS:
+            raise ValueError(f"--mushroom {self.mushroom!r}: choose {', '.join(MUSHROOM_KINDS)}")
+        if self.shards < 1 or (self.shards > 1 and self.mushroom != "fleet"):
+            raise ValueError(f"--shards {self.shards}: at least 1, and more only with the fleet "
+                             "service (--mushroom fleet)")
         if not 0 <= self.flood <= self.robots:
             raise ValueError(f"--flood {self.flood} must be between 0 and --robots")
 
@@ -92,13 +99,21 @@ def start_parts(plan: Plan, hosts: Hosts) -> tuple[Part, list[Part], list[Part]]
     env = {"ANTCAR_ROUTER": hosts.router_endpoint}
     mushroom_host = hosts.host("mushroom")
     memory = f"{hosts.part_dir}/memory"
-    mushrooms = [
-        hosts.start(mushroom_host, f"mushroom-{robot}",
-                    [py, "-m", "antcar_mushroom",
-                     "--set", f'mushroom.memory_path="{memory}/{robot}.acmb"',
-                     *(arg for item in plan.overrides for arg in ("--set", item))],
-                    {**env, "ANTCAR_ROBOT": robot})
-        for robot in plan.robot_names()]
+    overrides = [arg for item in plan.overrides for arg in ("--set", item)]
+    if plan.mushroom == "fleet":
+        mushrooms = [
+            hosts.start(mushroom_host, f"mushroom-fleet{j}",
+                        [py, "-m", "antcar_mushroom.fleet", "--robot",
+                         shard_robots(plan.prefix, j),
+                         "--set", f'mushroom.fleet.memory_dir="{memory}"', *overrides], env)
+            for j in range(plan.shards)]
+    else:
+        mushrooms = [
+            hosts.start(mushroom_host, f"mushroom-{robot}",
+                        [py, "-m", "antcar_mushroom",
+                         "--set", f'mushroom.memory_path="{memory}/{robot}.acmb"', *overrides],
+                        {**env, "ANTCAR_ROBOT": robot})
+            for robot in plan.robot_names()]
     locust = [py, "-m", "antcar_lab.loadtest.locust_main"]
     master_host = hosts.loadgens[0]
     workers = [
@@ -164,7 +179,8 @@ def document(plan: Plan, hosts: Hosts, trace: UsageTrace) -> dict:
         "answered": sum(r["answered"] for r in records),
         "dropped": sum(r["dropped"] for r in records),
         "latency_ms": latency_summary(latencies),
-        "mushroom": {**trace.summary(start, end), "processes": len(plan.robot_names())},
+        "mushroom": {**trace.summary(start, end), "kind": plan.mushroom,
+                     "processes": plan.robots if plan.mushroom == "per-robot" else plan.shards},
         # The worst robot's p99 lateness of its sends: near zero while the generators keep up.
         "loadgen_late_ms_p99": max(r["late_ms"]["p99"] or 0.0 for r in records),
         "service_hops_ms": median_hops([r["service_hops_ms"] for r in records]),

@@ -77,9 +77,12 @@ class MushroomCore:
             return (self.mode == "learn" and not self.labeller.learning_nest
                     and self.labeller.source == "pi" and self.answers.repeat(step) is None)
 
-    def handle(self, thumbnail: Thumbnail, vector: HomeVector | None) -> Answer | None:
+    def handle(self, thumbnail: Thumbnail, vector: HomeVector | None,
+               computed: tuple[MushroomBody, np.ndarray] | None = None) -> Answer | None:
         """The answer to one thumbnail (None: rejected, logged and counted). A repeated lockstep
-        step gets the step's answer again; only a step's first offering can be learned."""
+        step gets the step's answer again; only a step's first offering can be learned.
+        `computed`: (memory, unfamiliarity) of this thumbnail from a batch across memories
+        (model.unfamiliarity_of_many), used only if that memory is still the current one."""
         step = thumbnail.step
         with self._lock:
             repeat = self.answers.repeat(step)
@@ -90,7 +93,10 @@ class MushroomCore:
             if not self._accept_pn_code(pn.size, thumbnail.pn_code(), step):
                 return None
             mb = self.memory.mb
-            unfamiliarity = mb.unfamiliarity(pn)
+            if computed is not None and computed[0] is mb:
+                unfamiliarity = computed[1]
+            else:
+                unfamiliarity = mb.unfamiliarity(pn)
             steering, throttle = self.outputs(unfamiliarity)
             learned = "none"
             if self.answers.first(step) and self.mode == "learn":

@@ -346,3 +346,23 @@ class MushroomBody(VisualMemory):
                 raise ValueError(f"the PN baseline must be {self.n_pn} finite values")
             self.pn_baseline = pn_baseline.copy()
         self._n_views = {label: int(n_views.get(label, 0)) for label in Label}
+
+
+def unfamiliarity_of_many(bodies: Sequence[MushroomBody], pns: np.ndarray) -> np.ndarray:
+    """float32 (B, 5): the unfamiliarity of view b through memory b, for B memories at once
+    (a mushroom service for many robots). Memories with the same wiring share one batched KC
+    expansion, each view coded with its own memory's PN baseline; each memory reads out only
+    its own view, so no memory's state touches another's answer. The same values as
+    `bodies[b].unfamiliarity(pns[b])`."""
+    pns = np.asarray(pns, dtype=np.float32)
+    out = np.empty((len(bodies), N_MBONS), dtype=np.float32)
+    groups: dict[tuple, list[int]] = {}
+    for row, body in enumerate(bodies):
+        groups.setdefault((body.n_pn, body.adapts, body.wiring_fingerprint()), []).append(row)
+    for rows in groups.values():
+        first = bodies[rows[0]]
+        baselines = np.stack([bodies[row].pn_baseline for row in rows])
+        kc_active = first._kc_active_batch(pns[rows], baselines)  # (2, len(rows), k)
+        for column, row in enumerate(rows):
+            out[row] = bodies[row]._readout(np.ascontiguousarray(kc_active[:, column]))
+    return out

@@ -21,6 +21,21 @@ from antcar_mushroom.throttle_calibration import CalibrationConfig
 
 
 @dataclass(frozen=True)
+class FleetSettings:
+    """The `[mushroom.fleet]` table, for `python -m antcar_mushroom.fleet` (many robots).
+    memory_dir: one memory file per robot, `<robot>.acmb` (repo-relative unless absolute).
+    idle_s: a robot silent this long is saved and forgotten (its memory stays on disk).
+    """
+
+    memory_dir: str = "state/mushroom/fleet"
+    idle_s: float = setting(60.0, above=0.0)
+
+    def memory_folder(self) -> Path:
+        path = Path(self.memory_dir).expanduser()
+        return path if path.is_absolute() else repo_root() / path
+
+
+@dataclass(frozen=True)
 class MushroomSettings:
     """memory_path: the learned weights (repo-relative unless absolute).
     save_every: learned views between atomic saves (also saved on shutdown).
@@ -28,6 +43,7 @@ class MushroomSettings:
     pair_timeout_s: lockstep: wall seconds to wait for HomeVector(step=n) to label step n.
     learn_every: learn one view per this many offered (`ViewSpacing`).
     throttle_calibration: fit the throttle curve from the learning walk when homing starts.
+    fleet: the service for many robots (`FleetSettings`).
     model: the mushroom body (`MBConfig`), whose keys are in the `[mushroom]` table itself.
     """
 
@@ -37,6 +53,7 @@ class MushroomSettings:
     pair_timeout_s: float = setting(2.0, lo=0.0)
     learn_every: float = setting(1.0, lo=1.0)
     throttle_calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    fleet: FleetSettings = field(default_factory=FleetSettings)
     model: MBConfig = same_table(MBConfig)
 
     @classmethod
