@@ -93,15 +93,33 @@ def test_loadtest_json_on_local_processes(tmp_path, views):
         assert int(row["Failure Count"]) == robot["dropped"]
 
 
-def test_a_flooding_robot_sends_ten_times_as_much_and_the_others_drop_nothing(tmp_path, views):
-    doc = loadtest(["--robots", "3", "--rate", "10", "--duration", "3", "--flood", "1"],
-                   tmp_path, views)
+@pytest.mark.parametrize("mushroom", ["per-robot", "fleet"])
+def test_a_flooding_robot_sends_ten_times_as_much_and_the_others_drop_nothing(
+        tmp_path, views, mushroom):
+    doc = loadtest(["--robots", "3", "--rate", "10", "--duration", "3", "--flood", "1",
+                    "--mushroom", mushroom], tmp_path, views)
+    assert doc["mushroom"]["kind"] == mushroom
     flooding = [r for r in doc["per_robot"] if r["flooding"]]
     others = [r for r in doc["per_robot"] if not r["flooding"]]
     assert len(flooding) == 1 and len(others) == 2
     assert flooding[0]["rate_hz"] == 10 * others[0]["rate_hz"]
     assert flooding[0]["sent"] > 5 * max(r["sent"] for r in others)
     assert all(r["dropped"] == 0 and r["answered"] == r["sent"] for r in others)
+
+
+def test_two_fleet_shards_split_the_robots_by_key_expression(tmp_path, views):
+    doc = loadtest(["--robots", "4", "--rate", "10", "--duration", "3", "--mushroom", "fleet",
+                    "--shards", "2"], tmp_path, views)
+    assert doc["mushroom"] == {**doc["mushroom"], "kind": "fleet", "processes": 2}
+    assert all(r["answered"] > 0 and r["dropped"] == 0 for r in doc["per_robot"])
+    run = tmp_path / "run"
+    names = sorted(r["robot"] for r in doc["per_robot"])
+    assert sorted(p.stem for p in (run / "memory").glob("*.acmb")) == names
+    for shard in (0, 1):  # each shard serves the robots of its chunk, and only those
+        log = (run / "logs" / f"mushroom-fleet{shard}.log").read_text()
+        assert f"robot lt{shard}-$*" in log
+        mine = [n for n in names if n.startswith(f"lt{shard}-")]
+        assert len(mine) == 2 and log.count("new memory for") == len(mine)
 
 
 @needs_netns
