@@ -69,8 +69,10 @@ def test_each_robot_learns_only_its_own_views(router, spawn_service, tmp_path, v
         assert wait_until(lambda: query_status(a, "mushroom") is not None, 30), fleet.log()
         for action, value in (("set_mode", "learn"), ("set_label", "left")):
             controls.put(Control(header=a.header("control"), action=action, value=value))
-        assert wait_until(lambda: (query_status(a, "mushroom") or {}).get("robots", {}).get(
-            a.robot, {}).get("mode") == "learn", 10), fleet.log()
+        # Both controls applied (they may arrive in either order) before the first view.
+        assert wait_until(lambda: {"mode": "learn", "label_source": "left"}.items() <= (
+            query_status(a, "mushroom") or {}).get("robots", {}).get(a.robot, {}).items(),
+            10), fleet.log()
 
         def learned_views() -> int:
             status = query_status(a, "mushroom") or {}
