@@ -7,6 +7,8 @@ A recording opens in Foxglove or Lichtblick as it is, and reads back losslessly 
 - thumbnails, GNSS fixes and the simulated pose use Foxglove's well-known schemas
   (`foxglove.RawImage`, `foxglove.LocationFix`, `foxglove.PoseInFrame`), so the Image, Map and
   3D panels show them; the whole antcar message rides along under the key `antcar`;
+- raw camera frames (`CameraFrame`, when the camera publishes them) are `foxglove.CompressedImage`
+  records in lossless PNG; their antcar part holds everything but the pixels;
 - every other message (MBState, HomeVector, DriveCommand, Control, Event) is the antcar message
   itself as JSON, arrays as lists, under the schema `antcar.<Type>` generated from its dataclass.
 
@@ -27,6 +29,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import msgpack
 import numpy as np
 from mcap.exceptions import EndOfFile, McapError
@@ -35,12 +38,15 @@ from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
 
 from antcar import messages
+from antcar.camera_frame import CameraFrame
 from antcar.messages import DECODERS, MESSAGE_TYPES, GnssFix, Message, MessageError, Pose, Thumbnail
 
 PROFILE = "antcar"
 MESSAGE_ENCODING = "json"
 WELL_KNOWN = {Thumbnail: "foxglove.RawImage", GnssFix: "foxglove.LocationFix",
-              Pose: "foxglove.PoseInFrame"}
+              Pose: "foxglove.PoseInFrame", CameraFrame: "foxglove.CompressedImage"}
+# Fields a well-known record holds in its Foxglove part only (big arrays: not twice).
+IN_VIEW_ONLY = {CameraFrame: ("image",)}
 WELL_KNOWN_PAYLOAD_KEY = "antcar"  # where the whole antcar message sits in a well-known record
 
 
@@ -59,6 +65,10 @@ _FOXGLOVE_SCHEMAS = {
         "timestamp": _TIME, "frame_id": {"type": "string"}, "width": {"type": "integer"},
         "height": {"type": "integer"}, "encoding": {"type": "string"},
         "step": {"type": "integer"},
+        "data": {"type": "string", "contentEncoding": "base64"},
+    },
+    "foxglove.CompressedImage": {
+        "timestamp": _TIME, "frame_id": {"type": "string"}, "format": {"type": "string"},
         "data": {"type": "string", "contentEncoding": "base64"},
     },
     "foxglove.LocationFix": {
@@ -97,6 +107,8 @@ def _field_schemas(cls) -> dict:
     props = {"type": {"const": cls.TYPE}, "version": {"const": cls.VERSION}} \
         if cls is not messages.Header else {}
     for f in dataclasses.fields(cls):
+        if f.name in IN_VIEW_ONLY.get(cls, ()):
+            continue
         if f.name == "header":
             props["header"] = {"type": "object", "properties": _field_schemas(messages.Header)}
             continue
@@ -135,6 +147,8 @@ def to_record(msg: Message) -> bytes:
     """The JSON record of `msg` on its channel."""
     body = {"type": msg.TYPE, "version": msg.VERSION}
     for f in dataclasses.fields(msg):
+        if f.name in IN_VIEW_ONLY.get(type(msg), ()):
+            continue
         value = getattr(msg, f.name)
         if isinstance(value, messages.Header):
             value = dataclasses.asdict(value)
@@ -149,10 +163,11 @@ def to_record(msg: Message) -> bytes:
 def from_record(data: bytes, cls: type[Message]) -> Message:
     """The message a JSON record holds, validated as the bus validates it (MessageError)."""
     try:
-        body = json.loads(data)
-        if cls in WELL_KNOWN:
-            body = body[WELL_KNOWN_PAYLOAD_KEY]
+        record = json.loads(data)
+        body = record[WELL_KNOWN_PAYLOAD_KEY] if cls in WELL_KNOWN else record
         values = {"header": messages.Header(**body["header"])}
+        if cls in IN_VIEW_ONLY:
+            values.update(_VIEW_READERS[cls](record))
         for f in dataclasses.fields(cls):
             if f.name == "header" or f.name not in body:
                 continue
@@ -204,7 +219,26 @@ def _pose_in_frame(msg: Pose) -> dict:
                                      "w": math.cos(msg.yaw / 2)}}}
 
 
-_FOXGLOVE_VIEWS = {Thumbnail: _raw_image, GnssFix: _location_fix, Pose: _pose_in_frame}
+def _compressed_image(msg: CameraFrame) -> dict:
+    ok, png = cv2.imencode(".png", cv2.cvtColor(msg.image, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise MessageError("CameraFrame", "image", "OpenCV could not encode it as PNG")
+    return {"timestamp": _stamp(msg), "frame_id": msg.header.frame_id or "camera",
+            "format": "png", "data": base64.b64encode(png.tobytes()).decode()}
+
+
+def _frame_pixels(record: dict) -> dict:
+    """The `image` field of a CameraFrame from its CompressedImage record."""
+    png = np.frombuffer(base64.b64decode(record["data"], validate=True), np.uint8)
+    bgr = cv2.imdecode(png, cv2.IMREAD_COLOR) if record.get("format") == "png" else None
+    if bgr is None:
+        raise ValueError(f"data is not a PNG image (format {record.get('format')!r})")
+    return {"image": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)}
+
+
+_FOXGLOVE_VIEWS = {Thumbnail: _raw_image, GnssFix: _location_fix, Pose: _pose_in_frame,
+                   CameraFrame: _compressed_image}
+_VIEW_READERS = {CameraFrame: _frame_pixels}
 
 
 # --- reading ---------------------------------------------------------------------------------

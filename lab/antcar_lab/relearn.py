@@ -19,8 +19,9 @@ Plots: `familiarity.png` (each MBON's trace, recorded and re-run) and `steering.
 `--render` (a recording of the simulated robot) replays the recorded poses instead of the
 views, to a simulated camera beside the mushroom, so camera and optic-lobe settings
 (`--set camera.normalisation='"none"'`) are re-run too; the world is the config's, as it was
-for the recorded run. Raw frames of the real camera are not on the bus, so a recording of the
-real robot re-runs the mushroom only.
+for the recorded run. `--raw` (a recording with the camera's raw frames, `[camera.raw]`) runs
+the optic lobes of the configuration on the recorded frames instead (antcar_lab.raw_views), so
+optic-lobe settings are re-run on a recording of the real robot too.
 """
 
 from __future__ import annotations
@@ -34,9 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
+from antcar import config as antcar_config
 from antcar.bus import Bus
 from antcar.files import write_atomically
 from antcar.messages import LABELS, MBON_NAMES, MBState, Pose, Thumbnail
+from antcar_lab.raw_views import views_from_frames
 from antcar_lab.recording import RecordingError
 from antcar_lab.replay import Replayer, add_replay_arguments, load, topic_name
 from antcar_lab.stack import Stack, StackError, override_strings
@@ -138,14 +141,19 @@ def plot(recorded: dict[int, MBState], rerun: dict[int, MBState], out: Path,
 
 
 def relearn(path: Path, out: Path, overrides: list[str], config_path: str | None = None,
-            allow_truncated: bool = False, render: bool = False) -> dict:
+            allow_truncated: bool = False, render: bool = False, raw: bool = False) -> dict:
     """Re-run the recording through a fresh mushroom (with `render`, a simulated camera and a
-    fresh mushroom); writes relearn.json and the plots."""
+    fresh mushroom; with `raw`, the optic lobes on the recorded frames first); writes
+    relearn.json and the plots."""
+    if render and raw:
+        raise ValueError("--render and --raw are two ways to re-run the optic lobes: pick one")
     items = load(path, allow_truncated)
     if render and not any(topic_name(item) == "pose" for item in items):
         raise RecordingError(f"{path}: no poses recorded: --render needs a recording of the "
                              "simulated robot")
     recorded = States()
+    if raw:
+        items = views_from_frames(items, antcar_config.load(config_path, overrides), path)
     for item in items:
         if topic_name(item) == "mb_state":
             recorded.add(item.message)
@@ -164,7 +172,7 @@ def relearn(path: Path, out: Path, overrides: list[str], config_path: str | None
             bus.subscribe("mb_state", MBState, rerun.add)
             replayed = Replayer(bus, rate=None, lockstep=True, topics=inputs,
                                 view=view).replay(items)
-    results = {"recording": str(path), "overrides": overrides, "rendered": render,
+    results = {"recording": str(path), "overrides": overrides, "rendered": render, "raw": raw,
                "replay": replayed.to_dict(),
                **compare(recorded.snapshot(), rerun.snapshot())}
     label = "re-run: " + (", ".join(overrides) or "same config")
@@ -184,13 +192,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="render the views again from the recorded poses with the simulated "
                              "camera, so camera and optic-lobe settings are re-run too "
                              "(recordings of the simulated robot)")
+    parser.add_argument("--raw", action="store_true",
+                        help="run the optic lobes on the recorded raw frames, so optic-lobe "
+                             "settings are re-run too (recordings with [camera.raw] frames)")
     add_replay_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         results = relearn(args.recording, args.out, args.overrides, args.config,
-                          args.allow_truncated, args.render)
+                          args.allow_truncated, args.render, args.raw)
     except (RecordingError, ValueError, StackError) as exc:
         print(f"antcar relearn: {exc}", file=sys.stderr)
         return 1

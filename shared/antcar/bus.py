@@ -46,6 +46,7 @@ DEFAULT_ROBOT = "antcar"
 # Key expressions: antcar/<robot>/<service>/<topic>. docs/topics.md holds the table.
 TOPICS = {
     "thumbnail": ("camera", "thumbnail"),
+    "frame": ("camera", "frame"),  # raw frames, when [camera.raw] enables them
     "fix": ("pi", "fix"),
     "home_vector": ("pi", "home_vector"),
     "pi_control": ("pi", "control"),

@@ -392,7 +392,7 @@ def _array_from_wire(type_name, name, raw, meta) -> np.ndarray:
         dtype = np.dtype(raw["dtype"])
     except TypeError as exc:
         raise MessageError(type_name, name, f"unknown dtype {raw['dtype']!r}") from exc
-    if dtype.kind != "f" or dtype.newbyteorder("=") != np.dtype(meta["dtype"]):
+    if dtype.kind not in "fu" or dtype.newbyteorder("=") != np.dtype(meta["dtype"]):
         raise MessageError(type_name, name, f"dtype {dtype} is not {meta['dtype']}")
     if len(data) != count * dtype.itemsize:
         raise MessageError(type_name, name, f"{len(data)} bytes for shape {tuple(shape)}")

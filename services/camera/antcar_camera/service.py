@@ -11,6 +11,10 @@ A frame the optic lobes cannot use (wrong size for the calibrated circle, a rend
 logged, counted in `bad_frames` and not published; the service keeps running. The status
 (`antcar/<robot>/camera/status`) holds `published`, `bad_frames`, the capture-to-publish
 latency (p50, p99 over the last 300 frames, in ms), `dropped` and the backend's own counters.
+
+With `[camera.raw] every = n` (off by default), every n-th frame also goes out as it was read,
+before the optic lobes, as a `CameraFrame` on `frame` (antcar_camera.raw_frames), counted in
+`raw_frames`.
 """
 
 from __future__ import annotations
@@ -25,10 +29,11 @@ from collections import deque
 import numpy as np
 
 from antcar.bus import Bus
-from antcar.messages import Thumbnail
+from antcar.messages import Header, Thumbnail
 from antcar.sim_settings import sim_settings
 from antcar_camera.optic_lobes import OpticLobes
-from antcar_camera.settings import BACKENDS, CameraSettings, camera_settings
+from antcar_camera.raw_frames import RawFrames
+from antcar_camera.settings import BACKENDS, CameraSettings, RawFrameSettings, camera_settings
 from antcar_camera.source import Frame, FrameSource
 
 log = logging.getLogger("antcar_camera")
@@ -41,20 +46,25 @@ class CameraService:
     """A Part (see antcar.service): reads its source, publishes one Thumbnail per frame."""
 
     def __init__(self, source: FrameSource, optic_lobes: OpticLobes, backend: str,
-                 frame_size: tuple[int, int] | None = None):
+                 frame_size: tuple[int, int] | None = None,
+                 raw: RawFrameSettings | None = None):
         self.source = source
         self.optic_lobes = optic_lobes
         self.backend = backend
         self.frame_size = frame_size  # (width, height) the circle was calibrated for
+        self.raw_frames = RawFrames(raw or RawFrameSettings(), optic_lobes.config.circle)
         self._bus: Bus | None = None
         self._publisher = None
+        self._raw_publisher = None
         self._latency_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
-        self._counts = {"published": 0, "bad_frames": 0, "source_errors": 0}
+        self._counts = {"published": 0, "bad_frames": 0, "source_errors": 0, "raw_frames": 0}
         self._last_problem = ""
 
     def start(self, bus: Bus) -> None:
         self._bus = bus
         self._publisher = bus.publisher("thumbnail")
+        if self.raw_frames.enabled:
+            self._raw_publisher = bus.publisher("frame")
         self.source.start(bus)
 
     def run(self, stop: threading.Event) -> None:
@@ -74,6 +84,10 @@ class CameraService:
 
     def publish(self, frame: Frame) -> None:
         try:
+            if self.raw_frames.due():
+                self._raw_publisher.put(self.raw_frames.message(
+                    frame.image, self._header("frame", frame), frame.step))
+                self._counts["raw_frames"] += 1
             msg = self.thumbnail(frame)
         except Exception as exc:  # one bad frame must not stop the camera
             self._counts["bad_frames"] += 1
@@ -90,15 +104,10 @@ class CameraService:
                 f"frame is {image.shape[1]}x{image.shape[0]} but camera.circle was calibrated "
                 f"on {self.frame_size[0]}x{self.frame_size[1]} frames; run `antcar camera "
                 "calibrate` again or set [camera.hw] width/height")
-        lobes = self.optic_lobes
-        config = lobes.config
-        return Thumbnail(
-            header=self._bus.header("thumbnail", frame_id="camera", stamp_ns=frame.stamp_ns),
-            image=lobes.to_image(lobes.process(image)),
-            mask=np.asarray(lobes.mask),
-            **config.thumbnail_fields(),
-            step=frame.step,
-        )
+        return thumbnail_of(self.optic_lobes, image, self._header("thumbnail", frame), frame.step)
+
+    def _header(self, topic: str, frame: Frame) -> Header:
+        return self._bus.header(topic, frame_id="camera", stamp_ns=frame.stamp_ns)
 
     def status(self) -> dict:
         latency = np.array(self._latency_ms)
@@ -121,6 +130,12 @@ class CameraService:
         self._last_problem = problem
 
 
+def thumbnail_of(lobes: OpticLobes, image: np.ndarray, header: Header, step: int) -> Thumbnail:
+    """The Thumbnail the optic lobes make of a frame (also `antcar relearn --raw`'s)."""
+    return Thumbnail(header=header, image=lobes.to_image(lobes.process(image)),
+                     mask=np.asarray(lobes.mask), **lobes.config.thumbnail_fields(), step=step)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend", choices=BACKENDS,
                         help="where frames come from (default: [camera] backend)")
@@ -130,7 +145,7 @@ def make_part(args: argparse.Namespace, config: dict) -> CameraService:
     settings = camera_settings(config)
     backend = args.backend or settings.backend
     source, lobe_config, frame_size = make_source(backend, settings, config)
-    return CameraService(source, OpticLobes(lobe_config), backend, frame_size)
+    return CameraService(source, OpticLobes(lobe_config), backend, frame_size, settings.raw)
 
 
 def make_source(backend: str, settings: CameraSettings, config: dict):

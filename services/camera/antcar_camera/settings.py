@@ -4,6 +4,7 @@
     [camera.hw]       the USB camera: device, width, height, fps, fourcc, rate_hz, retry_s
     [camera.replay]   path (folder of images or a video file), rate_hz, loop
     [camera.sim]      renderer: size, supersample, camera_height
+    [camera.raw]      raw frames on `camera/frame` too: every, width (off by default)
 
 Each setting carries its allowed range (`antcar.config.setting`) and `antcar.config.read_table`
 checks it. `config/antcar.toml` documents every key; a missing key takes the default below.
@@ -65,6 +66,19 @@ class RendererSettings:
 
 
 @dataclass(frozen=True)
+class RawFrameSettings:
+    """Raw frames published beside the thumbnails, for `antcar relearn --raw`.
+
+    every: publish every n-th frame read (1 = all, which relearn needs to reproduce a run);
+        0 = none. A raw frame is big (640 x 480 RGB is 900 KiB), hence off by default.
+    width: downscale frames wider than this (keeping the aspect ratio); 0 = as captured.
+    """
+
+    every: int = setting(0, lo=0)
+    width: int = setting(0, lo=0)
+
+
+@dataclass(frozen=True)
 class CameraSettings:
     backend: str
     optic_lobes: OpticLobeConfig
@@ -72,6 +86,7 @@ class CameraSettings:
     hw: HwSettings
     replay: ReplaySettings
     sim: RendererSettings
+    raw: RawFrameSettings
 
 
 def camera_settings(config: dict) -> CameraSettings:
@@ -90,7 +105,7 @@ def camera_settings(config: dict) -> CameraSettings:
     if size and not all(n > 0 and float(n).is_integer() for n in size):
         raise ConfigError(f"{source}: camera.circle_size={size} must be two positive integers")
     lobes = read_settings(OpticLobeConfig, config, "camera", skip=(
-        "backend", "circle", "circle_size", "hw", "replay", "sim"))
+        "backend", "circle", "circle_size", "hw", "replay", "sim", "raw"))
     return CameraSettings(
         backend=backend,
         optic_lobes=dataclasses.replace(lobes, circle=tuple(circle) if circle else None),
@@ -98,6 +113,7 @@ def camera_settings(config: dict) -> CameraSettings:
         hw=read_settings(HwSettings, config, "camera.hw"),
         replay=read_settings(ReplaySettings, config, "camera.replay"),
         sim=read_settings(RendererSettings, config, "camera.sim"),
+        raw=read_settings(RawFrameSettings, config, "camera.raw"),
     )
 
 
