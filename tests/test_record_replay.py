@@ -3,6 +3,7 @@
 The module fixture starts a router and the four services (`Stack`), two `antcar record`
 processes, and `antcar demo --attach --releases 1` against them. One recorder is stopped with
 SIGINT (a clean close); the other, with small chunks, is SIGKILLed as the demo ends (a crash).
+The camera publishes its raw frames too (`[camera.raw] every = 1`), for `relearn --raw`.
 """
 
 from __future__ import annotations
@@ -18,8 +19,13 @@ import pytest
 from helpers_bus import Collector, wait_until
 
 from antcar.bus import Bus
+from antcar.camera_frame import CameraFrame
+from antcar.config import load
 from antcar.messages import DriveCommand
+from antcar_camera.optic_lobes import OpticLobes
+from antcar_camera.settings import camera_settings
 from antcar_lab import recording
+from antcar_lab.record import McapSink
 from antcar_lab.recording import RecordingError
 from antcar_lab.stack import Stack
 
@@ -45,7 +51,7 @@ def start_recorder(env, out, log, *extra) -> subprocess.Popen:
 def demo(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("record")
     overrides = {"mushroom.memory_path": str(tmp / "memory.acmb"),
-                 "pi.state_dir": str(tmp / "pi")}
+                 "pi.state_dir": str(tmp / "pi"), "camera.raw.every": 1}
     with Stack(overrides, robot="recordtest", log_dir=tmp / "logs") as stack:
         stack.wait_live(120)
         env = {**os.environ, "ANTCAR_ROUTER": stack.endpoint, "ANTCAR_ROBOT": stack.robot}
@@ -153,6 +159,49 @@ def test_relearn_renders_the_views_again_for_other_optic_lobe_settings(demo):
     other = json.loads(other.stdout)
     assert other["steps_compared"] == same["steps_compared"]
     assert max(m["mean_abs_difference"] for m in other["unfamiliarity"].values()) > 0
+
+
+def test_the_recorded_raw_frames_give_the_recorded_thumbnails(demo):
+    items = list(recording.read(demo.path))
+    frames = {i.message.step: i.message for i in items if i.topic == "camera/frame"}
+    thumbnails = {i.message.step: i.message for i in items if i.topic == "camera/thumbnail"}
+    assert len(frames) > 100 and set(frames) == set(thumbnails)
+    lobes = OpticLobes(camera_settings(load()).optic_lobes)  # simulated: the inscribed circle
+    for step in sorted(frames)[::25]:
+        frame = frames[step]
+        assert isinstance(frame, CameraFrame) and frame.image.dtype.name == "uint8"
+        assert frame.circle_or_none() is None
+        assert (lobes.process(frame.image) == thumbnails[step].pn()).all()
+
+
+def test_relearn_raw_reruns_the_optic_lobes_on_the_recorded_frames(demo):
+    same = antcar("relearn", demo.path, "--raw", "--out", demo.tmp / "raw-same")
+    assert same.returncode == 0, same.stdout + same.stderr
+    same = json.loads(same.stdout)
+    assert same["raw"] and same["replay"]["published"]["thumbnail"] > 100
+    assert same["steering"]["agreement"] == 1.0
+    assert same["learned_views"]["rerun"] == same["learned_views"]["recorded"]
+    assert all(m["mean_abs_difference"] == 0.0 for m in same["unfamiliarity"].values())
+
+    other = antcar("relearn", demo.path, "--raw", "--set", 'camera.normalisation="none"',
+                   "--out", demo.tmp / "raw-none")
+    assert other.returncode == 0, other.stdout + other.stderr
+    other = json.loads(other.stdout)
+    assert other["steps_compared"] == same["steps_compared"]
+    assert max(m["mean_abs_difference"] for m in other["unfamiliarity"].values()) > 0
+
+
+def test_relearn_raw_needs_recorded_frames(demo, tmp_path):
+    without = tmp_path / "no-frames.mcap"
+    sink = McapSink(without, 64 * 1024)
+    for item in recording.read(demo.path):
+        if item.topic != "camera/frame":
+            sink.write(item.key, item.message, item.log_time_ns)
+    sink.close()
+    done = antcar("relearn", without, "--raw", "--out", tmp_path / "relearn")
+    assert done.returncode == 1 and "no-frames.mcap: no raw frames recorded" in done.stderr
+    done = antcar("relearn", demo.path, "--raw", "--render", "--out", tmp_path / "relearn")
+    assert done.returncode == 1 and "pick one" in done.stderr
 
 
 def test_replay_and_relearn_refuse_bad_input_with_a_clear_error(demo, tmp_path):

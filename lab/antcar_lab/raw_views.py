@@ -1,9 +1,12 @@
 """The views of `antcar relearn --raw`: the optic lobes re-run on a recording's raw frames.
 
-Each recorded `CameraFrame` (see antcar.camera_frame) becomes the Thumbnail that the camera
-service's optic lobes, under the configuration being tried, make of it, in the place of the
-recorded thumbnails, with the frame's header and step. The lens circle is the frame's own (the
-camera's calibration mapped onto the recorded pixels), not the configuration's.
+Each recorded thumbnail whose raw frame was recorded too (a `CameraFrame`, see
+antcar.camera_frame, of the same step and capture stamp) is replaced by the Thumbnail that the
+camera service's optic lobes, under the configuration being tried, make of that frame; the
+thumbnails without a frame (`[camera.raw] every` > 1) are left out. A new view keeps the
+recorded thumbnail's place, key and header, so the mushroom gets it in the recorded order. The
+lens circle is the frame's own (the camera's calibration mapped onto the recorded pixels), not
+the configuration's.
 """
 
 from __future__ import annotations
@@ -11,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-from antcar.camera_frame import CameraFrame
 from antcar.config import Config
 from antcar_camera.optic_lobes import OpticLobes
 from antcar_camera.service import thumbnail_of
@@ -22,7 +24,9 @@ from antcar_lab.replay import topic_name
 
 def views_from_frames(items: Sequence[Recorded], config: Config, path) -> list[Recorded]:
     """`items` with the recorded thumbnails replaced by views of the recorded raw frames."""
-    if not any(topic_name(item) == "frame" for item in items):
+    frames = {(item.message.step, item.message.header.stamp_ns): item.message
+              for item in items if topic_name(item) == "frame"}
+    if not frames:
         raise RecordingError(f"{path}: no raw frames recorded: --raw needs a run with "
                              "[camera.raw] every = 1 (docs/recording.md)")
     lobe_config = camera_settings(config).optic_lobes
@@ -30,14 +34,16 @@ def views_from_frames(items: Sequence[Recorded], config: Config, path) -> list[R
     views = []
     for item in items:
         name = topic_name(item)
-        if name == "frame":
-            frame: CameraFrame = item.message
+        if name == "thumbnail":
+            recorded = item.message
+            frame = frames.get((recorded.step, recorded.header.stamp_ns))
+            if frame is None:
+                continue
             circle = frame.circle_or_none()
             if circle not in lobes:
                 lobes[circle] = OpticLobes(dataclasses.replace(lobe_config, circle=circle))
-            view = thumbnail_of(lobes[circle], frame.image, frame.header, frame.step)
-            key = item.key.removesuffix("/frame") + "/thumbnail"
-            views.append(Recorded(key, item.log_time_ns, view))
-        elif name != "thumbnail":
+            view = thumbnail_of(lobes[circle], frame.image, recorded.header, recorded.step)
+            views.append(Recorded(item.key, item.log_time_ns, view))
+        elif name != "frame":
             views.append(item)
     return views
