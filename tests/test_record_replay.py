@@ -144,23 +144,6 @@ def test_relearn_reproduces_the_run_and_shows_what_another_n_kc_changes(demo):
         assert (demo.tmp / "other" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_relearn_renders_the_views_again_for_other_optic_lobe_settings(demo):
-    same = antcar("relearn", demo.path, "--render", "--out", demo.tmp / "render-same")
-    assert same.returncode == 0, same.stdout + same.stderr
-    same = json.loads(same.stdout)
-    assert same["rendered"] and "thumbnail" not in same["replay"]["published"]
-    assert same["replay"]["published"]["pose"] > 0
-    assert same["steering"]["agreement"] == 1.0
-    assert all(m["mean_abs_difference"] == 0.0 for m in same["unfamiliarity"].values())
-
-    other = antcar("relearn", demo.path, "--render", "--set", 'camera.normalisation="none"',
-                   "--out", demo.tmp / "render-none")
-    assert other.returncode == 0, other.stdout + other.stderr
-    other = json.loads(other.stdout)
-    assert other["steps_compared"] == same["steps_compared"]
-    assert max(m["mean_abs_difference"] for m in other["unfamiliarity"].values()) > 0
-
-
 def test_the_recorded_raw_frames_give_the_recorded_thumbnails(demo):
     items = list(recording.read(demo.path))
     frames = {i.message.step: i.message for i in items if i.topic == "camera/frame"}
@@ -174,17 +157,23 @@ def test_the_recorded_raw_frames_give_the_recorded_thumbnails(demo):
         assert (lobes.process(frame.image) == thumbnails[step].pn()).all()
 
 
-def test_relearn_raw_reruns_the_optic_lobes_on_the_recorded_frames(demo):
-    same = antcar("relearn", demo.path, "--raw", "--out", demo.tmp / "raw-same")
+@pytest.mark.parametrize("option, view_topic", [("--render", "pose"), ("--raw", "thumbnail")])
+def test_relearn_reruns_the_optic_lobes_for_other_settings(demo, option, view_topic):
+    """--render renders the views again from the recorded poses; --raw runs the optic lobes
+    on the recorded raw frames."""
+    name = option.removeprefix("--")
+    same = antcar("relearn", demo.path, option, "--out", demo.tmp / f"{name}-same")
     assert same.returncode == 0, same.stdout + same.stderr
     same = json.loads(same.stdout)
-    assert same["raw"] and same["replay"]["published"]["thumbnail"] > 100
+    assert same["rendered"] == (name == "render") and same["raw"] == (name == "raw")
+    assert {"pose", "thumbnail"} & set(same["replay"]["published"]) == {view_topic}
+    assert same["replay"]["published"][view_topic] > 100
     assert same["steering"]["agreement"] == 1.0
     assert same["learned_views"]["rerun"] == same["learned_views"]["recorded"]
     assert all(m["mean_abs_difference"] == 0.0 for m in same["unfamiliarity"].values())
 
-    other = antcar("relearn", demo.path, "--raw", "--set", 'camera.normalisation="none"',
-                   "--out", demo.tmp / "raw-none")
+    other = antcar("relearn", demo.path, option, "--set", 'camera.normalisation="none"',
+                   "--out", demo.tmp / f"{name}-none")
     assert other.returncode == 0, other.stdout + other.stderr
     other = json.loads(other.stdout)
     assert other["steps_compared"] == same["steps_compared"]
