@@ -3,6 +3,7 @@ that is not a usable recording gives a RecordingError naming the file and the pr
 
 from __future__ import annotations
 
+import base64
 import json
 import time
 
@@ -11,6 +12,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from antcar.camera_frame import CameraFrame
 from antcar.messages import (
     Control,
     DriveCommand,
@@ -19,6 +21,7 @@ from antcar.messages import (
     Header,
     HomeVector,
     MBState,
+    MessageError,
     Pose,
     Thumbnail,
 )
@@ -44,6 +47,8 @@ def one_of_each(rng: np.random.Generator, seq: int) -> list:
         Pose(header, x=1.5, y=-2.5, yaw=2.0, speed=0.3, steering_angle=0.1, step=seq),
         Control(header, action="set_mode", value="home"),
         Event(header, level="info", source="test", text="hello"),
+        CameraFrame(header, image=rng.integers(0, 256, (24, 32, 3), dtype=np.uint8),
+                    circle=np.array([15.5, 11.5, 12.0]), scale=0.5, step=seq),
     ]
 
 
@@ -79,6 +84,7 @@ def test_the_mcap_library_reads_the_schemas_foxglove_needs(written):
         assert names["antcar/r/test/gnssfix"] == "foxglove.LocationFix"
         assert names["antcar/r/test/pose"] == "foxglove.PoseInFrame"
         assert names["antcar/r/test/mbstate"] == "antcar.MBState"
+        assert names["antcar/r/test/cameraframe"] == "foxglove.CompressedImage"
         assert summary.statistics.message_count == len(messages)
         assert summary.statistics.chunk_count > 1
         for schema, _, message in reader.iter_messages(topics=["antcar/r/test/thumbnail"]):
@@ -86,6 +92,11 @@ def test_the_mcap_library_reads_the_schemas_foxglove_needs(written):
             assert json.loads(schema.data)["title"] == "foxglove.RawImage"
             assert image["width"] * image["height"] == 32 * 32 == image["step"] * 32
             assert image["antcar"]["type"] == "Thumbnail"
+        for _, _, message in reader.iter_messages(topics=["antcar/r/test/cameraframe"]):
+            frame = json.loads(message.data)
+            assert frame["format"] == "png"
+            assert base64.b64decode(frame["data"])[:8] == b"\x89PNG\r\n\x1a\n"
+            assert "image" not in frame["antcar"]  # the pixels are in the PNG only
 
 
 def test_a_truncated_file_is_refused_unless_asked_for_its_complete_chunks(written, tmp_path):
@@ -148,6 +159,17 @@ def test_a_record_that_fails_validation_names_the_message(tmp_path):
     with pytest.raises(RecordingError, match="message 0 on antcar/r/teleop/drive_cmd: "
                                              "DriveCommand.steering"):
         list(recording.read(path))
+
+
+def test_a_raw_frame_record_without_a_png_image_is_refused():
+    image = np.zeros((4, 4, 3), np.uint8)
+    record = json.loads(recording.to_record(
+        CameraFrame(Header.now("r", 0), image=image, circle=np.zeros(0))))
+    for data, fmt in ((base64.b64encode(b"not a png").decode(), "png"),
+                      (record["data"], "jpeg"), ("%%%", "png")):
+        bad = json.dumps({**record, "data": data, "format": fmt}).encode()
+        with pytest.raises(MessageError, match="CameraFrame.record"):
+            recording.from_record(bad, CameraFrame)
 
 
 def test_the_recorder_counts_and_skips_what_is_not_an_antcar_message(tmp_path):
