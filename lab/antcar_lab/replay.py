@@ -13,7 +13,8 @@ recorded receive times, or `max` for no waiting. Services' `event` logs are not 
 anything else, and a step's home vector goes out before the step's first thumbnail. So no view
 is dropped by the service's keep-latest reader and every view is paired and labelled as in the
 recorded run, and a deterministic mushroom reproduces the recorded states and commands. After
-each control it pauses `CONTROL_SETTLE_S`, as the recorded run did for a drive step.
+each mushroom control it waits until the mushroom's status shows it applied
+(`antcar.control_ack`): a view sent at once could overtake it in the service.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from antcar.bus import TOPICS, Bus, BusConfig, Publisher
+from antcar.control_ack import await_mushroom
 from antcar.messages import Control, DriveCommand, HomeVector, MBState, Message, Thumbnail
 from antcar_lab import recording
 from antcar_lab.recording import Recorded, RecordingError
@@ -39,12 +41,6 @@ log = logging.getLogger("antcar_lab.replay")
 TOPIC_NAMES = {f"{service}/{topic}": name for name, (service, topic) in TOPICS.items()}
 ANSWERS = ("autonomous_cmd", "mb_state")  # what the mushroom publishes for a view, in order
 ANSWER_TIMEOUT_S = 10.0  # how long a lockstep replay waits for the mushroom's answer
-# A lockstep replay's pause after a control. Recorded, a control was followed by a view only a
-# drive step and a render later; sent at once, the view could overtake it in the service (its
-# controls and views are handled on different threads).
-CONTROL_SETTLE_S = 0.1
-
-
 @dataclass
 class ReplayResult:
     published: Counter = field(default_factory=Counter)  # by topic name
@@ -150,8 +146,9 @@ class Replayer:
             mark = self.answers.mark()
             self._publisher(name, item).put(item.message)
             result.published[name] += 1
-            if self.lockstep and isinstance(item.message, Control):
-                stop.wait(CONTROL_SETTLE_S)
+            if self.lockstep and name == "mushroom_control":
+                await_mushroom(self.bus, item.message.action, item.message.value,
+                               self.answer_timeout)
             step = getattr(item.message, "step", -1)
             if self.lockstep and isinstance(item.message, self.view) and step >= 0 and \
                     not self.answers.wait(step, mark, self.answer_timeout):

@@ -17,7 +17,7 @@ Controls go out before the walk's first command, and the first view the mushroom
 learn is that of the step after the command. Nothing orders a control against the views the
 camera sends (they reach the mushroom by another path and thread, and on a loaded machine a
 control was seen to land one view late), so in lockstep `mushroom()` waits until the
-mushroom's status shows the control applied: the same run learns the same views every time.
+mushroom's status shows the control applied (`antcar.control_ack`).
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from antcar.bus import Bus
+from antcar.control_ack import await_mushroom
 from antcar.messages import Control, DriveCommand, MBState, Message, Pose
 
 
@@ -71,14 +72,6 @@ class _Newest:
             return self.message
 
 
-# Mushroom controls whose effect its status shows: action -> value -> (status field, value).
-_MUSHROOM_APPLIED: dict[str, Callable[[str], tuple[str, object]]] = {
-    "set_mode": lambda value: ("mode", value),
-    "set_label": lambda value: ("label_source", value),
-    "learn_nest": lambda value: ("learning_nest", value == "start"),
-}
-
-
 class TeleopLink:
     def __init__(self, bus: Bus, lockstep: bool, dt: float, step_timeout_s: float = 10.0):
         self.bus, self.lockstep, self.dt, self.step_timeout_s = bus, lockstep, dt, step_timeout_s
@@ -103,22 +96,11 @@ class TeleopLink:
 
     def mushroom(self, action: str, value: str = "") -> None:
         self.control("mushroom_control", action, value)
-        if self.lockstep and action in _MUSHROOM_APPLIED:
-            self._await_mushroom(action, value)
-
-    def _await_mushroom(self, action: str, value: str) -> None:
-        """Until the mushroom's status shows the control applied (no mushroom: no wait)."""
-        field, expected = _MUSHROOM_APPLIED[action](value)
-        deadline = time.monotonic() + self.step_timeout_s
-        while True:
-            status = self.bus.status_of("mushroom")
-            if status is None or status.get(field) == expected:
-                return
-            if time.monotonic() >= deadline:
-                raise WalkTimeout(f"the mushroom did not apply {action} {value!r} within "
-                                  f"{self.step_timeout_s} s (its {field} is "
-                                  f"{status.get(field)!r})")
-            time.sleep(0.002)
+        if self.lockstep:
+            try:
+                await_mushroom(self.bus, action, value, self.step_timeout_s)
+            except TimeoutError as exc:
+                raise WalkTimeout(str(exc)) from None
 
     def nest_here(self) -> None:
         """The pi's current filtered position becomes the nest."""
