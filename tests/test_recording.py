@@ -27,7 +27,8 @@ from antcar.messages import (
 )
 from antcar_lab import recording
 from antcar_lab.record import McapSink, Recorder
-from antcar_lab.recording import RecordingError
+from antcar_lab.recording import Recorded, RecordingError
+from antcar_lab.replay import lockstep_order
 
 
 def one_of_each(rng: np.random.Generator, seq: int) -> list:
@@ -185,3 +186,31 @@ def test_the_recorder_counts_and_skips_what_is_not_an_antcar_message(tmp_path):
     read = list(recording.read(tmp_path / "run.mcap"))
     assert [(i.key, i.message.encode()) for i in read] == \
         [("antcar/r/teleop/drive_cmd", command.encode())]
+
+
+def _recorded(topic: str, message) -> Recorded:
+    return Recorded(f"antcar/r/{topic}", 0, message)
+
+
+def test_lockstep_order_keeps_a_view_before_a_mode_its_answer_had_not_seen():
+    header = Header.now("r", 0)
+    image = np.zeros((4, 4), np.float32)
+    view = _recorded("camera/thumbnail", Thumbnail(
+        header, image=image, mask=image == 0, deg_per_px=7.0, fov_deg=220.0,
+        normalisation="ring", mask_outer=0.97, mask_inner=0.0, step=7))
+
+    def answer(mode: str):
+        return _recorded("mushroom/state", MBState(
+            header, unfamiliarity=np.ones(5, np.float32), steering=0.0, throttle=0.0,
+            mode=mode, step=7))
+
+    def control(mode: str):
+        return _recorded("mushroom/control", Control(header, action="set_mode", value=mode))
+
+    # The recorder heard "idle" before the answer, but the answer was made in home mode:
+    # the view was processed before the control, and goes before it.
+    order = lockstep_order([view, control("idle"), answer("home")])
+    assert [type(item.message) for item in order] == [Thumbnail, Control, MBState]
+    # The answer shows the control in effect: the view moves after it, to just before its answer.
+    order = lockstep_order([view, control("learn"), answer("learn")])
+    assert [type(item.message) for item in order] == [Control, Thumbnail, MBState]

@@ -57,6 +57,12 @@ def topic_name(item: Recorded) -> str | None:
     return TOPIC_NAMES.get(item.topic)
 
 
+def _sets_mode_other_than(item: Recorded, mode: str | None) -> bool:
+    msg = item.message
+    return (mode is not None and isinstance(msg, Control) and msg.action == "set_mode"
+            and msg.value != mode)
+
+
 def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
                    ) -> list[Recorded]:
     """`items` in the order the recorded mushroom acted on them.
@@ -65,9 +71,13 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
     view and the mushroom's answer to it was already in effect for it: each lockstep view (a
     Thumbnail, or the Pose a simulated camera renders it from) moves to just before its
     recorded answer (its drive command or MBState, whichever came first, where they were
-    recorded). A step's home vectors move just before the step's first view (the mushroom pairs
-    them; recorded, a vector may come a little after).
+    recorded). Not past a `set_mode` its MBState shows was not yet in effect: the recorder may
+    hear a control the run sent after the answer before it hears the answer. A step's home
+    vectors move just before the step's first view (the mushroom pairs them; recorded, a vector
+    may come a little after).
     """
+    mode_of_step = {item.message.step: item.message.mode for item in items
+                    if isinstance(item.message, MBState)}
     position = {i: float(i) for i in range(len(items))}
     unanswered: dict[int, list[int]] = {}
     for i, item in enumerate(items):
@@ -76,7 +86,9 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
             unanswered.setdefault(msg.step, []).append(i)
         elif topic_name(item) in ANSWERS and msg.step in unanswered:
             for waiting in unanswered.pop(msg.step):
-                position[waiting] = i - 0.5
+                later = [j for j in range(waiting + 1, i) if _sets_mode_other_than(
+                    items[j], mode_of_step.get(msg.step))]
+                position[waiting] = (later[0] if later else i) - 0.5
     first_view: dict[int, float] = {}
     for i, item in enumerate(items):
         if isinstance(item.message, view) and item.message.step >= 0:
