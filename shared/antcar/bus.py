@@ -22,7 +22,12 @@ Endpoints come from the environment or a config file, so the same service runs
 on one machine or across several:
 - `ANTCAR_ROUTER` (default `tcp/127.0.0.1:7447`): the router endpoint(s), comma separated;
 - `ANTCAR_ROBOT` (default `antcar`): the robot name in every key expression;
-- `ANTCAR_ZENOH_CONFIG`: a zenoh JSON5 client config file, applied first.
+- `ANTCAR_ZENOH_CONFIG`: a zenoh JSON5 client config file, applied first;
+- `ANTCAR_MAX_PAYLOAD_BYTES`, `ANTCAR_MAX_FUTURE_S`: what a receiver accepts beyond a valid
+  message (`antcar.intake`: a size limit, and how far ahead of its clock a stamp may be).
+
+Every message a service refuses is counted in its status: `rejected` per topic, and
+`rejected_fields` per message field (`DriveCommand.throttle`, `DriveCommand.payload`...).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
+from antcar import intake
 from antcar.messages import DECODERS, Message, MessageError
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
@@ -80,6 +86,8 @@ class BusConfig:
     router: list[str] = field(default_factory=lambda: [DEFAULT_ROUTER])
     config_file: str | None = None
     retry_period_ms: int = 200
+    max_payload_bytes: int = intake.DEFAULT_MAX_PAYLOAD_BYTES
+    max_future_s: float = intake.DEFAULT_MAX_FUTURE_S
 
     @classmethod
     def from_env(cls, robot: str | None = None, router: str | None = None) -> BusConfig:
@@ -89,6 +97,10 @@ class BusConfig:
             robot=robot or os.environ.get("ANTCAR_ROBOT") or DEFAULT_ROBOT,
             router=[r.strip() for r in routers.split(",") if r.strip()],
             config_file=os.environ.get("ANTCAR_ZENOH_CONFIG") or None,
+            max_payload_bytes=int(os.environ.get("ANTCAR_MAX_PAYLOAD_BYTES")
+                                  or intake.DEFAULT_MAX_PAYLOAD_BYTES),
+            max_future_s=float(os.environ.get("ANTCAR_MAX_FUTURE_S")
+                               or intake.DEFAULT_MAX_FUTURE_S),
         )
 
     def zenoh_config(self) -> zenoh.Config:
@@ -135,6 +147,7 @@ class Bus:
         self.config = config or BusConfig.from_env()
         self.robot = self.config.robot
         self.rejected: Counter[str] = Counter()
+        self.rejected_fields: Counter[str] = Counter()
         self._status = status or dict
         self._session: zenoh.Session | None = None
         self._declared: list = []
@@ -214,11 +227,10 @@ class Bus:
     # --- subscribing ---------------------------------------------------------
     def subscribe(self, name: str, cls: type[Message], callback: Callable[[Message], None]):
         """Call `callback(msg)` for each valid message; invalid ones are logged and counted."""
-        decoder = DECODERS[cls]
         topic = topic_key(self.robot, name)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            msg = self._decode_or_reject(decoder, topic, sample)
+            msg = self._decode_or_reject(cls, topic, sample)
             if msg is not None:
                 try:
                     callback(msg)
@@ -237,7 +249,7 @@ class Bus:
         """
         topic = topic_key(self.robot, name)
         sub = self._open_session.declare_subscriber(topic, zenoh.handlers.RingChannel(1))
-        reader = Latest(self, sub, DECODERS[cls], topic)
+        reader = Latest(self, sub, cls, topic)
         self._declared += [sub, self._open_session.declare_subscriber(topic, reader.on_arrival)]
         return reader
 
@@ -262,11 +274,16 @@ class Bus:
                  for reply in replies if reply.ok is not None}
         return sorted(names)
 
-    def _decode_or_reject(self, decoder, topic: str, sample) -> Message | None:
+    def _decode_or_reject(self, cls: type[Message], topic: str, sample) -> Message | None:
         try:
-            return decoder(sample.payload.to_bytes())
+            payload = sample.payload.to_bytes()
+            intake.check_size(payload, self.config.max_payload_bytes, cls.TYPE)
+            msg = DECODERS[cls](payload)
+            intake.check_stamp(msg, time.time_ns(), self.config.max_future_s)
+            return msg
         except MessageError as exc:
             self.rejected[topic] += 1
+            self.rejected_fields[f"{exc.message_type}.{exc.field}"] += 1
             log.warning("%s: dropped a message on %s: %s", self.service, topic, exc)
             return None
 
@@ -324,7 +341,8 @@ class Bus:
     def _on_status(self, query: zenoh.Query) -> None:
         try:
             body = {"service": self.service, "robot": self.robot, "time": time.time(),
-                    "rejected": dict(self.rejected), **self._status()}
+                    "rejected": dict(self.rejected),
+                    "rejected_fields": dict(self.rejected_fields), **self._status()}
             query.reply(query.key_expr, json.dumps(body, default=str))
         except Exception:
             log.exception("%s: status query failed", self.service)
@@ -358,9 +376,9 @@ class Latest:
     reports the hops between them).
     """
 
-    def __init__(self, bus: Bus, sub, decoder, topic: str):
+    def __init__(self, bus: Bus, sub, cls: type[Message], topic: str):
         self._bus, self._sub = bus, sub
-        self._decoder, self._topic = decoder, topic
+        self._cls, self._topic = cls, topic
         self._arrived = threading.Event()
         self._arrived_ns = 0
         self.marks = (0, 0, 0)
@@ -378,7 +396,7 @@ class Latest:
             sample = self._sub.handler.try_recv()
             if sample is not None:
                 taken_ns = time.time_ns()
-                msg = self._bus._decode_or_reject(self._decoder, self._topic, sample)
+                msg = self._bus._decode_or_reject(self._cls, self._topic, sample)
                 if msg is not None:
                     self.marks = (self._arrived_ns, taken_ns, time.time_ns())
                     return msg

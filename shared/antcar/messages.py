@@ -1,8 +1,8 @@
 """Every message on the AntCar bus, defined once.
 
-Messages are dataclasses encoded with msgpack. Each carries a `Header`
-(`stamp_ns`, `seq`, `robot`, `frame_id`) and a schema version per type, so a
-service can refuse a message from an incompatible build instead of misreading it.
+Messages are dataclasses encoded with msgpack. Each carries a `Header` (`stamp_ns`, `seq`,
+`robot`, `frame_id`) and a schema version per type, so a service can refuse a message from an
+incompatible build instead of misreading it.
 
 Conventions follow ROS where they apply:
 - SI units (metres, seconds, radians); REP-103 axes: x forward / east, y left / north,
@@ -12,10 +12,9 @@ Conventions follow ROS where they apply:
 - `DriveCommand` mirrors ackermann_msgs/AckermannDrive, normalised to [-1, 1]
   because the robot's actuators (servo, ESC) are calibrated in those units.
 
-Decoding goes through `decode(payload, cls)` or the named `decode_<type>` functions.
-They validate type, shape, range and finiteness and raise `MessageError` naming
-the offending field. A service logs, counts and drops such a message; it never
-acts on it.
+Decoding goes through `decode(payload, cls)` or the named `decode_<type>` functions. They
+validate type, shape, range and finiteness and raise `MessageError` naming the offending field.
+A service logs, counts and drops such a message (antcar.bus); it never acts on it.
 """
 
 from __future__ import annotations
@@ -35,6 +34,7 @@ MBON_NAMES = ("left_1", "right_1", "left_2", "right_2", "nest")
 LABELS = ("left", "right", "nest", "none")
 MODES = ("idle", "learn", "home")
 SOURCES = ("autonomous", "teleop")
+INT64_MAX = 2**63 - 1  # stamps and counters fit every int64 consumer (numpy, MCAP)
 
 
 class MessageError(ValueError):
@@ -63,8 +63,8 @@ def spec(*, lo: float | None = None, hi: float | None = None, choices=None,
 
 @dataclass
 class Header:
-    stamp_ns: int = spec(lo=0)
-    seq: int = spec(lo=0)
+    stamp_ns: int = spec(lo=0, hi=INT64_MAX)
+    seq: int = spec(lo=0, hi=INT64_MAX)
     robot: str = spec()
     frame_id: str = spec(default="")
 
@@ -236,10 +236,9 @@ def decode(payload: bytes | bytearray | memoryview, cls: type[M]) -> M:
         raise MessageError(cls.TYPE, "payload", f"expected a map, got {type(body).__name__}")
     if body.get("type") != cls.TYPE:
         raise MessageError(cls.TYPE, "type", f"expected {cls.TYPE!r}, got {body.get('type')!r}")
-    if body.get("version") != cls.VERSION:
-        raise MessageError(
-            cls.TYPE, "version", f"expected {cls.VERSION}, got {body.get('version')!r}"
-        )
+    version = body.get("version")
+    if type(version) is not int or version != cls.VERSION:  # True and 1.0 equal 1
+        raise MessageError(cls.TYPE, "version", f"expected {cls.VERSION}, got {version!r}")
     header_body = body.get("header")
     if not isinstance(header_body, dict):
         raise MessageError(cls.TYPE, "header", "missing or not a map")
@@ -251,9 +250,8 @@ def decode(payload: bytes | bytearray | memoryview, cls: type[M]) -> M:
 def decode_thumbnail(payload) -> Thumbnail:
     msg = decode(payload, Thumbnail)
     if msg.image.shape != msg.mask.shape:
-        raise MessageError(
-            "Thumbnail", "mask", f"shape {msg.mask.shape} != image {msg.image.shape}"
-        )
+        raise MessageError("Thumbnail", "mask",
+                           f"shape {msg.mask.shape} != image {msg.image.shape}")
     return msg
 
 
@@ -388,12 +386,13 @@ def _array_from_wire(type_name, name, raw, meta) -> np.ndarray:
         if raw["dtype"] != "bool" or len(data) != (count + 7) // 8:
             raise MessageError(type_name, name, f"expected {count} packed bools")
         return np.unpackbits(np.frombuffer(data, np.uint8), count=count).astype(bool).reshape(shape)
-    try:
-        dtype = np.dtype(raw["dtype"])
-    except TypeError as exc:
-        raise MessageError(type_name, name, f"unknown dtype {raw['dtype']!r}") from exc
-    if dtype.kind not in "fu" or dtype.newbyteorder("=") != np.dtype(meta["dtype"]):
-        raise MessageError(type_name, name, f"dtype {dtype} is not {meta['dtype']}")
+    # Only the expected dtype, in either byte order (what `encode` writes): a name handed to
+    # np.dtype's parser can raise SyntaxError (",") or mean float64 (None).
+    want = np.dtype(meta["dtype"])
+    orders = {want.newbyteorder(order).str: want.newbyteorder(order) for order in "<>"}
+    if not isinstance(raw["dtype"], str) or raw["dtype"] not in orders:
+        raise MessageError(type_name, name, f"dtype {raw['dtype']!r} is not {meta['dtype']}")
+    dtype = orders[raw["dtype"]]
     if len(data) != count * dtype.itemsize:
         raise MessageError(type_name, name, f"{len(data)} bytes for shape {tuple(shape)}")
     # Zero-copy: a read-only view of the payload's bytes (a copy only to swap byte order).

@@ -1,0 +1,37 @@
+"""What a receiving service accepts beyond a well-formed message: a size and a clock policy.
+
+`antcar.messages.decode` checks a payload on its own. A receiver also knows two things the
+payload cannot: how much it is willing to read, and what time it is. Both checks raise
+`MessageError`, so the bus counts and drops such a message like any other bad one.
+
+- **Size.** A payload over `max_bytes` is refused before it is unpacked (the largest message,
+  a 64×64 Thumbnail, is about 20 KiB; the default limit is 1 MiB, ANTCAR_MAX_PAYLOAD_BYTES).
+- **Stamps far in the future** (more than `max_future_s` ahead of the receiver's wall clock,
+  default one hour, ANTCAR_MAX_FUTURE_S) are refused: a consumer that pairs or orders messages
+  by stamp would otherwise wait for, or discard everything before, a time that never comes.
+  The margin is wide because the robot and an offboard machine do not share a clock.
+- **Stamps in the past are accepted**, however old: in simulation the stamps are simulated
+  time from 0, and a replay carries the recorded stamps. Freshness is judged on arrival
+  instead: the drive's watchdog and the mushroom's pairing window (docs/topics.md).
+"""
+
+from __future__ import annotations
+
+from antcar.messages import Message, MessageError
+
+DEFAULT_MAX_PAYLOAD_BYTES = 1 << 20
+DEFAULT_MAX_FUTURE_S = 3600.0
+
+
+def check_size(payload: bytes, max_bytes: int, message_type: str) -> None:
+    if len(payload) > max_bytes:
+        raise MessageError(message_type, "payload",
+                           f"{len(payload)} bytes is over the limit of {max_bytes}")
+
+
+def check_stamp(msg: Message, now_ns: int, max_future_s: float) -> None:
+    ahead_s = (msg.header.stamp_ns - now_ns) * 1e-9
+    if ahead_s > max_future_s:
+        raise MessageError(msg.TYPE, "stamp_ns",
+                           f"{ahead_s:.0f} s ahead of this machine's clock (limit "
+                           f"{max_future_s:.0f} s): a clock out of sync, or a forged stamp")
