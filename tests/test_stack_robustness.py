@@ -1,4 +1,5 @@
-"""The real stack under abuse: garbage on every topic, and a crashed mushroom service.
+"""The real stack under abuse: garbage on every topic, mutated drive commands, and a crashed
+mushroom service.
 
 Both start a router and the service processes through `antcar_lab.stack.Stack`.
 """
@@ -7,13 +8,26 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import Counter
 
+import msgpack
 import numpy as np
 import pytest
+import zenoh
 from helpers_bus import query, query_status, wait_until
+from helpers_fuzz import PLANS, mutated_payload
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 
 from antcar.bus import TOPICS, Bus, topic_key
-from antcar.messages import Control, DriveCommand, Pose, Thumbnail
+from antcar.messages import (
+    Control,
+    DriveCommand,
+    MessageError,
+    Pose,
+    Thumbnail,
+    decode_drive_command,
+)
 from antcar_drive.teleop import Orbit, TeleopLink
 from antcar_lab.stack import SERVICES, Stack
 
@@ -85,6 +99,72 @@ def test_garbage_on_every_topic_is_counted_and_the_loop_survives(tmp_path):
             assert walk.steps == 12
             assert [m.step for m in walk.mb_states] == sorted({m.step for m in walk.mb_states})
     assert set(stack.processes) == set()  # all stopped
+
+
+COMMAND_TOPICS = {"autonomous_cmd": "autonomous", "teleop_cmd": "teleop"}
+
+
+def refused_commands(bus: Bus, source: str) -> dict[str, bytes]:
+    """Commands that would drive at full throttle but for one thing each receiver refuses;
+    the key is the field named in the drive's status."""
+    def full_ahead(stamp_ns: int | None = None, **wire) -> bytes:
+        body = msgpack.unpackb(DriveCommand(bus.header("x", stamp_ns=stamp_ns), steering=1.0,
+                                            throttle=1.0, source=source).encode())
+        return msgpack.packb({**body, **wire}, use_bin_type=True)
+
+    return {
+        "payload": full_ahead(padding=b"\0" * (bus.config.max_payload_bytes + 1)),
+        "stamp_ns": full_ahead(stamp_ns=time.time_ns() + int(2 * bus.config.max_future_s * 1e9)),
+        "version": full_ahead(version=DriveCommand.VERSION + 1),
+        "throttle": full_ahead(throttle=float("nan")),
+        "steering": full_ahead(steering=float("inf")),
+    }
+
+
+def test_mutated_drive_commands_never_move_the_robot_and_each_is_counted(tmp_path):
+    with Stack(overrides(tmp_path, lockstep=False), robot="mutants", services=["drive"],
+               log_dir=tmp_path / "logs") as stack:
+        stack.wait_live(60)
+        with Bus("vandal", stack.bus_config()) as bus:
+            applied = Arrivals(bus)
+            start = query_status(bus, "drive")["pose"]
+            publishers = {name: bus.session.declare_publisher(
+                topic_key(bus.robot, name), congestion_control=zenoh.CongestionControl.BLOCK)
+                for name in COMMAND_TOPICS}
+            sent, began = Counter(), time.monotonic()
+            for name, source in COMMAND_TOPICS.items():
+                for payload in refused_commands(bus, source).values():
+                    publishers[name].put(payload)
+                    sent[name] += 1
+
+            @settings(max_examples=300, deadline=None, database=None,
+                      suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+            @given(PLANS, st.sampled_from(sorted(COMMAND_TOPICS)))
+            def put_mutant(plan, name):
+                payload = mutated_payload(DriveCommand, plan)
+                try:
+                    decode_drive_command(payload)
+                except MessageError:
+                    publishers[name].put(payload)
+                    sent[name] += 1
+                    return
+                assume(False)  # a mutant that is still a valid command may drive: not sent
+
+            put_mutant()
+
+            def counted() -> Counter:
+                rejected = query_status(bus, "drive")["rejected"]
+                return Counter({name: rejected.get(topic_key(bus.robot, name), 0)
+                                for name in COMMAND_TOPICS})
+
+            assert wait_until(lambda: counted() == sent, 10.0), (counted(), sent)
+            status = query_status(bus, "drive")
+            for field in refused_commands(bus, "teleop"):
+                assert status["rejected_fields"].get(f"DriveCommand.{field}", 0) >= 2, field
+            assert status["pose"] == start
+            moves = [c for _, c in applied.after(began) if c.throttle or c.steering]
+            assert applied.after(began) and moves == []
+            assert stack.exited() == {}
 
 
 class Arrivals:
