@@ -162,6 +162,10 @@ def decode(data: bytes, source: str | Path = "<bytes>",
         )
     bits = mb.bits_per_synapse
     levels_len = math.ceil(N_MBONS * config.n_kc * bits / 8)
+    baseline_len = 2 * config.n_pn if mb.adapts else 0
+    if len(data) != weights_at + levels_len + baseline_len + _CRC.size:  # fields disagree
+        raise MemoryFileError(source, f"size {len(data)} bytes does not match the learning rule "
+                                      f"{config.learning_rule!r} ({bits} bits per synapse)")
     packed = np.frombuffer(data, dtype=np.uint8, count=levels_len, offset=weights_at)
     bit_rows = np.unpackbits(packed, count=N_MBONS * config.n_kc * bits).reshape(-1, bits)
     levels = np.packbits(np.pad(bit_rows, ((0, 0), (8 - bits, 0))), axis=1)
@@ -191,6 +195,11 @@ def pack_header(header: dict, version: int = FORMAT_VERSION) -> bytes:
     compact = {**header, "sparsity": float(value) if mode == "fraction" else int(value)}
     return msgpack.packb([compact[key] for key in header_fields(version)], use_bin_type=True)
 
+
+# The wiring is rebuilt from the seed, not stored: these bounds keep a forged header from making
+# the reader build one the file does not pay for (n_kc is bounded by the file's length).
+MAX_N_PN = 1 << 20  # a 1024 x 1024 thumbnail
+MAX_PN_PER_KC = 1024
 
 _HEADER_TYPES = {
     "n_pn": int, "n_kc": int, "pn_per_kc": int, "sparsity": list, "seed": int,
@@ -234,6 +243,14 @@ def unpack_header(raw: bytes, source: str | Path, version: int = FORMAT_VERSION)
                                           f"{names}: {value!r}")
     if header["n_kc"] < 1:
         raise MemoryFileError(source, f"header field 'n_kc' must be positive: {header['n_kc']}")
+    for key, most in (("n_pn", MAX_N_PN), ("pn_per_kc", MAX_PN_PER_KC)):
+        if not 1 <= header[key] <= most:
+            raise MemoryFileError(source, f"header field {key!r} must be 1..{most}: "
+                                          f"{header[key]}")
+    levels = header["depression_levels"]
+    if levels is not None and levels < 2:  # the file's length is computed from it next
+        raise MemoryFileError(source, f"header field 'depression_levels' must be 2 or more: "
+                                      f"{levels}")
     views = header["views"]
     if len(views) != len(Label) or not all(isinstance(v, int) and v >= 0 for v in views):
         raise MemoryFileError(source, f"header field 'views' must be {len(Label)} non-negative "
