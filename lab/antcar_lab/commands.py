@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("antcar_lab.up", "start a zenoh router and the four services (no Docker)"),
     "secure": ("antcar_lab.secure", "the secure bus profile: CA, certificates, credentials, ACL"),
     "faults": ("antcar_lab.faults", "fault scenarios against a real stack, with figures (JSON)"),
+    "soak": ("antcar_lab.soak", "the stack at N times its message rate: RSS and loop latency "
+             "over time (JSON)"),
     "record": ("antcar_lab.record", "record every topic of a robot into an MCAP file"),
     "replay": ("antcar_lab.replay", "republish an MCAP recording onto the bus"),
     "relearn": ("antcar_lab.relearn", "re-run learning and homing offline on a recording with "
