@@ -1,5 +1,6 @@
 """The secure profile where the robot runs: compose.secure.yaml and the systemd drop-ins of
-deploy/secure-profile/ point every process at TLS and at its own identity's file of `antcar secure init`.
+deploy/secure-profile/ point every process at TLS and at its identity's file of `antcar secure
+init`.
 
 Without a Docker engine: `docker compose config` merges the files; `systemd-analyze verify`
 checks each unit with its drop-in.
