@@ -41,6 +41,8 @@ def _array(rng: np.random.Generator, meta, side: int) -> np.ndarray:
     shape = tuple(side if n is None else n for n in meta["shape"])
     if meta["dtype"] == "bool":
         return rng.random(shape) < 0.5
+    if np.dtype(meta["dtype"]).kind == "u":
+        return rng.integers(0, 256, shape).astype(meta["dtype"])
     lo = -1e3 if meta["lo"] is None else meta["lo"]
     hi = 1e3 if meta["hi"] is None else meta["hi"]
     return rng.uniform(lo, hi, shape).astype(meta["dtype"])
@@ -76,6 +78,9 @@ def valid_message(cls: type[m.Message], seed: int) -> m.Message:
     values = {f.name: _array(rng, f.metadata, side) if f.type == "np.ndarray"
               else _scalar(rng, f.metadata, f.type)
               for f in dataclasses.fields(cls) if f.name != "header"}
+    if "circle" in values:  # CameraFrame's decoder also wants (cx, cy, radius > 0) or empty
+        values["circle"] = values["circle"][:3] if side >= 3 else values["circle"][:0]
+        values["circle"][2:] += 1.0
     return cls(header, **values)
 
 

@@ -17,8 +17,10 @@ import pytest
 from helpers_fuzz import PLANS, conforms, mutated_payload, valid_messages
 from hypothesis import HealthCheck, given, settings
 
-from antcar import intake
+from antcar import camera_frame, intake
 from antcar import messages as m
+
+assert camera_frame.CameraFrame in m.DECODERS  # registered on import: fuzzed like the rest
 
 FUZZ = settings(max_examples=10_000, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -4,8 +4,9 @@
 payload cannot: how much it is willing to read, and what time it is. Both checks raise
 `MessageError`, so the bus counts and drops such a message like any other bad one.
 
-- **Size.** A payload over `max_bytes` is refused before it is unpacked (the largest message,
-  a 64×64 Thumbnail, is about 20 KiB; the default limit is 1 MiB, ANTCAR_MAX_PAYLOAD_BYTES).
+- **Size.** A payload over `max_bytes` is refused before it is unpacked. The default, 8 MiB
+  (ANTCAR_MAX_PAYLOAD_BYTES), holds the largest message, a raw CameraFrame of a 1920 × 1080
+  capture (6.2 MB); a Thumbnail is a few KiB.
 - **Stamps far in the future** (more than `max_future_s` ahead of the receiver's wall clock,
   default one hour, ANTCAR_MAX_FUTURE_S) are refused: a consumer that pairs or orders messages
   by stamp would otherwise wait for, or discard everything before, a time that never comes.
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 from antcar.messages import Message, MessageError
 
-DEFAULT_MAX_PAYLOAD_BYTES = 1 << 20
+DEFAULT_MAX_PAYLOAD_BYTES = 8 << 20
 DEFAULT_MAX_FUTURE_S = 3600.0
 
 
