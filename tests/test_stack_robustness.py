@@ -13,7 +13,6 @@ from collections import Counter
 import msgpack
 import numpy as np
 import pytest
-import zenoh
 from helpers_bus import query, query_status, wait_until
 from helpers_fuzz import PLANS, mutated_payload
 from hypothesis import HealthCheck, assume, given, settings
@@ -128,14 +127,16 @@ def test_mutated_drive_commands_never_move_the_robot_and_each_is_counted(tmp_pat
         with Bus("vandal", stack.bus_config()) as bus:
             applied = Arrivals(bus)
             start = query_status(bus, "drive")["pose"]
-            publishers = {name: bus.session.declare_publisher(
-                topic_key(bus.robot, name), congestion_control=zenoh.CongestionControl.BLOCK)
-                for name in COMMAND_TOPICS}
             sent, began = Counter(), time.monotonic()
+
+            def put(name: str, payload: bytes) -> None:
+                bus.put_bytes(name, payload)
+                sent[name] += 1
+                time.sleep(0.002)  # paced: a burst could overflow zenoh's queue, which drops
+
             for name, source in COMMAND_TOPICS.items():
                 for payload in refused_commands(bus, source).values():
-                    publishers[name].put(payload)
-                    sent[name] += 1
+                    put(name, payload)
 
             @settings(max_examples=300, deadline=None, database=None,
                       suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
@@ -145,8 +146,7 @@ def test_mutated_drive_commands_never_move_the_robot_and_each_is_counted(tmp_pat
                 try:
                     decode_drive_command(payload)
                 except MessageError:
-                    publishers[name].put(payload)
-                    sent[name] += 1
+                    put(name, payload)
                     return
                 assume(False)  # a mutant that is still a valid command may drive: not sent
 

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from antcar import intake
-from antcar.messages import DECODERS, Message, MessageError
+from antcar.messages import Message, MessageError
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 DEFAULT_ROBOT = "antcar"
@@ -276,11 +276,8 @@ class Bus:
 
     def _decode_or_reject(self, cls: type[Message], topic: str, sample) -> Message | None:
         try:
-            payload = sample.payload.to_bytes()
-            intake.check_size(payload, self.config.max_payload_bytes, cls.TYPE)
-            msg = DECODERS[cls](payload)
-            intake.check_stamp(msg, time.time_ns(), self.config.max_future_s)
-            return msg
+            return intake.accepted(cls, sample.payload.to_bytes(), self.config.max_payload_bytes,
+                                   self.config.max_future_s)
         except MessageError as exc:
             self.rejected[topic] += 1
             self.rejected_fields[f"{exc.message_type}.{exc.field}"] += 1

@@ -18,10 +18,21 @@ payload cannot: how much it is willing to read, and what time it is. Both checks
 
 from __future__ import annotations
 
-from antcar.messages import Message, MessageError
+import time
+
+from antcar.messages import DECODERS, Message, MessageError
 
 DEFAULT_MAX_PAYLOAD_BYTES = 8 << 20
 DEFAULT_MAX_FUTURE_S = 3600.0
+
+
+def accepted(cls: type[Message], payload: bytes, max_bytes: int,
+             max_future_s: float) -> Message:
+    """`payload` decoded as `cls` if this receiver takes it; raises MessageError if not."""
+    check_size(payload, max_bytes, cls.TYPE)
+    msg = DECODERS[cls](payload)
+    check_stamp(msg, time.time_ns(), max_future_s)
+    return msg
 
 
 def check_size(payload: bytes, max_bytes: int, message_type: str) -> None:

@@ -26,9 +26,9 @@ import threading
 import time
 from collections import Counter
 
+from antcar import intake
 from antcar.bus import Bus, topic_key
 from antcar.messages import (
-    DECODERS,
     Control,
     DriveCommand,
     Header,
@@ -119,7 +119,8 @@ class FleetService:
     # --- bus inputs --------------------------------------------------------------------------
     def _decode(self, cls, key: str, payload: bytes):
         try:
-            return DECODERS[cls](payload)
+            config = self._bus.config
+            return intake.accepted(cls, payload, config.max_payload_bytes, config.max_future_s)
         except MessageError as exc:
             self.rejected[cls.TYPE] += 1
             log.warning("dropped a message on %s: %s", key, exc)
