@@ -13,7 +13,7 @@ payload cannot: how much it is willing to read, and what time it is. Both checks
   The margin is wide because the robot and an offboard machine do not share a clock.
 - **Stamps in the past are accepted**, however old: in simulation the stamps are simulated
   time from 0, and a replay carries the recorded stamps. Freshness is judged on arrival
-  instead: the drive's watchdog and the mushroom's pairing window (docs/topics.md).
+  instead: the drive's 0.5 s watchdog and the mushroom's thumbnail-vector pairing window.
 """
 
 from __future__ import annotations
