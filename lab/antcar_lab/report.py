@@ -214,6 +214,11 @@ def _row_head(entry: dict) -> str:
     return f"| {entry['family']} ({entry['role']}) | {entry['seed']} |"
 
 
+def _failed_row(entry: dict, blank_cells: int) -> str:
+    """A table row for a run that failed: its family and seed, empty cells, why it failed."""
+    return f"{_row_head(entry)}{' |' * blank_cells} {_verdicts(entry)} |"
+
+
 def _exp1_section(_: str, entries: list[dict], __: bool) -> list[str]:
     paper = PAPER_TABLE
     lines = ["## Experiment 1: learning-walk protocol, r = 7 (inner 5 × 5 m grid)", "",
@@ -226,7 +231,7 @@ def _exp1_section(_: str, entries: list[dict], __: bool) -> list[str]:
     figures = []
     for e in entries:
         if "error" in e:
-            lines.append(f"{_row_head(e)} | | | | | | {_verdicts(e)} |")
+            lines.append(_failed_row(e, blank_cells=6))
             continue
         c = e["cells"]
         cells = " | ".join(f"{c[k]['mean']:.1f} ± {c[k]['sd']:.1f}" for k in EXP1_CELLS)
@@ -279,7 +284,7 @@ def _closed_loop_section(experiment: str, entries: list[dict], quick: bool) -> l
     figures = []
     for e in entries:
         if "error" in e:
-            lines.append(f"{_row_head(e)} | | | | {_verdicts(e)} |")
+            lines.append(_failed_row(e, blank_cells=4))
             continue
         search = e["search_distance_m"]
         search_text = "none" if search is None else f"{search['mean']:.2f} ± {search['sd']:.2f}"
