@@ -130,9 +130,9 @@ def test_mutated_drive_commands_never_move_the_robot_and_each_is_counted(tmp_pat
             sent, began = Counter(), time.monotonic()
 
             def put(name: str, payload: bytes) -> None:
-                bus.put_bytes(name, payload)
+                # As a command: blocks rather than drops when the drive falls behind (CI load).
+                bus.put_bytes(name, payload, command=True)
                 sent[name] += 1
-                time.sleep(0.002)  # paced: a burst could overflow zenoh's queue, which drops
 
             for name, source in COMMAND_TOPICS.items():
                 for payload in refused_commands(bus, source).values():

@@ -107,6 +107,16 @@ def router_config(listen: list[str], config_file: str | None = None) -> zenoh.Co
     return conf
 
 
+def _put_options(command: bool) -> dict:
+    """Commands are high-priority and express, and block rather than drop under congestion:
+    with DROP, zenoh discards a message it cannot queue within about a millisecond, and on a
+    starved CPU that lost one-shot controls (a set_pose, and so possibly an e-stop)."""
+    if not command:
+        return {}
+    return {"priority": zenoh.Priority.INTERACTIVE_HIGH, "express": True,
+            "congestion_control": zenoh.CongestionControl.BLOCK}
+
+
 class Bus:
     """A service's session: typed publishers and subscribers, liveliness and status.
 
@@ -180,20 +190,9 @@ class Bus:
         return Header.now(self.robot, seq, frame_id, stamp_ns)
 
     def publisher(self, name: str, command: bool = False) -> Publisher:
-        """A publisher on topic `name` of TOPICS. Commands are high-priority and express.
-
-        Commands also block rather than drop under congestion: with DROP, zenoh discards a
-        message it cannot queue within about a millisecond, and on a starved CPU that lost
-        one-shot controls (a set_pose, and so possibly an e-stop).
-        """
-        kwargs = {}
-        if command:
-            kwargs = {
-                "priority": zenoh.Priority.INTERACTIVE_HIGH,
-                "express": True,
-                "congestion_control": zenoh.CongestionControl.BLOCK,
-            }
-        pub = self._open_session.declare_publisher(topic_key(self.robot, name), **kwargs)
+        """A publisher on topic `name` of TOPICS; `command` as in `_put_options`."""
+        pub = self._open_session.declare_publisher(topic_key(self.robot, name),
+                                                   **_put_options(command))
         self._declared.append(pub)
         return Publisher(pub)
 
@@ -298,14 +297,13 @@ class Bus:
 
     def put_to(self, robot: str, name: str, msg: Message, command: bool = False) -> None:
         """Put `msg` on topic `name` of another robot (a service serving many robots);
-        `command` as for `publisher`."""
-        kwargs = {"priority": zenoh.Priority.INTERACTIVE_HIGH, "express": True,
-                  "congestion_control": zenoh.CongestionControl.BLOCK} if command else {}
-        self._open_session.put(topic_key(robot, name), msg.encode(), **kwargs)
+        `command` as in `_put_options`."""
+        self._open_session.put(topic_key(robot, name), msg.encode(), **_put_options(command))
 
-    def put_bytes(self, name: str, payload: bytes) -> None:
-        """Put raw bytes on topic `name`, bypassing message encoding (tools and tests)."""
-        self._open_session.put(topic_key(self.robot, name), payload)
+    def put_bytes(self, name: str, payload: bytes, command: bool = False) -> None:
+        """Put raw bytes on topic `name`, bypassing message encoding (tools and tests);
+        `command` as in `_put_options`."""
+        self._open_session.put(topic_key(self.robot, name), payload, **_put_options(command))
 
     # --- status -------------------------------------------------------------
     def _on_status(self, query: zenoh.Query) -> None:
