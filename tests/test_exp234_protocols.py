@@ -145,7 +145,10 @@ def test_quick_keeps_the_short_protocols(module, views_per_walk, reach_m):
     assert max(radii(w["poses"]).max() for w in walks) <= 3.0  # within today's 2-3 m walks
 
 
-def test_demo_stays_short():
-    walks = drive_walks(demo.PROTOCOL)
-    assert [len(w["poses"]) for w in walks] == [252, 252]
-    assert demo.PROTOCOL.releases == 4 and demo.PROTOCOL.reach_m == 4.0
+def test_the_demo_walks_at_exp2s_scale_and_its_quick_variant_stays_short():
+    walks, exp2_walks = drive_walks(demo.PROTOCOL), drive_walks(exp2.PROTOCOL)
+    assert [len(w["poses"]) for w in walks] == [len(w["poses"]) for w in exp2_walks]
+    assert learned(demo.PROTOCOL, walks) == learned(exp2.PROTOCOL, exp2_walks)
+    assert demo.PROTOCOL.releases == 4 and demo.PROTOCOL.reach_m <= exp2.PROTOCOL.reach_m
+    assert [len(w["poses"]) for w in drive_walks(demo.QUICK)] == [252, 252]
+    assert demo.QUICK.releases == 4 and demo.QUICK.reach_m == 4.0
