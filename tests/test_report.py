@@ -75,3 +75,37 @@ def test_quick_report_for_one_family_carries_the_experiments_own_numbers(tmp_pat
                                        inner["mb-50000"]["mean"] <= 15.0]
     assert markdown.count("**missed** (") == list(verdicts.values()).count(False)
     assert "held-out" in markdown and "forest" in markdown  # the suite's roles are stated
+
+    # The README's block is rewritten from the saved report, with the same numbers; the text
+    # around it and the blocks of other experiments are kept.
+    readme = tmp_path / "README.md"
+    other = "<!-- antcar report: exp2 -->\nkept\n<!-- antcar report: exp2 end -->"
+    readme.write_text(f"# Results\n\n<!-- antcar report: exp1 -->\nstale\n"
+                      f"<!-- antcar report: exp1 end -->\n\nafter\n\n{other}\n")
+    done = subprocess.run([sys.executable, "-m", "antcar.cli", "report", "--from",
+                           str(out / "report.json"), "--readme", str(readme)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    text = readme.read_text()
+    assert "stale" not in text and text.startswith("# Results\n") and other in text
+    assert "\nafter\n" in text
+    row = next(line for line in text.splitlines() if line.startswith("| city |"))
+    for cell in ("mb-5000", "mb-50000", "perfect"):
+        assert f"{inner[cell]['mean']:.1f} ± {inner[cell]['sd']:.1f}" in row
+    assert f"| {ratio:.2f} |" in row and f"| {seed} |" in row
+    assert ("all met" in row) == all(verdicts.values())
+    assert "antcar report --quick --families city --experiments exp1" in text
+    assert f"]({out.name}/report.md)" in text  # the link is relative to the README
+
+
+def test_a_readme_without_the_blocks_markers_is_refused_and_left_as_it_was(tmp_path):
+    saved = tmp_path / "report.json"
+    saved.write_text(json.dumps({"quick": True, "wall_seconds": 1.0, "experiments": {
+        "exp2": [{"family": "city", "role": "development", "seed": 0, "error": "x"}]}}))
+    readme = tmp_path / "README.md"
+    readme.write_text("# no markers here\n")
+    done = subprocess.run([sys.executable, "-m", "antcar.cli", "report", "--from", str(saved),
+                           "--readme", str(readme)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1
+    assert "<!-- antcar report: exp2 -->" in done.stderr and "no block for exp2" in done.stderr
+    assert readme.read_text() == "# no markers here\n"

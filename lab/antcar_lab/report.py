@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import math
+import shlex
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -44,7 +46,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from antcar_camera.sim.suite import DEVELOPMENT, HELD_OUT, NAMES, families, family
-from antcar_lab import exp1
+from antcar_lab import exp1, report_readme
 from antcar_lab.exp1_config import PAPER_TABLE
 from antcar_lab.report_runs import (
     CLOSED_LOOP,
@@ -60,7 +62,13 @@ EXPERIMENTS = ("exp1", "exp1-table", "exp2", "exp3", "exp4")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = "Writes report.md, report.json and every experiment's folder to --out."
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR")
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="where the runs, report.md and report.json go")
+    parser.add_argument("--readme", type=Path, metavar="README.md",
+                        help="then rewrite the result blocks of the report's experiments in "
+                             "this file (see antcar_lab.report_readme)")
+    parser.add_argument("--from", dest="saved", type=Path, metavar="DIR/report.json",
+                        help="run nothing: rewrite --readme's blocks from a saved report")
     parser.add_argument("--quick", action="store_true",
                         help="quick protocols, one test seed per family, exp1's quick grid and "
                              f"{QUICK_NESTS} nests, the exp1 table for the first family only")
@@ -85,6 +93,19 @@ def _names(choices: tuple[str, ...]):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.saved is not None:
+        if args.readme is None:
+            print("antcar report: --from only rewrites a README: give --readme", file=sys.stderr)
+            return 2
+        try:
+            document = json.loads(args.saved.read_text())
+            return _write_readme(args.readme, document, args.saved.with_suffix(".md"))
+        except (OSError, ValueError, KeyError) as error:
+            print(f"antcar report: {args.saved}: {error}", file=sys.stderr)
+            return 1
+    if args.out is None:
+        print("antcar report: give --out DIR (or --from a saved report.json)", file=sys.stderr)
+        return 2
     from tqdm import tqdm
 
     out: Path = args.out
@@ -111,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
                 progress.update(1)
     entries = {name: [done[u] for u in units if u[0] == name] for name in args.experiments}
     document = {
+        "command": shlex.join(["antcar", *sys.argv[1:]]),
         "quick": args.quick,
         "families": [{"name": n, "role": family(n).role, "test_seeds": list(seeds(n, args.quick))}
                      for n in args.families],
@@ -124,6 +146,18 @@ def run(args: argparse.Namespace) -> int:
     failed = [e for runs in entries.values() for e in runs if "error" in e]
     print(f"report: {out / 'report.md'}, {out / 'report.json'}; {len(missed)} target(s) missed, "
           f"{len(failed)} run(s) failed, {document['wall_seconds'] / 60:.1f} min")
+    if args.readme is not None:
+        try:
+            return _write_readme(args.readme, document, out / "report.md")
+        except (OSError, ValueError) as error:
+            print(f"antcar report: {error}", file=sys.stderr)
+            return 1
+    return 0
+
+
+def _write_readme(readme: Path, document: dict, report_md: Path) -> int:
+    written = report_readme.update(readme, document, report_md)
+    print(f"report: rewrote the {', '.join(written)} block(s) of {readme}")
     return 0
 
 
@@ -265,16 +299,7 @@ def _table_section(_: str, entries: list[dict], __: bool) -> list[str]:
 
 def _closed_loop_section(experiment: str, entries: list[dict], quick: bool) -> list[str]:
     module = importlib.import_module(f"antcar_lab.{experiment}")
-    paper = module.PAPER
-    said = []
-    if "successes" in paper:
-        said.append(f"{paper['successes']} reached the nest")
-    if "search_distance_m" in paper:
-        said.append("search distance {} ± {} m".format(*paper["search_distance_m"]))
-    if "stop_distances_m" in paper:
-        said.append("stops " + ", ".join(f"{d:g}" for d in paper["stop_distances_m"])
-                    + " m from the nest")
-    paper_text = "; ".join(said)
+    paper_text = "; ".join(report_readme.paper_said(module.PAPER))
     protocol = module.QUICK if quick else module.PROTOCOL
     lines = [f"## Experiment {experiment.removeprefix('exp')}: {protocol.title}", "",
              f"Paper: {paper_text}. Through the real services "
