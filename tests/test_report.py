@@ -24,8 +24,12 @@ def test_plan_uses_only_test_seeds_and_one_per_family_when_quick():
         exp1_units = [(n, s) for e, n, s in units if e == "exp1"]
         expected = sum(1 if quick else len(FAMILIES[n].test_seeds) for n in NAMES)
         assert len(exp1_units) == expected
-    table = {n for e, n, _ in plan(list(NAMES), ["exp1-table"], quick=True)}
-    assert table == {NAMES[0]}
+    table = {(n, s) for e, n, s in plan(list(NAMES), ["exp1-table"], quick=True)}
+    assert table == {(NAMES[0], FAMILIES[NAMES[0]].test_seeds[0])}
+    every = plan(list(NAMES), ["exp1", "exp1-table"], quick=True, all_seeds=True)
+    assert [(n, s) for e, n, s in every if e == "exp1"] == [
+        (n, s) for n in NAMES for s in FAMILIES[n].test_seeds]
+    assert [(n, s) for e, n, s in every if e == "exp1-table"] == sorted(table)
 
 
 def test_check_marks_met_and_missed_with_the_shortfall():

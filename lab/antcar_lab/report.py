@@ -3,6 +3,8 @@ paper's numbers.
 
     antcar report --out out/report                  the paper-scale protocols (hours)
     antcar report --quick --out out/report          quick protocols, one test seed per family
+    antcar report --quick --all-seeds --experiments exp1 --out out/report-exp1
+                                                    Experiment 1's quick grid, every test seed
     antcar report --quick --families city --experiments exp1 --out out/report-city
 
 For every family of the world suite (`antcar_camera.sim.suite`: development and held-out
@@ -72,6 +74,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="quick protocols, one test seed per family, exp1's quick grid and "
                              f"{QUICK_NESTS} nests, the exp1 table for the first family only")
+    parser.add_argument("--all-seeds", action="store_true",
+                        help="with --quick: every test seed of each family, not only the first "
+                             "(the N x r table still runs once)")
     parser.add_argument("--families", type=_names(NAMES), default=list(NAMES),
                         metavar="A,B", help=f"families of the suite (default all: "
                                             f"{','.join(NAMES)})")
@@ -110,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    units = plan(args.families, args.experiments, args.quick)
+    units = plan(args.families, args.experiments, args.quick, args.all_seeds)
     started = time.perf_counter()
     done: dict[tuple, dict] = {}
     with tqdm(total=len(units), desc="report", unit="run", file=sys.stderr,
@@ -134,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
     document = {
         "command": shlex.join(["antcar", *sys.argv[1:]]),
         "quick": args.quick,
-        "families": [{"name": n, "role": family(n).role, "test_seeds": list(seeds(n, args.quick))}
+        "families": [{"name": n, "role": family(n).role,
+                      "test_seeds": sorted({s for _, f, s in units if f == n})}
                      for n in args.families],
         "experiments": entries,
         "wall_seconds": time.perf_counter() - started,
@@ -174,18 +180,21 @@ def run_unit(experiment: str, name: str, seed: int, out: Path, args: argparse.Na
     return entry
 
 
-def seeds(name: str, quick: bool) -> tuple[int, ...]:
+def seeds(name: str, first_only: bool) -> tuple[int, ...]:
     test = family(name).test_seeds
-    return test[:1] if quick else test
+    return test[:1] if first_only else test
 
 
-def plan(families: list[str], experiments: list[str], quick: bool) -> list[tuple[str, str, int]]:
-    """(experiment, family, seed) of every run, in order; the quick table runs only for the
-    first family."""
+def plan(families: list[str], experiments: list[str], quick: bool, all_seeds: bool = False
+         ) -> list[tuple[str, str, int]]:
+    """(experiment, family, seed) of every run, in order. Quick: one test seed per family
+    unless `all_seeds`, and the table only for the first family's first seed."""
     units = []
     for experiment in experiments:
-        names = families[:1] if quick and experiment == "exp1-table" else families
-        units += [(experiment, name, seed) for name in names for seed in seeds(name, quick)]
+        table = quick and experiment == "exp1-table"
+        names = families[:1] if table else families
+        first_only = quick and (table or not all_seeds)
+        units += [(experiment, name, seed) for name in names for seed in seeds(name, first_only)]
     return units
 
 
