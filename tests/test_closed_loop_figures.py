@@ -23,10 +23,12 @@ def run(start_m: float, bearing: float, reached: bool, steps: int = 80) -> dict:
     x, y = NEST[0] + r * math.cos(bearing), NEST[1] + r * math.sin(bearing)
     t = np.arange(steps) * 0.125
     speed = np.where(t < 5.0, 0.4, 0.0)
+    nest_unfamiliarity = [None if i % 7 == 0 else round(min(1.0, 0.05 + 0.1 * d), 4)
+                          for i, d in enumerate(r)]  # every 7th pose unanswered
     return {"release": {"x": release[0], "y": release[1], "yaw": 0.0},
             "metrics": {"reached": reached, "start_m": start_m},
             "track": {"t": t.tolist(), "x": x.tolist(), "y": y.tolist(),
-                      "speed": speed.tolist()}}
+                      "speed": speed.tolist(), "nest_unfamiliarity": nest_unfamiliarity}}
 
 
 def results(stop_speed: float | None) -> dict:
@@ -43,7 +45,8 @@ def results(stop_speed: float | None) -> dict:
 
 @pytest.mark.parametrize("stop_speed, names", [
     (None, ["learning_walk.png", "homing.png", "homing_polar.png"]),
-    (0.05, ["learning_walk.png", "homing.png", "homing_polar.png", "speed.png"])])
+    (0.05, ["learning_walk.png", "homing.png", "homing_polar.png", "speed.png",
+            "nest_unfamiliarity.png"])])
 def test_closed_loop_figures_are_written(tmp_path, stop_speed, names):
     assert plots.closed_loop_figures(results(stop_speed), tmp_path) == names
     assert all((tmp_path / name).stat().st_size > 5000 for name in names)
@@ -74,3 +77,29 @@ def test_catching_area_histogram_holds_the_homing_poses_within_the_frame():
                                          np.array(run["track"]["y"]) - NEST[1])
                                 for run in data["runs"]])
     assert (density * area).sum() == pytest.approx(np.mean(distances <= frame))
+
+
+def test_nest_unfamiliarity_figure_shows_the_band_means_and_the_fitted_levels():
+    data = results(0.05)
+    data["learning"]["throttle_calibration"] = {"fitted": True, "far_low": 0.2,
+                                                "near_high": 0.07}
+    fig, ax = plt.subplots()
+    plots.plot_nest_unfamiliarity(ax, [data])
+    distance, value = [], []
+    for r in data["runs"]:
+        for x, y, u in zip(r["track"]["x"], r["track"]["y"], r["track"]["nest_unfamiliarity"],
+                           strict=True):
+            if u is not None:
+                distance.append(math.hypot(x - NEST[0], y - NEST[1]))
+                value.append(u)
+    band = np.floor(np.array(distance) / 0.5)
+    means = [np.mean(np.array(value)[band == b]) for b in np.unique(band)]
+    mean_line, *levels = ax.lines
+    assert mean_line.get_ydata() == pytest.approx(means)
+    assert [line.get_ydata()[0] for line in levels] == [0.2, 0.07]
+    plt.close(fig)
+    # Several seeds pooled in one panel: no single fitted level to draw.
+    fig, ax = plt.subplots()
+    plots.plot_nest_unfamiliarity(ax, [data, results(0.05)])
+    assert len(ax.lines) == 1
+    plt.close(fig)

@@ -104,7 +104,8 @@ def test_quick_report_for_one_family_carries_the_experiments_own_numbers(tmp_pat
 
 def test_a_readme_without_the_blocks_markers_is_refused_and_left_as_it_was(tmp_path):
     saved = tmp_path / "report.json"
-    saved.write_text(json.dumps({"quick": True, "wall_seconds": 1.0, "experiments": {
+    saved.write_text(json.dumps({"quick": True, "wall_seconds": 1.0, "families": [],
+                                 "experiments": {
         "exp2": [{"family": "city", "role": "development", "seed": 0, "error": "x"}]}}))
     readme = tmp_path / "README.md"
     readme.write_text("# no markers here\n")

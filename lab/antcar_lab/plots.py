@@ -12,6 +12,10 @@ Closed loop (Experiments 2-4, `antcar demo`), from a results dict of `antcar_lab
   that the cells near the nest, small, are comparable with the outer ones (the paper's
   "catching area"), the release points as crosses;
 - `plot_speed`: speed over time of each homing run (Experiment 4's stopping at the nest);
+- `plot_nest_unfamiliarity`: the nest MBON's unfamiliarity at every homing pose against its
+  distance from the nest, with the mean per 0.5 m band and, where the throttle curve was
+  fitted from the learning walk, the two levels it was fitted between (Experiment 4: whether
+  the nest MBON can tell the nest from a metre away);
 - `closed_loop_figures`: all of them as PNG files in a folder.
 
 Experiment 1 (`antcar exp1`), from the per-nest results of `antcar_lab.exp1_evaluation.evaluate`:
@@ -144,6 +148,49 @@ def plot_speed(ax, runs: list[dict], stop_speed: float | None) -> None:
     ax.legend(fontsize=8)
 
 
+def plot_nest_unfamiliarity(ax, experiments: list[dict], title: str = "") -> None:
+    """The nest MBON's unfamiliarity at every homing pose of `experiments` (results dicts, each
+    with its own nest) against the distance from that nest."""
+    from antcar_lab.mb_statistics import binned_means
+
+    pooled_d, pooled_u = [], []
+    for results in experiments:
+        nest = results["setup"]["nest"]
+        for i, run in enumerate(results["runs"]):
+            track = run["track"]
+            answered = [j for j, u in enumerate(track["nest_unfamiliarity"]) if u is not None]
+            d = np.hypot(np.asarray(track["x"])[answered] - nest[0],
+                         np.asarray(track["y"])[answered] - nest[1])
+            u = np.asarray([track["nest_unfamiliarity"][j] for j in answered])
+            ax.scatter(d, u, s=3, alpha=0.3, color=f"C{i % 10}")
+            pooled_d.append(d)
+            pooled_u.append(u)
+    if pooled_d and np.concatenate(pooled_d).size:
+        bands = binned_means(np.concatenate(pooled_d), np.concatenate(pooled_u), 0.5)
+        ax.plot(bands["centre_m"], bands["mean"], color="black", label="mean per 0.5 m")
+    calibration = experiments[0]["learning"].get("throttle_calibration") \
+        if len(experiments) == 1 else None
+    if calibration and calibration.get("fitted"):
+        ax.axhline(calibration["far_low"], color="tab:green", linestyle="--", linewidth=0.8,
+                   label="full speed above (walk views 1-2 m out)")
+        ax.axhline(calibration["near_high"], color="tab:red", linestyle="--", linewidth=0.8,
+                   label="stop below (walk views at the nest)")
+    ax.set_xlabel("distance from the nest (m)")
+    ax.set_ylabel("nest MBON unfamiliarity")
+    ax.set_ylim(0.0, 1.0)
+    ax.set_title(title or "the nest MBON during homing", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+
+
+def nest_unfamiliarity_by_family(experiments: dict[str, list[dict]], path: Path) -> str:
+    """One `plot_nest_unfamiliarity` panel per world family (its seeds pooled), as a PNG."""
+    fig, axes = plt.subplots(1, len(experiments), figsize=(3.4 * len(experiments), 3.4),
+                             sharey=True, squeeze=False)
+    for ax, (name, results) in zip(axes[0], experiments.items(), strict=True):
+        plot_nest_unfamiliarity(ax, results, f"{name} ({len(results)} seed(s))")
+    return save_figure(fig, path)
+
+
 def closed_loop_figures(results: dict, out: str | Path) -> list[str]:
     """Write the closed-loop figures of `results` to `out`; returns the file names."""
     out = Path(out)
@@ -168,6 +215,9 @@ def closed_loop_figures(results: dict, out: str | Path) -> list[str]:
         fig, ax = plt.subplots(figsize=(7, 4))
         plot_speed(ax, runs, rules["stop_speed_mps"])
         save(fig, "speed.png")
+        fig, ax = plt.subplots(figsize=(7, 4))
+        plot_nest_unfamiliarity(ax, [results])
+        save(fig, "nest_unfamiliarity.png")
     return names
 
 

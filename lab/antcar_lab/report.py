@@ -70,7 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="then rewrite the result blocks of the report's experiments in "
                              "this file (see antcar_lab.report_readme)")
     parser.add_argument("--from", dest="saved", type=Path, metavar="DIR/report.json",
-                        help="run nothing: rewrite --readme's blocks from a saved report")
+                        help="run nothing: rewrite report.md, the suite figures and "
+                             "--readme's blocks from a saved report and its run folders")
     parser.add_argument("--quick", action="store_true",
                         help="quick protocols, one test seed per family, exp1's quick grid and "
                              f"{QUICK_NESTS} nests, the exp1 table for the first family only")
@@ -99,12 +100,8 @@ def _names(choices: tuple[str, ...]):
 
 def run(args: argparse.Namespace) -> int:
     if args.saved is not None:
-        if args.readme is None:
-            print("antcar report: --from only rewrites a README: give --readme", file=sys.stderr)
-            return 2
         try:
-            document = json.loads(args.saved.read_text())
-            return _write_readme(args.readme, document, args.saved.with_suffix(".md"))
+            return _rewrite(args.saved, args.readme)
         except (OSError, ValueError, KeyError) as error:
             print(f"antcar report: {args.saved}: {error}", file=sys.stderr)
             return 1
@@ -145,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         "experiments": entries,
         "wall_seconds": time.perf_counter() - started,
     }
+    document["figures"] = suite_figures(out, document)
     exp1.write_json(out / "report.json", document)
     (out / "report.md").write_text(markdown(document))
     missed = [t for e in entries.values() for entry in e for t in entry.get("targets", ())
@@ -159,6 +157,32 @@ def run(args: argparse.Namespace) -> int:
             print(f"antcar report: {error}", file=sys.stderr)
             return 1
     return 0
+
+
+def _rewrite(saved: Path, readme: Path | None) -> int:
+    """`--from`: report.md, the suite figures and (with `readme`) its blocks again, from a
+    saved report.json and the run folders beside it; nothing runs."""
+    document = json.loads(saved.read_text())
+    document["figures"] = suite_figures(saved.parent, document)
+    (saved.parent / "report.md").write_text(markdown(document))
+    print(f"report: rewrote {saved.parent / 'report.md'} from {saved}")
+    return 0 if readme is None else _write_readme(readme, document, saved.parent / "report.md")
+
+
+def suite_figures(out: Path, document: dict) -> dict[str, str]:
+    """Figures across the suite, from the runs' own results.json: Experiment 4's nest MBON
+    against distance, one panel per family. {experiment: path relative to `out`}."""
+    from antcar_lab import plots
+
+    runs = [e for e in document["experiments"].get("exp4", []) if "error" not in e]
+    if not runs:
+        return {}
+    by_family: dict[str, list[dict]] = {}
+    for entry in runs:
+        results = json.loads((out / entry["folder"] / "results.json").read_text())
+        by_family.setdefault(entry["family"], []).append(results)
+    plots.nest_unfamiliarity_by_family(by_family, out / "exp4" / "nest_unfamiliarity.png")
+    return {"exp4": "exp4/nest_unfamiliarity.png"}
 
 
 def _write_readme(readme: Path, document: dict, report_md: Path) -> int:
@@ -249,6 +273,8 @@ def markdown(document: dict) -> str:
     for experiment, entries in document["experiments"].items():
         lines += sections.get(experiment, _closed_loop_section)(experiment, entries,
                                                                 document["quick"])
+        if experiment in document.get("figures", {}):
+            lines += [f"![{experiment} across the suite]({document['figures'][experiment]})", ""]
     lines.append(f"Wall time: {document['wall_seconds'] / 60:.1f} min.")
     return "\n".join(lines) + "\n"
 

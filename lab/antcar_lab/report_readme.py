@@ -75,7 +75,12 @@ def block(experiment: str, entries: list[dict], document: dict, link: str) -> li
               f"only, {document['wall_seconds'] / 60:.0f} min on the 2-core machine); every "
               f"run's numbers, targets and figures: [report.md]({link}).")
     table = {"exp1": _exp1_rows, "exp1-table": _table_rows}.get(experiment, _closed_loop_rows)
-    return ["", source, "", *table(experiment, entries), ""]
+    lines = ["", source, "", *table(experiment, entries), ""]
+    figure = document.get("figures", {}).get(experiment)
+    if figure:
+        path = os.path.join(os.path.dirname(link), figure)
+        lines += [f"![{experiment} across the world suite, from the report]({path})", ""]
+    return lines
 
 
 def _by_family(entries: list[dict]) -> dict[str, list[dict]]:

@@ -295,6 +295,7 @@ def _run_on_bus(protocol: Protocol, bus_config: BusConfig,
         "summary": summary,
         "learning": {"walks": walks, "views": views,
                      "memory": mushroom.get("memory"), "refused": mushroom.get("refused"),
+                     "throttle_calibration": mushroom.get("throttle_calibration"),
                      "view_counts": {label: sum(v["label"] == label for v in views)
                                      for label in ("left", "right", "nest")}},
         "runs": runs,
