@@ -260,10 +260,16 @@ class Bus:
     def queryable(self, name: str, answer: Callable[[bytes | None], bytes | str]) -> None:
         """Serve gets on topic `name` of TOPICS: `answer(payload)` (None for a get without one)
         returns the reply; a `QueryRefused` it raises is answered as an error reply."""
+        self.keyed_queryable(name, lambda _key, payload: answer(payload))
+
+    def keyed_queryable(self, name: str,
+                        answer: Callable[[str, bytes | None], bytes | str]) -> None:
+        """As `queryable`, with the get's key expression given too: `answer(key, payload)`, for
+        a service whose robot is a chunk serving many robots (`*`), which must know whose."""
         def on_query(query: zenoh.Query) -> None:
             payload = None if query.payload is None else query.payload.to_bytes()
             try:
-                query.reply(query.key_expr, answer(payload))
+                query.reply(query.key_expr, answer(str(query.key_expr), payload))
             except QueryRefused as exc:
                 query.reply_err(str(exc).encode())
             except Exception:  # a handler bug must not kill zenoh's callback thread

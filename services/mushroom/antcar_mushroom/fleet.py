@@ -13,8 +13,11 @@ Thumbnails are kept latest per robot: a robot that floods overwrites only its ow
 Each turn of the loop takes the newest view of every robot that sent one and answers them
 together (FleetCore.answer_batch: one batched mushroom-body step across the memories). Memory
 files are `[mushroom.fleet] memory_dir/<robot>.acmb`; a robot silent for `idle_s` is saved and
-forgotten. The status (`antcar/<robot>/mushroom/status`, any robot of the chunk) has every
-robot's core status, the views overwritten per robot and the service's hop marks.
+forgotten. The queryable `antcar/<chunk>/mushroom/memory` answers a get of one robot's key with
+that robot's memory file bytes, and a get with a payload (a put) replaces that robot's memory
+only, checked and saved as the one-robot service does; a get on a wildcard is refused. The
+status (`antcar/<robot>/mushroom/status`, any robot of the chunk) has every robot's core status,
+the views overwritten per robot and the service's hop marks.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import time
 from collections import Counter
 
 from antcar import intake
-from antcar.bus import Bus, topic_key
+from antcar.bus import Bus, QueryRefused, topic_key
 from antcar.messages import (
     Control,
     DriveCommand,
@@ -41,6 +44,7 @@ from antcar.service import main
 from antcar_mushroom.core import Answer
 from antcar_mushroom.fleet_core import FleetCore
 from antcar_mushroom.hops import HopMarks
+from antcar_mushroom.service import answer_memory_query
 from antcar_mushroom.settings import MushroomSettings
 
 log = logging.getLogger("antcar_mushroom.fleet")
@@ -96,6 +100,7 @@ class FleetService:
         bus.subscribe_payloads(topic_key(chunk, "thumbnail"), self.latest.put)
         bus.subscribe_payloads(topic_key(chunk, "home_vector"), self.on_home_vector)
         bus.subscribe_payloads(topic_key(chunk, "mushroom_control"), self.on_control)
+        bus.keyed_queryable("memory", self.on_memory_query)
 
     def run(self, stop: threading.Event) -> None:
         next_forget = time.monotonic() + FORGET_EVERY_S
@@ -150,6 +155,16 @@ class FleetService:
         except ValueError as exc:
             robot.core.counts["bad_controls"] += 1
             log.error("%s: ignored control %s %r: %s", key, control.action, control.value, exc)
+
+    def on_memory_query(self, key: str, payload: bytes | None) -> bytes | str:
+        """A get or put of one robot's memory, as the one-robot service answers it."""
+        name = robot_of(key)
+        try:
+            robot = self.fleet.robot(name)
+        except ValueError as exc:  # not one robot's name, or (MemoryFileError) its file unusable
+            self.rejected["memory_query"] += 1
+            raise QueryRefused(f"{key}: {exc}") from None
+        return answer_memory_query(robot.core, payload, f"robot {name}'s")
 
     def on_thumbnails(self, waiting: dict[str, tuple[bytes, int]]) -> None:
         taken = time.time_ns()

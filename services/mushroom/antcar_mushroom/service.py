@@ -133,19 +133,7 @@ class MushroomService:
         log.info("control %s %s", control.action, control.value)
 
     def on_memory_query(self, payload: bytes | None) -> bytes | str:
-        if payload is None:
-            data = self.core.memory_bytes()
-            if data is None:
-                raise QueryRefused("no memory yet: no thumbnail seen and no memory file")
-            return data
-        try:
-            views = self.core.replace_memory(payload)
-        except MemoryFileError as exc:
-            log.error("refused a memory put: %s", exc)
-            raise QueryRefused(str(exc)) from None
-        log.info("memory replaced by a put: views %s", views)
-        return json.dumps({"replaced": True, "views": views,
-                           "save_error": self.core.memory.save_error})
+        return answer_memory_query(self.core, payload, "the")
 
     # --- bus outputs -----------------------------------------------------------------------
     def _publish(self, answer: Answer) -> None:
@@ -160,6 +148,23 @@ class MushroomService:
         self._state_pub.put(MBState(header, unfamiliarity=answer.unfamiliarity,
                                     steering=answer.steering, throttle=answer.throttle,
                                     mode=answer.mode, learned=answer.learned, step=answer.step))
+
+
+def answer_memory_query(core: MushroomCore, payload: bytes | None, whose: str) -> bytes | str:
+    """The answer to a get on the `memory` queryable (see the module's docstring) of `core`,
+    `whose` memory it is (for the log); raises QueryRefused for the error reply."""
+    if payload is None:
+        data = core.memory_bytes()
+        if data is None:
+            raise QueryRefused("no memory yet: no thumbnail seen and no memory file")
+        return data
+    try:
+        views = core.replace_memory(payload)
+    except MemoryFileError as exc:
+        log.error("refused a put of %s memory: %s", whose, exc)
+        raise QueryRefused(str(exc)) from None
+    log.info("%s memory replaced by a put: views %s", whose, views)
+    return json.dumps({"replaced": True, "views": views, "save_error": core.memory.save_error})
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
