@@ -20,8 +20,10 @@ processes.
 from __future__ import annotations
 
 import io
+import math
 import os
 import socket
+import sys
 import tarfile
 from pathlib import Path
 from urllib.parse import urlparse
@@ -118,7 +120,9 @@ class ContainerPart(Part):
         return None if state["Running"] else int(state["ExitCode"])
 
     def usage(self) -> Usage | None:
-        stats = self.container.stats(stream=False)
+        # One shot: the totals so far are all we need, and the default waits a second for a
+        # second sample, so that sampling many containers left too few samples in a run.
+        stats = self.container.stats(stream=False, one_shot=True)
         try:
             return Usage(stats["cpu_stats"]["cpu_usage"]["total_usage"] / 1e9,
                          int(stats["memory_stats"]["usage"]))
@@ -133,10 +137,16 @@ class ContainerPart(Part):
 
     def finish(self) -> None:
         try:
-            self.container.stop(timeout=STOP_TIMEOUT_S)
+            # The engine takes whole seconds: "5.0" is a 500 error, and no stop at all.
+            self.container.stop(timeout=math.ceil(STOP_TIMEOUT_S))
             self._copy_back()
-        except docker.errors.APIError:  # already gone: nothing to copy back
+        except docker.errors.NotFound:  # already gone: nothing to copy back
             pass
+        except docker.errors.APIError as exc:
+            # The other parts must still be stopped and removed: say why this one's outputs
+            # are missing rather than stop there.
+            print(f"[loadtest] {self.name}: could not stop it or copy its outputs back: {exc}",
+                  file=sys.stderr, flush=True)
         finally:
             self.container.remove(force=True)
 
