@@ -1,5 +1,6 @@
 """`antcar loadtest`: the robots' ledger, the JSON on local processes, netns hosts end to end,
-the flood, and that hosts are always torn down (real routers, services and Locust processes)."""
+the flood, a Docker part, and that hosts are always torn down (real routers, services and Locust
+processes)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers_bus import wait_until
 
 from antcar.config import load
 from antcar_lab.loadtest import netns
@@ -233,3 +235,34 @@ def test_sweep_counts_and_knee():
     p99 = [5.0 + max(0, n - bend) * 3.0 for n in robots]
     assert sweep.knee(robots, p99) == bend
     assert sweep.knee(robots[:2], p99[:2]) is None
+
+
+@pytest.mark.docker
+def test_a_docker_part_runs_and_its_outputs_come_back_and_it_is_removed(tmp_path, views):
+    from antcar_lab.loadtest.docker_hosts import OWNER_LABEL, DockerHosts, engines_or_none
+
+    clients = engines_or_none([], [])
+    if clients is None:
+        message = "no Docker engine; run ../shared/docker/bootstrap to install one"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+    shutil.copyfile(views, tmp_path / "views.npz")
+    # The base image is enough for the container's side of a part: the views copied in, a
+    # record written, the log; the stand-in of ../shared/docker/bootstrap, or Docker Hub's.
+    hosts = DockerHosts(tmp_path, 1, clients, "python:3.11-slim")
+    with hosts:
+        part = hosts.start(hosts.host("loadgen"), "probe", [
+            "sh", "-c", "mkdir -p results && wc -c < views.npz > results/probe.json "
+            "&& echo written && exec sleep 60"], {})
+        assert wait_until(lambda: "written" in part.log_tail() or part.exit_code() is not None,
+                          30) and part.exit_code() is None, part.log_tail()
+        usage = part.usage()
+        assert usage is not None and usage.rss_bytes > 0
+    # Stopped (SIGTERM, within the stop timeout), copied back, removed.
+    copied = tmp_path / "results" / "probe.json"
+    assert int(copied.read_text()) == views.stat().st_size
+    assert "written" in (tmp_path / "logs" / "probe.log").read_text()
+    left = clients[0].containers.list(all=True, filters={"label": OWNER_LABEL})
+    assert part.container.id not in {c.id for c in left}
+
