@@ -1,8 +1,8 @@
 """Which command moves the car: teleop priority, the watchdog, the latched e-stop, a speed cap.
 
-Commands are timed by when they arrived here (a monotonic clock), not by their header
-stamps: the publishers' clocks may differ from the drive's, and freshness is about what
-this process last heard.
+Commands are timed on this process's monotonic clock, by the `now` given with each: the
+core gives the arrival less the command's lateness (antcar_drive.lateness), never the header
+stamp itself, since the publishers' clocks may differ from the drive's.
 
 Realtime (`decide(now)`):
 - teleop wins while its newest command is younger than `teleop_timeout_s`;

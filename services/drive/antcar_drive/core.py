@@ -11,6 +11,11 @@ at the new one). Teleop wins if both sources answer: when teleop answered the pr
 autonomous answer waits up to one re-publish period for teleop's, so the choice does not depend
 on which message came first. An engaged e-stop still lets the steps advance, with neutral
 applied, so the rest of the simulated stack keeps running.
+
+Realtime: a command that arrives more than `max_age_s` late (`Lateness`: judged from its stamp
+without trusting the sender's clock) is refused and counted in `stale`, whatever its source; an
+accepted one is timed from when it was sent (its arrival less its lateness), so no command is
+applied once older than its timeout. In lockstep the steps, not the clocks, decide.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from dataclasses import dataclass
 from antcar.lockstep import FREE_RUNNING, SimClock
 from antcar.messages import Control, DriveCommand
 from antcar_drive.arbiter import ESTOP, WATCHDOG, CommandArbiter, Decision
+from antcar_drive.lateness import Lateness
 from antcar_drive.motors import Motors, SimMotors
 
 log = logging.getLogger("antcar_drive")
@@ -46,7 +52,7 @@ class DriveCore:
     """The motors, the arbiter's decision applied to them, and the lockstep step."""
 
     def __init__(self, motors: Motors, arbiter: CommandArbiter, clock: SimClock,
-                 period_s: float, republish_s: float):
+                 period_s: float, republish_s: float, max_age_s: float, lateness: Lateness):
         if clock.lockstep and not isinstance(motors, SimMotors):
             raise ValueError("lockstep needs the simulated drive (--backend sim)")
         self.motors = motors
@@ -59,6 +65,10 @@ class DriveCore:
         self.decision: Decision = WATCHDOG
         self.last_source = "autonomous"  # of the last non-neutral command applied
         self.dropped: Counter[str] = Counter()
+        self.max_age_s = max_age_s
+        self.lateness = lateness
+        self.stale: Counter[str] = Counter()  # late commands refused, per source
+        self._late_run: dict[str, int] = {}  # stale commands in a row, per source
         self._actuate = threading.Lock()  # one decision and its write at a time
         self._pending_place: tuple[float, float, float] | None = None
         self._place_lock = threading.Lock()
@@ -72,10 +82,19 @@ class DriveCore:
         if command.source != topic_source:
             return self._drop("source", f"a {command.source!r} command on the {topic_source} "
                               "topic")
-        if self.clock.lockstep and command.step == FREE_RUNNING:
-            return self._drop("step", f"a {topic_source} command without a step (step=-1) in "
-                              "lockstep")
-        self.arbiter.offer(command, now)
+        if self.clock.lockstep:
+            if command.step == FREE_RUNNING:
+                return self._drop("step", f"a {topic_source} command without a step (step=-1) "
+                                  "in lockstep")
+            self.arbiter.offer(command, now)
+            return True
+        late = self.lateness.of(topic_source, command.header.stamp_ns, now)
+        if late > self.max_age_s:
+            return self._refuse_stale(topic_source, late)
+        refused = self._late_run.pop(topic_source, 0)
+        if refused:
+            log.info("%s commands on time again after %d stale", topic_source, refused)
+        self.arbiter.offer(command, now - late)
         return True
 
     def estop(self, control: Control) -> bool:
@@ -104,6 +123,14 @@ class DriveCore:
         with self._place_lock:
             self._pending_place = pose
         return True
+
+    def _refuse_stale(self, source: str, late: float) -> bool:
+        self.stale[source] += 1
+        run = self._late_run[source] = self._late_run.get(source, 0) + 1
+        if run == 1:  # once per run: a stalled link releases them by the dozen
+            log.warning("refused a %s command %.2f s late (max %.2f s); the rest of this run "
+                        "is only counted (status: stale)", source, late, self.max_age_s)
+        return False
 
     def _drop(self, reason: str, text: str) -> bool:
         self.dropped[reason] += 1

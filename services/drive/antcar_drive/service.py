@@ -16,7 +16,8 @@ Two loops:
 
 Invalid input never moves the car: the bus drops undecodable messages, and the core drops
 (logs and counts) a command whose `source` does not match its topic, a lockstep command
-without a step, and any Control it does not understand.
+without a step, and any Control it does not understand; it refuses a realtime command that
+arrives too late (`stale` in the status, per source).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from antcar.sim_settings import sim_settings
 from antcar_drive.arbiter import CommandArbiter, Decision
 from antcar_drive.bicycle import BicycleModel, BicycleState
 from antcar_drive.core import DriveCore, Tick
+from antcar_drive.lateness import Lateness
 from antcar_drive.motors import Motors, SimMotors
 from antcar_drive.settings import BACKENDS, drive_settings
 
@@ -83,7 +85,7 @@ class DriveService:
         status = {"backend": self.backend, "lockstep": core.clock.lockstep, "step": core.step,
                   "estop": core.arbiter.estopped, "reason": core.decision.reason,
                   "steering": core.decision.steering, "throttle": core.decision.throttle,
-                  "dropped": dict(core.dropped)}
+                  "dropped": dict(core.dropped), "stale": dict(core.stale)}
         if core.sim:
             s = core.sim.state
             status["pose"] = {"x": s.x, "y": s.y, "yaw": s.yaw, "speed": s.speed}
@@ -154,5 +156,6 @@ def make_part(args: argparse.Namespace, config: dict) -> DriveService:
     # Neutral now, before the bus waits for its router: the PCA9685 may still hold the
     # pulse of a process that died.
     motors.start()
-    core = DriveCore(motors, arbiter, clock, period_s, drive.lockstep_republish_s)
+    core = DriveCore(motors, arbiter, clock, period_s, drive.lockstep_republish_s,
+                     drive.max_command_age_s, Lateness(drive.clock_window_s))
     return DriveService(core, backend)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from antcar.config import read_settings, setting
+from antcar.config import ConfigError, read_settings, setting
 from antcar_drive.bicycle import BicycleParams
 
 BACKENDS = ("sim", "hw")
@@ -39,6 +39,14 @@ class DriveSettings:
     hw_rate_hz: control loop rate of the hardware backend (the sim runs at 1 / [sim] dt).
     lockstep_republish_s: in lockstep, how often the current Pose is re-published while the
         drive waits for the step's command.
+    max_command_age_s: a realtime command that arrives later than this (beyond the link's
+        best recent delivery, antcar_drive.lateness) is refused and counted `stale`; a link
+        that stalls inside zenoh's lease delivers what it held at once, and none of it may
+        move the car. It must be under both timeouts: a command that arrived on time is
+        timed from when it was sent, so it is never applied once older than its timeout.
+    clock_window_s: how long the smallest arrival - stamp of a source is kept as its clock
+        reference; after the sender's clock steps back (or the sender moves to another
+        machine) its commands are refused as late for at most this long.
     """
 
     backend: str = setting("sim", choices=BACKENDS)
@@ -47,6 +55,14 @@ class DriveSettings:
     speed_cap: float = setting(1.0, lo=0.0, hi=1.0)
     hw_rate_hz: float = setting(50.0, lo=1.0, hi=200.0)
     lockstep_republish_s: float = setting(0.5, lo=0.05, hi=10.0)
+    max_command_age_s: float = setting(0.25, lo=0.01, hi=5.0)
+    clock_window_s: float = setting(5.0, lo=0.5, hi=600.0)
+
+    def __post_init__(self) -> None:
+        timeout = min(self.watchdog_s, self.teleop_timeout_s)
+        if self.max_command_age_s >= timeout:
+            raise ConfigError(f"drive.max_command_age_s={self.max_command_age_s} must be under "
+                              f"drive.watchdog_s and drive.teleop_timeout_s ({timeout})")
 
 
 @dataclass(frozen=True)
