@@ -44,6 +44,15 @@ def test_link_stall_of_15_s_brings_neutral_then_recovery_without_stale_commands(
     assert figures["stale_applied"] == 0, figures
 
 
+def test_link_stall_inside_the_lease_applies_no_stale_command(tmp_path):
+    # Shorter than zenoh's 10 s lease: the session survives and the link then delivers what
+    # it held; the drive must refuse all of it older than its max age, and drive on after.
+    figures = faults.link_stall(tmp_path, stall_s=3.0, name="link_stall_short")
+    assert_neutral_then_driving(figures, 1.0)
+    assert figures["stale_applied"] == 0, figures
+    assert figures["stale_refused"] > 0, figures  # the backlog did arrive, and was refused
+
+
 @pytest.mark.skipif(netns.unavailable() is not None, reason=str(netns.unavailable()))
 def test_netns_partition_brings_neutral_then_recovery(tmp_path):
     # TCP's retransmission back-off, not zenoh, sets how soon after the link is up again

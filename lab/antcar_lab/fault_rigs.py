@@ -188,6 +188,7 @@ class Commander:
 
     def __init__(self, config: BusConfig, throttle: float = 0.5, rate_hz: float = 20.0):
         self.steering = 0.0  # may be changed while it runs
+        self.sending = True  # False: silent until set again
         self.bus = Bus("mushroom", config).open(announce=False)
         self.publisher = self.bus.publisher("autonomous_cmd", command=True)
         self.throttle, self.period = throttle, 1.0 / rate_hz
@@ -197,6 +198,8 @@ class Commander:
 
     def _run(self) -> None:
         while not self._stop.wait(self.period):
+            if not self.sending:
+                continue
             self.publisher.put(DriveCommand(header=self.bus.header("autonomous_cmd"),
                                             steering=self.steering, throttle=self.throttle,
                                             source="autonomous"))

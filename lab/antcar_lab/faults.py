@@ -14,7 +14,9 @@ Scenarios (what must hold):
 - mushroom_kill: the real mushroom SIGKILLed while it drives (neutral; memory intact after a
   restart);
 - link_stall: the drive's link held `--stall-s` (15 s) by a TCP proxy (neutral; then driving,
-  with no command from the stall applied after it); link_stall_short: the same for 3 s;
+  with no command older than `[drive] max_command_age_s` applied after it, `stale_applied`;
+  `stale_refused`: the late commands the drive counted); link_stall_short: the same for 3 s,
+  inside zenoh's lease, so the session survives and the link delivers what it held;
 - netns_partition: the drive in a network namespace, its veth `ip link set down` for 3 s (the
   same);
 - slow_consumer: 64 KiB thumbnails at 200 Hz to a keep-latest reader that reads at 10 Hz
@@ -38,7 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from antcar.bus import Bus
+from antcar.config import load
 from antcar.messages import Thumbnail
+from antcar_drive.settings import drive_settings
 from antcar_lab import netns
 from antcar_lab.fault_proxy import FaultProxy
 from antcar_lab.fault_rigs import PN_CODE_FIELDS, Camera, Commander, Rig
@@ -82,6 +86,7 @@ def router_kill(workdir: Path, down_s: float = 1.5) -> dict:
 
 
 def link_stall(workdir: Path, stall_s: float = 15.0, name: str = "link_stall") -> dict:
+    held_silent_s = drive_settings(load())[0].max_command_age_s + 0.1
     with Rig(workdir) as rig:
         rig.start_router()
         with FaultProxy(rig.port) as proxy:
@@ -91,18 +96,25 @@ def link_stall(workdir: Path, stall_s: float = 15.0, name: str = "link_stall") -
                 _driving(rig)
                 stalled_at = time.monotonic()
                 proxy.stall()
-                commander.steering = STALE_STEERING  # what the stalled link holds back
-                time.sleep(stall_s)
-                commander.steering = FRESH_STEERING
-                time.sleep(0.1)  # the last held-back command is older than this
+                # What the stalled link holds back. The commander falls silent for the
+                # stall's last moments, so every held command is older than the drive's max
+                # age when the link delivers it, and the newest of them would be applied if
+                # the drive took late commands.
+                commander.steering = STALE_STEERING
+                time.sleep(stall_s - held_silent_s)
+                commander.sending = False
+                time.sleep(held_silent_s)
                 resumed_at = time.monotonic()
                 proxy.resume()
+                commander.steering, commander.sending = FRESH_STEERING, True
                 figures = _figures(name, rig, stalled_at, resumed_at)
                 time.sleep(1.0)
-                # a command sent during the stall and applied after it is a stale command
+                # a command held by the stall and applied after it is a stale command
                 figures["stale_applied"] = rig.throttle.steering_pulses_at(STALE_STEERING,
                                                                            resumed_at)
-        return {**figures, "stall_s": stall_s}
+                status = commander.bus.status_of("drive", 2.0) or {}
+        return {**figures, "stall_s": stall_s,
+                "stale_refused": sum(status.get("stale", {}).values())}
 
 
 def netns_partition(workdir: Path, down_s: float = 3.0) -> dict:
