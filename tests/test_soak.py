@@ -26,3 +26,4 @@ def test_soak_reports_rss_and_latency_per_window_and_their_trend(capsys):
         assert window["commands_per_s"] > 0 and window["latency_p50_ms"] > 0
     assert result["trend"]["latency_p50_ms"]["first"] == result["windows"][0]["latency_p50_ms"]
     assert result["trend"]["rss_kib_mushroom"]["slope_per_min"] is not None
+    assert isinstance(result["drive_stale"], dict)  # the drive answered its status

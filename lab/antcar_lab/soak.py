@@ -11,7 +11,11 @@ mode), with the control step (`sim.dt`) and the simulated GNSS rate (`pi.sim_rat
   mushroom made from the Thumbnail of that Pose: drive -> camera -> mushroom -> drive, timed by
   this process's clock) and how many commands arrived per second;
 - ``trend``: first and last window and the least-squares slope per minute of each RSS and of
-  the latency p50. A benchmark command, not a test (`make test` runs it only for 6 s).
+  the latency p50;
+- ``drive_stale``: the commands the drive refused as late (its status's `stale`), which a
+  healthy link under this load should not cause.
+
+A benchmark command, not a test (`make test` runs it only for 6 s).
 """
 
 from __future__ import annotations
@@ -122,10 +126,11 @@ def soak(minutes: float, rate_factor: float, n_windows: int, world: str) -> dict
                     windows.append(_window(stack, loop.take(), window_s))
                     print(f"soak: window {len(windows)}/{n_windows}: {windows[-1]}",
                           file=sys.stderr)
+                drive = bus.status_of("drive", 5.0) or {}
             exited = stack.exited()
     return {"minutes": minutes, "rate_factor": rate_factor, "dt_s": dt, "gnss_hz": gnss_hz,
             "window_s": window_s, "windows": windows, "trend": trend(windows, window_s),
-            "services_exited": exited}
+            "drive_stale": drive.get("stale"), "services_exited": exited}
 
 
 def run(args: argparse.Namespace) -> int:
