@@ -178,6 +178,17 @@ def test_render_batch_equals_single_renders(small_world):
         renderer.render(float("nan"), 0.0, 0.0)
 
 
+def test_views_do_not_depend_on_the_views_rendered_before(small_world):
+    """The renderer keeps the sky's colours between renders of one attitude: each view must be
+    the one a fresh renderer draws, whatever attitudes and headings came before it."""
+    poses = [(0.0, 0.0, 0.0, 0.0, 0.0), (0.5, 0.2, 1.0, 0.12, 0.0), (0.5, 0.2, 2.0, 0.0, -0.1),
+             (-1.0, 0.5, -2.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0)]
+    renderer = FisheyeRenderer(small_world, size=32)
+    for pose in poses:
+        np.testing.assert_array_equal(renderer.render(*pose),
+                                      FisheyeRenderer(small_world, size=32).render(*pose))
+
+
 def test_fast_zenith_angle_matches_atan2():
     rng = np.random.default_rng(0)
     horizontal = np.abs(rng.normal(size=20000))

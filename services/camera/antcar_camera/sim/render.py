@@ -288,24 +288,30 @@ def _test_pixels(setup, c, t, i0, i1, j0, j1, planar_rays, depth, ident):
     k_num, nearest = setup[_K * _BLOCK + c], setup[_NEAREST * _BLOCK + c]
     for i in range(i0, i1 + 1):
         for j in range(j0, j1 + 1):
-            if depth[i, j] <= nearest:
-                continue
             dx, dy, dz = planar_rays[0, i, j], planar_rays[1, i, j], planar_rays[2, i, j]
             det = dx * px + dy * py + dz * pz
-            if det <= 0.0:
-                continue
             un = dx * qx + dy * qy + dz * qz
             vn = dx * sx + dy * sy + dz * sz
-            if un < 0.0 or vn < 0.0 or un + vn > det:
-                continue
             distance = k_num / det
-            if distance < depth[i, j]:
-                depth[i, j] = distance
-                ident[i, j] = t
+            old = depth[i, j]
+            wins = ((old > nearest) & (det > 0.0) & (un >= 0.0) & (vn >= 0.0)
+                    & (un + vn <= det) & (distance < old))
+            depth[i, j] = distance if wins else old
+            ident[i, j] = t if wins else ident[i, j]
 
 
 @njit(cache=True)
-def _shade(colors, origin, world_rays, depth, ident, ground, sky, out):
+def _sky_colours(world_rays, sky, sky_rgb):
+    """The sky's colour (3, S, S) along every pixel's ray. It depends only on the rays' world z,
+    which pitch and roll set and the heading does not, so it is kept between renders."""
+    for i in range(world_rays.shape[1]):
+        for j in range(world_rays.shape[2]):
+            sky_rgb[0, i, j], sky_rgb[1, i, j], sky_rgb[2, i, j] = sky_color(world_rays[2, i, j],
+                                                                             sky)
+
+
+@njit(cache=True)
+def _shade(colors, origin, world_rays, depth, ident, ground, sky_rgb, out):
     """Colour each supersampled pixel and average blocks into the uint8 image ``out``."""
     size = out.shape[0]
     factor = world_rays.shape[1] // size
@@ -332,10 +338,9 @@ def _shade(colors, origin, world_rays, depth, ident, ground, sky, out):
                         g += pg
                         b += pb
                     elif what == _SKY:
-                        pr, pg, pb = sky_color(world_rays[2, i, j], sky)
-                        r += pr
-                        g += pg
-                        b += pb
+                        r += sky_rgb[0, i, j]
+                        g += sky_rgb[1, i, j]
+                        b += sky_rgb[2, i, j]
             out[oi, oj, 0] = min(255, int(r * norm + 0.5))
             out[oi, oj, 1] = min(255, int(g * norm + 0.5))
             out[oi, oj, 2] = min(255, int(b * norm + 0.5))
@@ -343,10 +348,12 @@ def _shade(colors, origin, world_rays, depth, ident, ground, sky, out):
 
 @njit(cache=True)
 def _render(corners, count, colors, origin, rot, rays, inside, fov_half, max_chord, pad,
-            ground, sky, setup, world_rays, depth, ident, out):
+            ground, sky, new_attitude, setup, world_rays, depth, ident, sky_rgb, out):
     _init_buffers(rays, inside, rot, origin[2], world_rays, depth, ident)
+    if new_attitude:
+        _sky_colours(world_rays, sky, sky_rgb)
     _rasterise(corners, count, origin, rot, rays, fov_half, max_chord, pad, setup, depth, ident)
-    _shade(colors, origin, world_rays, depth, ident, ground, sky, out)
+    _shade(colors, origin, world_rays, depth, ident, ground, sky_rgb, out)
 
 
 class FisheyeRenderer:
@@ -391,6 +398,8 @@ class FisheyeRenderer:
         self._depth = np.empty((full, full))
         self._ident = np.empty((full, full), np.int64)
         self._setup = np.empty(_N_SETUP * _BLOCK)
+        self._sky_rgb = np.empty((3, full, full))
+        self._sky_attitude: tuple[float, float] | None = None  # (pitch, roll) of _sky_rgb
 
     @property
     def n_triangles(self) -> int:
@@ -405,10 +414,12 @@ class FisheyeRenderer:
             raise ValueError(f"render pose must be finite numbers; got {pose}")
         out = np.empty((self.size, self.size, 3), np.uint8)
         origin = np.array([x, y, self.camera_height], float)
+        new_attitude = (pitch, roll) != self._sky_attitude
+        self._sky_attitude = (pitch, roll)
         _render(self._corners, self._n_triangles, self._colors, origin,
                 body_to_world(heading, pitch, roll), self._rays, self._inside, self._fov_half,
-                self._max_chord, self._pad, self._ground, self._sky, self._setup,
-                self._world_rays, self._depth, self._ident, out)
+                self._max_chord, self._pad, self._ground, self._sky, new_attitude, self._setup,
+                self._world_rays, self._depth, self._ident, self._sky_rgb, out)
         return out
 
     def render_batch(self, poses: np.ndarray) -> np.ndarray:
