@@ -356,13 +356,19 @@ def _checked_value(type_name: str, f: dataclasses.Field, raw):
 
 def _check_range(type_name, name, value, meta):
     lo, hi = meta.get("lo"), meta.get("hi")
-    arr = np.asarray(value)
-    if arr.size == 0:
+    if lo is None and hi is None:
         return
-    if lo is not None and arr.min() < lo:
-        raise MessageError(type_name, name, f"{arr.min()} below minimum {lo}")
-    if hi is not None and arr.max() > hi:
-        raise MessageError(type_name, name, f"{arr.max()} above maximum {hi}")
+    # Numbers are compared as they are: numpy's reductions cost microseconds on every field.
+    if isinstance(value, np.ndarray):
+        if value.size == 0:
+            return
+        low, high = value.min(), value.max()
+    else:
+        low = high = value
+    if lo is not None and low < lo:
+        raise MessageError(type_name, name, f"{low} below minimum {lo}")
+    if hi is not None and high > hi:
+        raise MessageError(type_name, name, f"{high} above maximum {hi}")
 
 
 def _array_from_wire(type_name, name, raw, meta) -> np.ndarray:
