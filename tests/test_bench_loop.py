@@ -21,7 +21,7 @@ def test_bench_loop_quick_prints_its_json_document():
     assert done.returncode == 0, done.stderr[-3000:]
     doc = json.loads(done.stdout)
     assert doc["quick"] is True
-    assert doc["targets"] == {"latency_p50_ms": 2.0, "latency_p99_ms": 10.0,
+    assert doc["targets"] == {"latency_p50_ms": 1.0, "latency_p99_ms": 5.0,
                               "lockstep_steps_per_s": 300.0}
 
     latency = doc["latency"]

@@ -10,7 +10,7 @@ prints one JSON document (progress on stderr; without `--json` a short summary):
   home mode, through a router, and matches each autonomous DriveCommand to its thumbnail by the
   header stamp, which the mushroom copies from the thumbnail. Both ends are this process, so
   one clock times them. p50 / p99 / max in ms over ``n`` thumbnails after a warm-up, and how
-  many got no command (``lost``). Targets: p50 <= 2 ms, p99 <= 10 ms.
+  many got no command (``lost``). Targets: p50 <= 1 ms, p99 <= 5 ms.
 - ``lockstep``: the highest sustained lockstep closed-loop rate through all four services
   (sim drive -> sim camera rendering the world -> mushroom (N KCs per hemisphere), with the sim
   pi answering every pose) with the mushroom steering in home mode: the loop runs as fast as
@@ -43,7 +43,7 @@ from antcar_lab.bench import machine
 from antcar_lab.closed_loop.harness import service_status
 from antcar_lab.stack import Stack, override_strings
 
-TARGETS = {"latency_p50_ms": 2.0, "latency_p99_ms": 10.0, "lockstep_steps_per_s": 300.0}
+TARGETS = {"latency_p50_ms": 1.0, "latency_p99_ms": 5.0, "lockstep_steps_per_s": 300.0}  # issue 13
 WARMUP_THUMBNAILS = 30
 
 
@@ -313,7 +313,7 @@ def _summary(doc: dict) -> str:
     return "\n".join([
         f"latency thumbnail -> DriveCommand at {lat['rate_hz']:g} Hz: p50 {lat['p50_ms']:.2f} ms,"
         f" p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms ({lat['n']} views, "
-        f"{lat['lost']} lost); targets p50 <= 2, p99 <= 10 ms",
+        f"{lat['lost']} lost); targets p50 <= 1, p99 <= 5 ms",
         "  hops p50 (p99) ms: " + ", ".join(
             f"{hop} {lat['hops_ms'][hop]['p50_ms']:.3f} ({lat['hops_ms'][hop]['p99_ms']:.3f})"
             for hop in HOPS) if lat["hops_ms"] else "  hops: the mushroom reported no marks",

@@ -9,7 +9,7 @@ It encodes what was measured with eclipse-zenoh 1.10 on the project's machines:
   restart;
 - sensor streams are read through `RingChannel(1)` (keep latest): a FIFO falls
   seconds behind on a slow consumer and a full FIFO stalls the whole session;
-- every message goes out `express=True` (not batched), commands with high priority too;
+- commands go out with high priority and `express=True`;
 - every service declares a liveliness token and a status queryable.
 
 Services, the lab and the tests reach zenoh only through `Bus` (its publishers, subscribers,
@@ -108,13 +108,11 @@ def router_config(listen: list[str], config_file: str | None = None) -> zenoh.Co
 
 
 def _put_options(command: bool) -> dict:
-    """Every message is express: sent at once, not held back to be batched with others (a
-    round trip through the router took half as long, 0.10 ms against 0.20 ms, measured flat
-    out). Commands are high-priority too, and block rather than drop under congestion: with
-    DROP, zenoh discards a message it cannot queue within about a millisecond, and on a
+    """Commands are high-priority and express, and block rather than drop under congestion:
+    with DROP, zenoh discards a message it cannot queue within about a millisecond, and on a
     starved CPU that lost one-shot controls (a set_pose, and so possibly an e-stop)."""
     if not command:
-        return {"express": True}
+        return {}
     return {"priority": zenoh.Priority.INTERACTIVE_HIGH, "express": True,
             "congestion_control": zenoh.CongestionControl.BLOCK}
 
