@@ -12,8 +12,9 @@ from antcar_camera.optic_lobes import OpticLobes, rotate_yaw
 from antcar_camera.sim.bench import renders_per_second
 from antcar_camera.sim.noise import SensorNoise
 from antcar_camera.sim.reference import reference_render
-from antcar_camera.sim.render import FisheyeRenderer, zenith_angle
+from antcar_camera.sim.render import FisheyeRenderer
 from antcar_camera.sim.shapes import box, prism
+from antcar_camera.sim.triangle_setup import zenith_angle
 from antcar_camera.sim.world import World, get_world, seville
 
 RED = (0.9, 0.1, 0.1)
