@@ -28,7 +28,7 @@ the per-triangle work of step 2 runs for a block of triangles at a time in strai
 without branches (`triangle_setup`), which the compiler turns into SIMD code over several
 triangles; and the sky's colours, which depend on the attitude but not on the position or
 heading, are kept between renders. What was tried and not kept: branch-free pixel tests
-(rows are 3-4 pixels, too short to gain), a coarser arc step, and rendering without
+(the same speed: rows are 3-4 pixels, too short for SIMD), a coarser arc step, and rendering without
 supersampling (0.6 ms instead of 1.0 ms in Seville, but the PN vector moves by 26%).
 
 Single-threaded by design (one renderer per process; batch experiments parallelise over worlds
@@ -126,16 +126,20 @@ def _test_pixels(setup, c, t, i0, i1, j0, j1, planar_rays, depth, ident):
     k_num, nearest = setup[K * BLOCK + c], setup[NEAREST * BLOCK + c]
     for i in range(i0, i1 + 1):
         for j in range(j0, j1 + 1):
+            if depth[i, j] <= nearest:
+                continue  # no ray meets the triangle nearer than its plane
             dx, dy, dz = planar_rays[0, i, j], planar_rays[1, i, j], planar_rays[2, i, j]
             det = dx * px + dy * py + dz * pz
+            if det <= 0.0:
+                continue
             un = dx * qx + dy * qy + dz * qz
             vn = dx * sx + dy * sy + dz * sz
+            if un < 0.0 or vn < 0.0 or un + vn > det:
+                continue
             distance = k_num / det
-            old = depth[i, j]
-            wins = ((old > nearest) & (det > 0.0) & (un >= 0.0) & (vn >= 0.0)
-                    & (un + vn <= det) & (distance < old))
-            depth[i, j] = distance if wins else old
-            ident[i, j] = t if wins else ident[i, j]
+            if distance < depth[i, j]:
+                depth[i, j] = distance
+                ident[i, j] = t
 
 
 @njit(cache=True)
