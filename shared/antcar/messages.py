@@ -355,16 +355,11 @@ def _checked_value(type_name: str, f: dataclasses.Field, raw):
 
 
 def _check_range(type_name, name, value, meta):
-    lo, hi = meta.get("lo"), meta.get("hi")
-    if lo is None and hi is None:
-        return
     # Numbers are compared as they are: numpy's reductions cost microseconds on every field.
-    if isinstance(value, np.ndarray):
-        if value.size == 0:
-            return
-        low, high = value.min(), value.max()
-    else:
-        low = high = value
+    lo, hi, array = meta.get("lo"), meta.get("hi"), isinstance(value, np.ndarray)
+    if (lo is None and hi is None) or (array and value.size == 0):
+        return
+    low, high = (value.min(), value.max()) if array else (value, value)
     if lo is not None and low < lo:
         raise MessageError(type_name, name, f"{low} below minimum {lo}")
     if hi is not None and high > hi:
