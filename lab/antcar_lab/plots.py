@@ -150,7 +150,8 @@ def plot_speed(ax, runs: list[dict], stop_speed: float | None) -> None:
 
 def plot_nest_unfamiliarity(ax, experiments: list[dict], title: str = "") -> None:
     """The nest MBON's unfamiliarity at every homing pose of `experiments` (results dicts, each
-    with its own nest) against the distance from that nest."""
+    with its own nest) against the distance from that nest, out to 1.5 times the farthest
+    release (a run that drives off would stretch the axis over what does not matter here)."""
     from antcar_lab.mb_statistics import binned_means
 
     pooled_d, pooled_u = [], []
@@ -175,6 +176,9 @@ def plot_nest_unfamiliarity(ax, experiments: list[dict], title: str = "") -> Non
                    label="full speed above (walk views 1-2 m out)")
         ax.axhline(calibration["near_high"], color="tab:red", linestyle="--", linewidth=0.8,
                    label="stop below (walk views at the nest)")
+    farthest = max(run["metrics"]["start_m"] for results in experiments
+                   for run in results["runs"])
+    ax.set_xlim(0.0, 1.5 * farthest)
     ax.set_xlabel("distance from the nest (m)")
     ax.set_ylabel("nest MBON unfamiliarity")
     ax.set_ylim(0.0, 1.0)

@@ -164,6 +164,7 @@ def _rewrite(saved: Path, readme: Path | None) -> int:
     saved report.json and the run folders beside it; nothing runs."""
     document = json.loads(saved.read_text())
     document["figures"] = suite_figures(saved.parent, document)
+    exp1.write_json(saved, document)
     (saved.parent / "report.md").write_text(markdown(document))
     print(f"report: rewrote {saved.parent / 'report.md'} from {saved}")
     return 0 if readme is None else _write_readme(readme, document, saved.parent / "report.md")
@@ -171,10 +172,14 @@ def _rewrite(saved: Path, readme: Path | None) -> int:
 
 def suite_figures(out: Path, document: dict) -> dict[str, str]:
     """Figures across the suite, from the runs' own results.json: Experiment 4's nest MBON
-    against distance, one panel per family. {experiment: path relative to `out`}."""
+    against distance, one panel per family. {experiment: path relative to `out`}. A report
+    kept without its run folders (docs/report) keeps the figures it has."""
     from antcar_lab import plots
 
     runs = [e for e in document["experiments"].get("exp4", []) if "error" not in e]
+    if not all((out / e["folder"] / "results.json").is_file() for e in runs):
+        return {name: path for name, path in document.get("figures", {}).items()
+                if (out / path).is_file()}
     if not runs:
         return {}
     by_family: dict[str, list[dict]] = {}
