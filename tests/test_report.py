@@ -114,3 +114,16 @@ def test_a_readme_without_the_blocks_markers_is_refused_and_left_as_it_was(tmp_p
     assert done.returncode == 1
     assert "<!-- antcar report: exp2 -->" in done.stderr and "no block for exp2" in done.stderr
     assert readme.read_text() == "# no markers here\n"
+
+
+def test_a_report_kept_without_its_run_folders_keeps_the_figures_it_has(tmp_path):
+    from antcar_lab.report import suite_figures
+
+    entry = {"family": "city", "role": "development", "seed": 0, "folder": "exp4/city-s0"}
+    document = {"experiments": {"exp4": [entry]},
+                "figures": {"exp4": "exp4/nest_unfamiliarity.png"}}
+    assert suite_figures(tmp_path, document) == {}  # neither the runs nor the figure
+    (tmp_path / "exp4").mkdir()
+    (tmp_path / "exp4" / "nest_unfamiliarity.png").write_bytes(b"\x89PNG")
+    assert suite_figures(tmp_path, document) == document["figures"]
+    assert suite_figures(tmp_path, {"experiments": {"exp2": [entry]}}) == {}
