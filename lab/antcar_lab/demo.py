@@ -33,10 +33,11 @@ RULES = HomingRules(reach_timeout_s=120.0, search_s=15.0)  # 8 m at 0.4 m/s is 2
 # All four services, the pi included, though its home vector labels nothing here: the demo shows
 # the whole stack.
 PROTOCOL = replace(exp2.PROTOCOL, name="demo", releases=4, reach_m=8.0, homing=RULES,
-                   services=SERVICES,
+                   services=SERVICES, config={**exp2.PROTOCOL.config, "sim.world": WORLD},
                    title="closed-loop demo: Experiment 2's learning walks, then homing",
                    paper={**exp2.PAPER, "successes": "12/12 (Experiment 2)"})
 QUICK = replace(exp2.QUICK, name="demo", releases=4, homing=RULES, services=SERVICES,
+                config={**exp2.QUICK.config, "sim.world": WORLD},
                 title="closed-loop demo: two circular learning walks, then homing; quick",
                 paper=PROTOCOL.paper)
 
@@ -46,6 +47,4 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not (args.attach or args.world or args.world_file):
-        args.world = WORLD
     return cli.run(QUICK if args.quick else PROTOCOL, args)

@@ -22,9 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
                   quick: Protocol | None = None) -> None:
     """The options every closed-loop experiment takes (`--quick` where it has a `quick`
     protocol)."""
+    world = protocol.config.get("sim.world")
     parser.add_argument("--world", choices=WORLD_NAMES,
-                        help="a family of the world suite, see `antcar worlds` (default: the "
-                        "config file's [sim] world)")
+                        help="a family of the world suite, see `antcar worlds` (default: "
+                        + (f"{world}, this command's own" if world
+                           else "the config file's [sim] world") + ")")
     parser.add_argument("--world-file", help="a world file (.mat or .obj) instead of --world")
     parser.add_argument("--world-scale", type=float, help="scale of the world (default: its own)")
     parser.add_argument("--seed", type=int, default=0,
