@@ -154,20 +154,20 @@ def plot_nest_unfamiliarity(ax, experiments: list[dict], title: str = "") -> Non
     release (a run that drives off would stretch the axis over what does not matter here)."""
     from antcar_lab.mb_statistics import binned_means
 
-    pooled_d, pooled_u = [], []
+    pooled_d, pooled_u = [np.zeros(0)], [np.zeros(0)]
     for results in experiments:
         nest = results["setup"]["nest"]
         for i, run in enumerate(results["runs"]):
             track = run["track"]
-            answered = [j for j, u in enumerate(track["nest_unfamiliarity"]) if u is not None]
-            d = np.hypot(np.asarray(track["x"])[answered] - nest[0],
-                         np.asarray(track["y"])[answered] - nest[1])
-            u = np.asarray([track["nest_unfamiliarity"][j] for j in answered])
-            ax.scatter(d, u, s=3, alpha=0.3, color=f"C{i % 10}")
-            pooled_d.append(d)
-            pooled_u.append(u)
-    if pooled_d and np.concatenate(pooled_d).size:
-        bands = binned_means(np.concatenate(pooled_d), np.concatenate(pooled_u), 0.5)
+            u = np.array(track["nest_unfamiliarity"], dtype=float)  # None (unanswered): NaN
+            answered = ~np.isnan(u)
+            d = np.hypot(np.asarray(track["x"]) - nest[0], np.asarray(track["y"]) - nest[1])
+            ax.scatter(d[answered], u[answered], s=3, alpha=0.3, color=f"C{i % 10}")
+            pooled_d.append(d[answered])
+            pooled_u.append(u[answered])
+    distance, unfamiliarity = np.concatenate(pooled_d), np.concatenate(pooled_u)
+    if distance.size:
+        bands = binned_means(distance, unfamiliarity, 0.5)
         ax.plot(bands["centre_m"], bands["mean"], color="black", label="mean per 0.5 m")
     calibration = experiments[0]["learning"].get("throttle_calibration") \
         if len(experiments) == 1 else None

@@ -47,6 +47,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
+from antcar.files import write_atomically
 from antcar_camera.sim.suite import DEVELOPMENT, HELD_OUT, NAMES, families, family
 from antcar_lab import exp1, report_readme
 from antcar_lab.exp1_config import PAPER_TABLE
@@ -144,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     }
     document["figures"] = suite_figures(out, document)
     exp1.write_json(out / "report.json", document)
-    (out / "report.md").write_text(markdown(document))
+    write_atomically(out / "report.md", markdown(document))
     missed = [t for e in entries.values() for entry in e for t in entry.get("targets", ())
               if not t["met"]]
     failed = [e for runs in entries.values() for e in runs if "error" in e]
@@ -165,7 +166,7 @@ def _rewrite(saved: Path, readme: Path | None) -> int:
     document = json.loads(saved.read_text())
     document["figures"] = suite_figures(saved.parent, document)
     exp1.write_json(saved, document)
-    (saved.parent / "report.md").write_text(markdown(document))
+    write_atomically(saved.parent / "report.md", markdown(document))
     print(f"report: rewrote {saved.parent / 'report.md'} from {saved}")
     return 0 if readme is None else _write_readme(readme, document, saved.parent / "report.md")
 

@@ -22,6 +22,7 @@ import re
 from collections import Counter
 from pathlib import Path
 
+from antcar.files import write_atomically
 from antcar_lab.exp1_config import PAPER_TABLE
 from antcar_lab.report_runs import EXP1_CELLS
 
@@ -63,9 +64,7 @@ def update(readme: Path, document: dict, report_path: Path) -> list[str]:
         body = "\n".join([begin, *block(experiment, entries, document, link), end])
         text = text[:found.start()] + body + text[found.end():]
         written.append(experiment)
-    partial = readme.with_name(f".{readme.name}.partial")
-    partial.write_text(text)
-    os.replace(partial, readme)
+    write_atomically(readme, text)
     return written
 
 
@@ -114,14 +113,14 @@ def _head(runs: list[dict]) -> str:
 def _closed_loop_rows(experiment: str, entries: list[dict]) -> list[str]:
     paper = importlib.import_module(f"antcar_lab.{experiment}").PAPER
     stops = "stop_distances_m" in paper
-    header = ["| family | role | seeds | reached ≤ 1 m | search distance (m) |"
-              + (" stops (m) |" if stops else "") + " targets |",
-              "|---|---|---|---|---|" + ("---|" if stops else "") + "---|"]
-    rows = [f"| **paper** | | | {paper.get('successes', '')} | "
-            + ("{} ± {}".format(*paper["search_distance_m"]) if "search_distance_m" in paper
-               else "") + " |"
-            + (" " + ", ".join(f"{d:g}" for d in paper["stop_distances_m"]) + " |"
-               if stops else "") + " |"]
+    columns = ["family", "role", "seeds", "reached ≤ 1 m", "search distance (m)",
+               *(["stops (m)"] if stops else []), "targets"]
+    search = paper.get("search_distance_m")
+    paper_cells = ["**paper**", "", "", paper.get("successes", ""),
+                   "" if search is None else "{} ± {}".format(*search),
+                   *([", ".join(f"{d:g}" for d in paper["stop_distances_m"])] if stops else []),
+                   ""]
+    rows = [_row(columns), "|" + "---|" * len(columns), _row(paper_cells)]
     for runs in _by_family(entries).values():
         ok = [r for r in runs if "error" not in r]
         reached = (", ".join(str(r["successes"]) for r in ok)
@@ -134,7 +133,11 @@ def _closed_loop_rows(experiment: str, entries: list[dict]) -> list[str]:
                 f"{d:.2f}" + ("" if stopped else " (no stop)")
                 for d, stopped in zip(r["stop_distances_m"], r["stopped"], strict=True))) + " |"
         rows.append(f"{row} {_missed(runs)} |")
-    return header + rows
+    return rows
+
+
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
 
 
 def _exp1_rows(_: str, entries: list[dict]) -> list[str]:
