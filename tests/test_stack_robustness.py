@@ -67,12 +67,18 @@ def test_garbage_on_every_topic_is_counted_and_the_loop_survives(tmp_path):
         with Bus("vandal", stack.bus_config()) as bus:
             link = TeleopLink(bus, lockstep=True, dt=DT)
             before = link.pose()  # the stack is up and idle, waiting for a command
+            # The mushroom's first thumbnail builds its memory (and, on a fresh clone, compiles
+            # its kernel): while it is busy, its keep-latest thumbnail reader would let the
+            # next garbage overwrite the one before unread.
+            assert wait_until(
+                lambda: (query_status(bus, "mushroom") or {}).get("counts", {}).get("steps"),
+                60.0), "the mushroom never answered the first thumbnail"
             for name in TOPICS:
                 if name == "memory":
                     continue
                 for payload in (b"\xc1 not msgpack", b"\x93\x01\x02\x03",
                                 wrong_type_payload(bus, name)):
-                    bus.put_bytes(name, payload)
+                    bus.put_bytes(name, payload, command=True)  # blocks, not dropped, if busy
                     time.sleep(0.05)  # keep-latest readers see each one
             _, error = query(bus, topic_key(bus.robot, "memory"), payload=b"\x00garbage")
             assert error is not None
