@@ -307,3 +307,65 @@ def test_config_is_read_from_a_table_and_rejects_unknown_keys():
         MBConfig(nest_hemisphere=3)
     with pytest.raises(ConfigError, match="mushroom.steering.gian"):
         read_table(MBConfig, {"steering": {"gian": 1.0}}, "mushroom")
+
+
+# --- the PN baseline's warm-up --------------------------------------------------------------
+
+WARMING = MBConfig(**{**PARTIAL_ADAPTING.__dict__, "pn_adaptation_warmup": 12})
+
+
+def test_the_warmup_codes_its_views_with_their_mean():
+    views = random_views(12, seed=7)
+    warmed, running = MushroomBody(WARMING), MushroomBody(PARTIAL_ADAPTING)
+    for mb in (warmed, running):
+        mb.learn_batch(views, ["nest"] * 12)
+    mean = warmed.pn_baseline.astype(np.float32)
+    plain = MushroomBody(MBConfig(**{**WARMING.__dict__, "pn_adaptation": "none"}))
+    plain.learn_batch(views - mean, ["nest"] * 12)
+    assert np.array_equal(warmed.depression, plain.depression)
+    # So each view's own code was depressed (partial: to 0.75 at most); a running mean from the
+    # first view coded that view as the zero vector, which no later reading of it gives.
+    nest = MBON_NAMES.index("nest")
+    assert (warmed.unfamiliarity_batch(views)[:, nest] <= 0.75 + 1e-6).all()
+    assert running.unfamiliarity(views[0])[nest] > 0.75
+
+
+def test_streamed_views_end_their_warmup_as_one_batch_does():
+    views = random_views(20, seed=5)
+    labels = [Label.LEFT, "right", "nest", "left"] * 5
+    streamed, batch = MushroomBody(WARMING), MushroomBody(WARMING)
+    for view, label in zip(views, labels, strict=True):
+        streamed.learn(view, label, streaming=True)  # the warm-up ends by itself at view 12
+    batch.learn_batch(views, labels)
+    assert np.array_equal(streamed.depression, batch.depression)
+    assert np.array_equal(streamed.pn_baseline, batch.pn_baseline)
+    assert not streamed.end_warmup()
+
+    early, short = MushroomBody(WARMING), MushroomBody(WARMING)
+    for view, label in zip(views[:5], labels[:5], strict=True):
+        early.learn(view, label, streaming=True)
+    assert sum(early.n_views.values()) == 5  # counted as they are learned
+    assert early.end_warmup() and not early.end_warmup()  # learning stopped inside it
+    short.learn_batch(views[:5], labels[:5])
+    assert np.array_equal(early.depression, short.depression)
+
+
+def test_a_memory_restored_inside_its_warmup_keeps_its_codes():
+    views = random_views(8, seed=3)
+    saved = MushroomBody(WARMING)
+    saved.learn_batch(views[:4], ["left"] * 4)
+    restored = MushroomBody(WARMING)
+    restored.restore(saved.depression, saved.n_views, saved.pn_baseline)
+    restored.learn_batch(views[4:], ["left"] * 4, streaming=True)
+    # Its first views are not in the file, so nothing can be coded anew: the running mean goes on.
+    assert not restored.end_warmup()
+    running = MushroomBody(PARTIAL_ADAPTING)
+    running.restore(saved.depression, saved.n_views, saved.pn_baseline)
+    running.learn_batch(views[4:], ["left"] * 4)
+    assert np.array_equal(restored.depression, running.depression)
+
+
+def test_warmup_must_be_a_count():
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="pn_adaptation_warmup"):
+            MBConfig(pn_adaptation_warmup=bad)

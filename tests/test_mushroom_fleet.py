@@ -16,9 +16,9 @@ from antcar.config import load, with_values
 from antcar.messages import Control, Header, MBState
 from antcar_lab.loadtest.views import render_views
 from antcar_mushroom import memory_file
-from antcar_mushroom.fleet_core import FleetCore
+from antcar_mushroom.fleet_core import FleetCore, unfamiliarity_of_many
 from antcar_mushroom.labels import Label
-from antcar_mushroom.model import MBConfig, MushroomBody, unfamiliarity_of_many
+from antcar_mushroom.model import MBConfig, MushroomBody
 from antcar_mushroom.settings import MushroomSettings
 
 

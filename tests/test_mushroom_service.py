@@ -155,14 +155,17 @@ def test_learns_paired_home_vector_labels_once_per_step(mushroom):
 
     expected = MushroomBody(model_config())
     for image, label in zip(images, labels, strict=True):
-        expected.learn(image[MASK], label)
+        expected.learn(image[MASK], label, streaming=True)
     assert client.memory() == memory_file.encode(expected)
     status = client.status()
     assert status["memory"]["views"] == {"left": 3, "right": 2, "nest": 1}
     assert status["counts"]["repeated_steps"] >= 1
 
-    # What the service reports for a learned view agrees with the model's meaning.
+    # What the service reports for a learned view agrees with the model's meaning, once the
+    # end of learning has ended the PN baseline's warm-up (the views coded with their mean).
     client.set("set_mode", "idle", "mode", "idle")
+    assert expected.end_warmup()
+    assert client.memory() == memory_file.encode(expected)
     state = client.step(images[5], 10)  # the last view learned, under "left"
     assert state.learned == "none" and state.mode == "idle"
     assert np.array_equal(state.unfamiliarity, expected.unfamiliarity(images[5][MASK]))
@@ -322,11 +325,16 @@ def test_memory_survives_restart_and_a_corrupt_file_is_never_overwritten(
         ready(client, images[4])
         client.set("set_mode", "learn", "mode", "learn")
         client.set("set_label", "left", "label_source", "left")
+        expected = MushroomBody(model_config())
         for step in range(4):
             assert client.step(images[step], step).learned == "left"
-        before = client.memory()
+            expected.learn(images[step][MASK], "left", streaming=True)
+        assert client.memory() == memory_file.encode(expected)
         assert proc.terminate() == 0
-        assert memory_path.read_bytes() == before  # saved on shutdown (save_every is 50)
+        # Saved on shutdown (save_every is 50), which ends the PN baseline's warm-up.
+        assert expected.end_warmup()
+        before = memory_file.encode(expected)
+        assert memory_path.read_bytes() == before
 
         proc = start_mushroom(spawn_service, router, memory_path)
         ready(client, images[4])

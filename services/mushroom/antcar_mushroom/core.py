@@ -82,7 +82,7 @@ class MushroomCore:
         """The answer to one thumbnail (None: rejected, logged and counted). A repeated lockstep
         step gets the step's answer again; only a step's first offering can be learned.
         `computed`: (memory, unfamiliarity) of this thumbnail from a batch across memories
-        (model.unfamiliarity_of_many), used only if that memory is still the current one."""
+        (fleet_core.unfamiliarity_of_many), used only if that memory is still the current one."""
         step = thumbnail.step
         with self._lock:
             repeat = self.answers.repeat(step)
@@ -103,7 +103,7 @@ class MushroomCore:
                 self._calibrate_on(unfamiliarity[NEST_MBON], vector)
                 label = self.labeller.label(thumbnail, vector) if self._learning_moment() else None
                 if label is not None:
-                    mb.learn(pn, label)
+                    mb.learn(pn, label, streaming=True)
                     learned = label.name.lower()
                     self.memory.learned()
             self.counts["steps"] += 1
@@ -184,6 +184,8 @@ class MushroomCore:
             if action == "set_mode":
                 if value not in MODES:
                     raise ValueError(f"mode must be one of {', '.join(MODES)}")
+                if value != "learn":
+                    self.memory.end_warmup()
                 if value == "home" and self.outputs is not None:
                     self.outputs.reset()
                     if self.mode != "home":

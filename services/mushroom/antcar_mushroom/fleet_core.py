@@ -4,7 +4,7 @@ Each robot has its own `MushroomCore` (antcar_mushroom.core: its memory and memo
 `<memory_dir>/<robot>.acmb`, mode, labelling, lockstep answers) and its own home vectors, so a
 robot's views and controls never reach another robot's memory. `answer_batch` answers one view
 of each of several robots together: their unfamiliarities come from one batched step across the
-memories (`model.unfamiliarity_of_many`), then each robot's core does the rest as for one view.
+memories (`unfamiliarity_of_many`), then each robot's core does the rest as for one view.
 A robot not heard from for `idle_s` is saved and forgotten (`forget_idle`), so robots that come
 and go leave no growing state; its memory stays on disk for its return.
 """
@@ -15,7 +15,7 @@ import re
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,8 +24,9 @@ from antcar.lockstep import ByStep
 from antcar.messages import HomeVector, Thumbnail
 from antcar_mushroom.core import Answer, MushroomCore
 from antcar_mushroom.labelling import Labeller
+from antcar_mushroom.labels import N_MBONS
 from antcar_mushroom.memory_keeper import MemoryKeeper
-from antcar_mushroom.model import unfamiliarity_of_many
+from antcar_mushroom.model import MushroomBody
 from antcar_mushroom.settings import MushroomSettings
 
 HOME_VECTORS_KEPT = 64
@@ -119,3 +120,23 @@ class FleetCore:
         return {"robots": {name: robot.core.status() for name, robot in
                            list(self.robots.items())},
                 "counts": dict(self.counts), "memory_dir": str(self.folder)}
+
+
+def unfamiliarity_of_many(bodies: Sequence[MushroomBody], pns: np.ndarray) -> np.ndarray:
+    """float32 (B, 5): the unfamiliarity of view b through memory b, for B memories at once
+    (a mushroom service for many robots). Memories with the same wiring share one batched KC
+    expansion, each view coded with its own memory's PN baseline; each memory reads out only
+    its own view, so no memory's state touches another's answer. The same values as
+    `bodies[b].unfamiliarity(pns[b])`."""
+    pns = np.asarray(pns, dtype=np.float32)
+    out = np.empty((len(bodies), N_MBONS), dtype=np.float32)
+    groups: dict[tuple, list[int]] = {}
+    for row, body in enumerate(bodies):
+        groups.setdefault((body.n_pn, body.adapts, body.wiring_fingerprint()), []).append(row)
+    for rows in groups.values():
+        first = bodies[rows[0]]
+        baselines = np.stack([bodies[row].pn_baseline for row in rows])
+        kc_active = first._kc_active_batch(pns[rows], baselines)  # (2, len(rows), k)
+        for column, row in enumerate(rows):
+            out[row] = bodies[row]._readout(np.ascontiguousarray(kc_active[:, column]))
+    return out

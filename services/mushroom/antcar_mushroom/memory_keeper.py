@@ -117,8 +117,14 @@ class MemoryKeeper:
         self.counts["saves"] += 1
         log.debug("saved %s (%d bytes)", self.store.path, size)
 
+    def end_warmup(self) -> None:
+        """End the memory's PN warm-up (learning stops); saved if that coded views anew."""
+        if self.mb is not None and self.mb.end_warmup():
+            self.save()
+
     def flush(self) -> None:
-        """Save views learned since the last save (shutdown)."""
+        """Save views learned since the last save (shutdown), a warm-up's ended first."""
+        self.end_warmup()
         if self.unsaved:
             self.save()
 

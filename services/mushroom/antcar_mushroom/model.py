@@ -35,7 +35,11 @@ normalisation turns into a fixed unit-variance pattern; on a robot the chassis o
 vignetting would add to it. Left in, it picks many of the same KCs in every view; the mean of
 one 360° turn is 0.99-1.00 correlated with that of a whole walk (`antcar diagnose`), so a short
 stretch of learning already finds it (docs/exp1.md). The baseline is kept as float16, so a
-memory reloaded from its file codes views exactly as before.
+memory reloaded from its file codes views exactly as before. Once an empty memory has learned
+`pn_adaptation_warmup` views they are coded anew with the mean of them all: a running mean from
+the first view codes it as nothing and the next ones against a few neighbours, so a nest spin
+learned first (Experiment 4) held nest codes no later view of the nest gave. A memory saved and
+reloaded inside its warm-up keeps its codes (the views themselves are not in the file).
 """
 
 from __future__ import annotations
@@ -89,6 +93,7 @@ class MBConfig:
     depression_rate: float = 0.25
     depression_levels: int = 4
     pn_adaptation: str = "none"
+    pn_adaptation_warmup: int = 0  # views coded with the mean of them all (module docstring)
     nest_learning_rule: str | None = None  # None: the same rule as the other MBONs
     kernel: str = "auto"  # KC layer code: auto | numpy | numba (antcar_mushroom.kernel)
     steering: SteeringConfig = field(default_factory=SteeringConfig)
@@ -121,6 +126,10 @@ class MBConfig:
         if self.pn_adaptation not in PN_ADAPTATIONS:
             raise ValueError(f"mushroom.pn_adaptation {self.pn_adaptation!r} is not one of "
                              f"{', '.join(PN_ADAPTATIONS)}")
+        if isinstance(self.pn_adaptation_warmup, bool) or \
+                not isinstance(self.pn_adaptation_warmup, int) or self.pn_adaptation_warmup < 0:
+            raise ValueError(f"mushroom.pn_adaptation_warmup must be a non-negative integer; "
+                             f"got {self.pn_adaptation_warmup!r}")
         if self.nest_hemisphere not in (1, 2):
             raise ValueError(f"mushroom.nest_hemisphere must be 1 or 2; got "
                              f"{self.nest_hemisphere!r}")
@@ -216,6 +225,7 @@ class MushroomBody(VisualMemory):
         self.adapts = config.pn_adaptation == "mean"
         self.pn_baseline = np.zeros(config.n_pn, dtype=np.float16)
         self._n_views = dict.fromkeys(Label, 0)
+        self._warmup: list[tuple[np.ndarray, np.ndarray]] = []  # (PNs, labels) learned in it
 
     # --- coding ---------------------------------------------------------------------------
     def kc_active(self, pn: np.ndarray) -> np.ndarray:
@@ -281,16 +291,48 @@ class MushroomBody(VisualMemory):
         return self._readout(self.kc_active_batch(pns))
 
     # --- learning --------------------------------------------------------------------------
-    def learn(self, pn: np.ndarray, label: Label | str | int) -> None:
-        self.learn_batch(np.asarray(pn, dtype=np.float32)[None], [label])
+    def learn(self, pn: np.ndarray, label: Label | str | int, streaming: bool = False) -> None:
+        self.learn_batch(np.asarray(pn, dtype=np.float32)[None], [label], streaming)
 
-    def learn_batch(self, pns: np.ndarray, labels: Sequence[Label | str | int]) -> None:
+    def learn_batch(self, pns: np.ndarray, labels: Sequence[Label | str | int],
+                    streaming: bool = False) -> None:
+        """Learn B views. An empty memory's first `pn_adaptation_warmup` views are coded anew
+        with their mean (module docstring) at the end of the batch, or with `streaming` (views
+        one call at a time) when the warm-up is complete or `end_warmup` is called."""
         pns = np.asarray(pns)
         if pns.ndim != 2:
             raise ValueError(f"learn_batch needs PN vectors (B, {self.n_pn}); got {pns.shape}")
         labels = parse_labels(labels, pns.shape[0])
         pns = np.asarray(pns, dtype=np.float32)
-        baselines = self._advance_baseline(pns) if self.adapts else self.pn_baseline
+        learned = sum(self._n_views.values())
+        if self._warmup_left() and learned == sum(len(held) for held, _ in self._warmup):
+            self._warmup.append((pns, labels))  # every view so far: they can be coded anew
+        self._learn_coded(pns, labels, self._advance_baseline(pns) if self.adapts
+                          else self.pn_baseline)
+        if not streaming or not self._warmup_left():
+            self.end_warmup()
+
+    def _warmup_left(self) -> int:
+        learned = sum(self._n_views.values())
+        return max(0, self.config.pn_adaptation_warmup - learned) if self.adapts else 0
+
+    def end_warmup(self) -> bool:
+        """Code the warm-up's views anew, as many as it takes with their mean and any beyond
+        with the running mean, as if learned so from the start; whether there were any."""
+        if not self._warmup:
+            return False
+        pns = np.concatenate([held for held, _ in self._warmup])
+        labels = np.concatenate([held for _, held in self._warmup])
+        self._warmup = []
+        self.restore(np.zeros_like(self.depression), {}, np.zeros(self.n_pn, np.float16))
+        first = min(len(pns), self.config.pn_adaptation_warmup)
+        self._learn_coded(pns[:first], labels[:first], self._advance_baseline(pns[:first])[-1])
+        if first < len(pns):
+            self._learn_coded(pns[first:], labels[first:], self._advance_baseline(pns[first:]))
+        return True
+
+    def _learn_coded(self, pns: np.ndarray, labels: np.ndarray, baselines: np.ndarray) -> None:
+        """Learn views coded against `baselines` (one per view, or one for all)."""
         kc_active = self._kc_active_batch(pns, baselines)
         for label in Label:
             chosen = labels == label
@@ -346,23 +388,5 @@ class MushroomBody(VisualMemory):
                 raise ValueError(f"the PN baseline must be {self.n_pn} finite values")
             self.pn_baseline = pn_baseline.copy()
         self._n_views = {label: int(n_views.get(label, 0)) for label in Label}
+        self._warmup = []
 
-
-def unfamiliarity_of_many(bodies: Sequence[MushroomBody], pns: np.ndarray) -> np.ndarray:
-    """float32 (B, 5): the unfamiliarity of view b through memory b, for B memories at once
-    (a mushroom service for many robots). Memories with the same wiring share one batched KC
-    expansion, each view coded with its own memory's PN baseline; each memory reads out only
-    its own view, so no memory's state touches another's answer. The same values as
-    `bodies[b].unfamiliarity(pns[b])`."""
-    pns = np.asarray(pns, dtype=np.float32)
-    out = np.empty((len(bodies), N_MBONS), dtype=np.float32)
-    groups: dict[tuple, list[int]] = {}
-    for row, body in enumerate(bodies):
-        groups.setdefault((body.n_pn, body.adapts, body.wiring_fingerprint()), []).append(row)
-    for rows in groups.values():
-        first = bodies[rows[0]]
-        baselines = np.stack([bodies[row].pn_baseline for row in rows])
-        kc_active = first._kc_active_batch(pns[rows], baselines)  # (2, len(rows), k)
-        for column, row in enumerate(rows):
-            out[row] = bodies[row]._readout(np.ascontiguousarray(kc_active[:, column]))
-    return out
