@@ -194,7 +194,8 @@ def test_the_repository_config_reads_into_the_model():
 # The bare model classes are the paper's model (the tests of the model are written against it);
 # config/antcar.toml chooses the project's (docs/exp1.md); config/presets/paper.toml goes back.
 PAPER_DEFAULTS = {"camera.normalisation", "mushroom.pn_per_kc", "mushroom.learning_rule",
-                  "mushroom.pn_adaptation", "mushroom.nest_learning_rule",
+                  "mushroom.pn_adaptation", "mushroom.pn_adaptation_warmup",
+                  "mushroom.nest_learning_rule",
                   "mushroom.throttle.smoothing"}
 
 
