@@ -18,20 +18,29 @@ from helpers_fuzz import NASTY
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from antcar.pn_code import PNCode
 from antcar_mushroom import Label, MBConfig, MushroomBody
 from antcar_mushroom import memory_file as mf
 from antcar_mushroom.memory_file import MemoryFileError
+from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCalibration
 
 CONFIG = MBConfig(n_kc=300)  # small: each case builds a MushroomBody
+CODE = PNCode(32, "green", "ring", 0.97, 0.0)
 FUZZ = settings(max_examples=400, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow])
 
 
-@pytest.fixture(scope="module")
-def memory() -> bytes:
-    mb = MushroomBody(CONFIG)
+@pytest.fixture(scope="module", params=["format 3", "format 5 with a throttle fit"])
+def memory(request) -> bytes:
+    config = CONFIG if request.param == "format 3" else CONFIG.for_views(CONFIG.n_pn, CODE)
+    mb = MushroomBody(config)
     pns = np.random.default_rng(2).random((9, mb.n_pn), dtype=np.float32)
     mb.learn_batch(pns, [Label.LEFT, Label.RIGHT, Label.NEST] * 3)
+    if config.pn_code is not None:
+        calibration = ThrottleCalibration(CalibrationConfig(min_views=1))
+        calibration.add_walk_view(0.1, 0.2)
+        calibration.add_walk_view(0.6, 1.5)
+        mb.throttle_fit = calibration.fit(config.throttle)
     return mf.encode(mb)
 
 

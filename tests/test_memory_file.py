@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import struct
 import zlib
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +18,10 @@ from antcar.pn_code import PNCode
 from antcar_mushroom import Label, MBConfig, MushroomBody, Sparsity, SteeringConfig
 from antcar_mushroom import memory_file as mf
 from antcar_mushroom.memory_file import MemoryFileError, MemoryStore
+from antcar_mushroom.memory_header import WITHOUT_THROTTLE_FIT
+from antcar_mushroom.memory_keeper import MemoryKeeper
+from antcar_mushroom.outputs import ThrottleConfig
+from antcar_mushroom.throttle_calibration import ThrottleCalibration
 
 N_PN = 800
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -26,6 +32,19 @@ def trained(config: MBConfig | None = None, views: int = 60) -> MushroomBody:
     mb = MushroomBody(config)
     pns = np.random.default_rng(1).random((views, mb.n_pn), dtype=np.float32)
     mb.learn_batch(pns, [Label.LEFT, Label.RIGHT, Label.NEST] * (views // 3))
+    return mb
+
+
+def with_fit(mb: MushroomBody, far: float = 0.4, seed: int = 3) -> MushroomBody:
+    """`mb` holding a throttle fit, from a calibration fed walk views near (unfamiliarity
+    around 0.05) and far (around `far`) from the nest."""
+    calibration = ThrottleCalibration()
+    rng = np.random.default_rng(seed)
+    for near_u, far_u in zip(rng.uniform(0, 0.1, 30), rng.uniform(far - 0.1, far + 0.1, 30),
+                             strict=True):
+        calibration.add_walk_view(near_u, 0.2)
+        calibration.add_walk_view(far_u, 1.5)
+    mb.throttle_fit = calibration.fit(mb.config.throttle)
     return mb
 
 
@@ -105,7 +124,11 @@ def test_a_level_the_rule_does_not_have_is_refused():
 
 
 def test_every_flipped_byte_is_detected():
-    data = mf.encode(trained())
+    for data in (mf.encode(trained()), mf.encode(with_fit(trained(MBConfig(pn_code=CODE))))):
+        _every_flipped_byte_is_detected(data)
+
+
+def _every_flipped_byte_is_detected(data: bytes) -> None:
     for offset in range(len(data)):
         damaged = bytearray(data)
         damaged[offset] ^= 0x10
@@ -115,9 +138,11 @@ def test_every_flipped_byte_is_detected():
 
 def test_every_truncation_is_detected(tmp_path):
     data = mf.encode(trained())
-    for length in range(len(data)):
-        with pytest.raises(MemoryFileError):
-            mf.decode(data[:length], "cut")
+    fitted = mf.encode(with_fit(trained(MBConfig(pn_code=CODE))))
+    for whole in (data, fitted):
+        for length in range(len(whole)):
+            with pytest.raises(MemoryFileError):
+                mf.decode(whole[:length], "cut")
     path = tmp_path / "cut.acmb"
     path.write_bytes(data[:-100])
     with pytest.raises(MemoryFileError, match=r"cut\.acmb.*truncated"):
@@ -250,3 +275,92 @@ def test_the_pn_code_is_stored_and_a_mismatch_names_both(tmp_path):
     assert "normalisation=ring" in str(error.value)
     with pytest.raises(MemoryFileError, match="pn_code"):
         mf.decode(with_header(path.read_bytes(), pn_code=[32, "green"]), "short code")
+
+
+# --- the throttle fit (format 5) and format 4 files -----------------------------------------
+
+@pytest.mark.parametrize("far", [0.4, 0.0])  # a curve fitted, and groups that overlap
+def test_the_throttle_fit_round_trips_with_the_running_limits(tmp_path, far):
+    config = MBConfig(pn_code=CODE, learning_rule="partial_depression", depression_levels=4,
+                      pn_adaptation="mean")
+    mb = with_fit(trained(config), far)
+    assert (mb.throttle_fit.throttle is None) == (far == 0.0)
+    path = tmp_path / "memory.acmb"
+    mf.save(mb, path)
+    assert path.read_bytes()[4] == mf.FORMAT_VERSION
+    loaded = mf.load(path, expected_config=config)
+    assert loaded.throttle_fit == mb.throttle_fit
+    assert mf.encode(loaded) == path.read_bytes()
+    # The throttle limits and smoothing are the running config's; the curve's shape the file's.
+    running = ThrottleConfig(max_throttle=0.3, smoothing=0.2)
+    other = mf.load(path, expected_config=MBConfig(**{**config.__dict__, "throttle": running}))
+    if mb.throttle_fit.throttle is not None:
+        assert other.throttle_fit.throttle == ThrottleConfig(
+            0.3, 0.0, mb.throttle_fit.throttle.midpoint, mb.throttle_fit.throttle.width, 0.2)
+    assert other.throttle_fit.to_dict() == mb.throttle_fit.to_dict()
+
+
+def test_the_n_5000_file_with_a_fit_stays_under_the_9_kb_budget():
+    """The service's defaults: partial depression, PN adaptation, 756 PNs (the 24 px camera)."""
+    config = MBConfig(n_pn=756, pn_code=CODE, learning_rule="partial_depression",
+                      depression_levels=4, pn_adaptation="mean",
+                      nest_learning_rule="one_shot_depression")
+    mb = trained(config, views=1200)
+    without = len(mf.encode(mb))
+    size = len(mf.encode(with_fit(mb)))
+    assert without < size < 9000  # the paper's CSR layout: 8.74 kB
+
+
+@pytest.mark.parametrize(("fit", "problem"), [
+    ("fitted", "not a list or NoneType"),
+    ([0.3, 0.1, 30, 30, 0.4], "needs 7 values"),
+    ([0.3, 0.1, 30, "30", 0.4, 0.2, "fitted"], "near_views must be a non-negative integer"),
+    ([0.3, None, 30, 30, 0.4, 0.2, "fitted"], "finite float midpoint, width"),
+    ([0.3, float("nan"), 30, 30, 0.4, 0.2, "fitted"], "finite float midpoint, width"),
+    ([0.3, -0.1, 30, 30, 0.4, 0.2, "fitted"], "width must be positive"),
+    ([None, None, 30, 30, float("inf"), 0.2, "overlap"], "far_low must be a finite float"),
+    ([0.3, 0.1, 30, 30, 0.4, 0.2, 7], "reason must be a string"),
+])
+def test_a_forged_throttle_fit_is_refused_naming_it(fit, problem):
+    data = mf.encode(with_fit(trained(MBConfig(pn_code=CODE))))
+    with pytest.raises(MemoryFileError, match="throttle_fit") as error:
+        mf.decode(with_header(data, throttle_fit=fit), "forged")
+    assert problem in str(error.value)
+
+
+def test_a_memory_of_unknown_code_cannot_keep_a_fit():
+    with pytest.raises(ValueError, match="PN code is unknown"):
+        mf.encode(with_fit(trained()))
+
+
+def test_a_format_4_file_loads_without_a_fit_and_says_so(tmp_path):
+    """The fixture was written by the format-4 code (before the throttle fit was stored), with
+    tests/fixtures/make_v4_memory.py."""
+    name = "memory-v4-partial-mean.acmb"
+    data = (FIXTURES / name).read_bytes()
+    assert data[4] == WITHOUT_THROTTLE_FIT
+    mb = mf.decode(data, name)
+    assert mb.throttle_fit is None and mb.config.pn_code is not None
+    assert sum(mb.n_views.values()) == 40
+    note = mf.older_format_note(data)
+    assert "format 4" in note and "no fitted throttle curve" in note
+    assert mf.older_format_note(mf.encode(mb)) is None
+    path = tmp_path / name
+    mf.save(with_fit(mb), path)  # saved again as format 5, the same memory plus the fit
+    again = mf.load(path)
+    assert path.read_bytes()[4] == mf.FORMAT_VERSION and again.throttle_fit == mb.throttle_fit
+    assert np.array_equal(again.depression, mb.depression)
+    assert np.array_equal(again.pn_baseline, mb.pn_baseline)
+    (tmp_path / "v4.acmb").write_bytes(data)
+    described = mf.describe(tmp_path / "v4.acmb")
+    assert described["format_version"] == 4 and described["older_format"] == note
+
+
+def test_the_service_logs_what_a_format_4_file_lacks(tmp_path, caplog):
+    path = tmp_path / "memory.acmb"
+    path.write_bytes((FIXTURES / "memory-v4-partial-mean.acmb").read_bytes())
+    config = mf.load(path).config
+    with caplog.at_level(logging.INFO, logger="antcar_mushroom"):
+        keeper = MemoryKeeper(path, 50, lambda _n_pn, _code: config, Counter())
+    assert f"{path}: format 4 holds no fitted throttle curve" in caplog.text
+    assert keeper.mb.throttle_fit is None and sum(keeper.mb.n_views.values()) == 40

@@ -23,6 +23,7 @@ from antcar_mushroom.memory_file import MemoryFileError
 from antcar_mushroom.memory_keeper import MemoryKeeper
 from antcar_mushroom.model import MBConfig, MushroomBody
 from antcar_mushroom.outputs import OutputStage, SteeringConfig, ThrottleConfig
+from antcar_mushroom.throttle_calibration import CalibrationConfig
 
 SIDE = 24
 MASK = np.hypot(*np.mgrid[:SIDE, :SIDE] - (SIDE - 1) / 2) <= SIDE / 2 - 0.5
@@ -59,9 +60,10 @@ def vector(step: int, label: str) -> HomeVector:
                       label=label, fix_quality=4, step=step)
 
 
-def make_core(tmp_path, save_every: int = 50, learn_every: float = 1.0) -> MushroomCore:
+def make_core(tmp_path, save_every: int = 50, learn_every: float = 1.0,
+              calibration: CalibrationConfig | None = None) -> MushroomCore:
     memory = MemoryKeeper(tmp_path / "memory.acmb", save_every, config, Counter())
-    return MushroomCore(memory, Labeller(staleness_s=1.0), learn_every)
+    return MushroomCore(memory, Labeller(staleness_s=1.0), learn_every, calibration)
 
 
 def test_learns_each_step_once_under_its_home_vector_label(tmp_path):
@@ -176,3 +178,90 @@ def test_bad_controls_raise_and_change_nothing(tmp_path, action, value):
     with pytest.raises(ValueError):
         core.control(action, value)
     assert core.status() == before
+
+
+# --- the throttle curve fitted from the learning walk, kept with the memory ------------------
+
+CALIBRATION = CalibrationConfig(min_views=5)
+
+
+def learning_walk(core: MushroomCore, seed: int) -> np.ndarray:
+    """A nest spin, then walk views at the nest (the spin's views again, read before they are
+    learned as walk views) and 1.5 m out (new views), then homing; the nest views."""
+    nest, far = images(8, seed), images(8, seed + 1)
+    core.control("set_mode", "learn")
+    core.control("learn_nest", "start")
+    for step, view in enumerate(nest):
+        assert core.handle(thumbnail(view, step), None).learned == "nest"
+    core.control("learn_nest", "stop")
+    walk = [(view, 0.2) for view in nest] + [(view, 1.5) for view in far]
+    for step, (view, distance) in enumerate(walk, start=len(nest)):
+        at = dataclasses.replace(vector(step, "left"), distance=distance)
+        assert core.handle(thumbnail(view, step), at).learned == "left"
+    core.control("set_mode", "home")
+    return nest
+
+
+def home_outputs(core: MushroomCore, probes: np.ndarray) -> list[tuple[float, float]]:
+    answers = [core.handle(thumbnail(view, -1), None) for view in probes]
+    assert all(answer.drives for answer in answers)
+    return [(answer.steering, answer.throttle) for answer in answers]
+
+
+def replayed(core: MushroomCore, probes: np.ndarray, throttle: ThrottleConfig) -> list:
+    """What an output stage with `throttle` makes of the probes through the core's memory."""
+    outputs = OutputStage(STEERING, throttle)
+    mb = core.memory.mb
+    return [outputs(mb.unfamiliarity(thumbnail(view, -1).pn())) for view in probes]
+
+
+def fitted_curve(fit: dict) -> ThrottleConfig:
+    return dataclasses.replace(THROTTLE, midpoint=fit["midpoint"], width=fit["width"])
+
+
+def test_a_restarted_service_homes_with_the_throttle_curve_it_fitted(tmp_path):
+    core = make_core(tmp_path, calibration=CALIBRATION)
+    nest = learning_walk(core, seed=20)
+    fit = core.status()["throttle_calibration"]
+    assert fit["fitted"] and (fit["near_views"], fit["far_views"]) == (8, 8)
+    probes = np.concatenate([nest[:3], images(3, seed=22)])
+    homing = home_outputs(core, probes)
+    assert homing == replayed(core, probes, fitted_curve(fit))
+    assert homing != replayed(core, probes, THROTTLE)  # the fit is not the configured curve
+    # Saved at the fit, with every view learned so far, not only at the next save point.
+    on_disk = memory_file.load(tmp_path / "memory.acmb")
+    assert on_disk.throttle_fit.to_dict() == fit and on_disk.n_views == core.memory.mb.n_views
+
+    restarted = make_core(tmp_path, calibration=CALIBRATION)
+    assert restarted.status()["throttle_calibration"] == fit
+    restarted.control("set_mode", "home")  # no walk views since the load: the stored fit holds
+    assert restarted.status()["throttle_calibration"] == fit
+    assert home_outputs(restarted, probes) == homing
+    # With the calibration switched off, the configured curve holds even with a stored fit.
+    switched_off = make_core(tmp_path, calibration=None)
+    switched_off.control("set_mode", "home")
+    assert switched_off.status()["throttle_calibration"] is None
+    assert home_outputs(switched_off, probes) == replayed(switched_off, probes, THROTTLE)
+
+
+def test_reset_and_puts_replace_the_fit_with_the_memory(tmp_path):
+    core = make_core(tmp_path, calibration=CALIBRATION)
+    nest = learning_walk(core, seed=30)
+    fit = core.status()["throttle_calibration"]
+    with_fit = core.memory_bytes()
+    probes = np.concatenate([nest[:3], images(3, seed=32)])
+    core.control("reset_memory", "")
+    assert core.status()["throttle_calibration"] is None
+    assert memory_file.load(tmp_path / "memory.acmb").throttle_fit is None
+    core.control("set_mode", "idle")
+    core.control("set_mode", "home")  # an empty memory and no walk: nothing to fit
+    assert not core.status()["throttle_calibration"]["fitted"]
+    assert home_outputs(core, probes) == replayed(core, probes, THROTTLE)
+    core.replace_memory(with_fit)  # a memory put brings its own fit
+    assert core.status()["throttle_calibration"] == fit
+    core.control("set_mode", "idle")
+    core.control("set_mode", "home")
+    assert home_outputs(core, probes) == replayed(core, probes, fitted_curve(fit))
+    core.replace_memory(memory_file.encode(MushroomBody(config(N_PN))))  # one without a fit
+    assert core.status()["throttle_calibration"] is None
+    assert home_outputs(core, probes) == replayed(core, probes, THROTTLE)

@@ -25,7 +25,7 @@ from antcar_mushroom.labels import MBON_NAMES, Label
 from antcar_mushroom.memory_file import MemoryFileError
 from antcar_mushroom.memory_keeper import MemoryKeeper, views
 from antcar_mushroom.model import MushroomBody
-from antcar_mushroom.outputs import NEST_MBON, OutputStage, Throttle
+from antcar_mushroom.outputs import NEST_MBON, OutputStage, Throttle, ThrottleConfig
 from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCalibration
 
 log = logging.getLogger("antcar_mushroom")
@@ -64,7 +64,6 @@ class MushroomCore:
         self.spacing = ViewSpacing(learn_every)
         self.calibration_config = calibration
         self.calibration = self._new_calibration()
-        self.calibration_result: dict | None = None
         self.answers: StepAnswers[Answer] = StepAnswers()
         self.outputs = self._output_stage(memory.mb)
         self._lock = threading.Lock()
@@ -163,18 +162,29 @@ class MushroomCore:
             self.calibration.add_walk_view(nest_unfamiliarity, vector.distance)
 
     def _fit_throttle(self) -> None:
-        """At the switch to homing: the fitted throttle curve, or the configured one."""
+        """At the switch to homing: fit the curve from the walk views recorded since the memory
+        was loaded or created, and keep the fit with the memory (saved at once, so a restarted
+        service homes with it). With none recorded, a fit the memory holds stays."""
         mb = self.memory.mb
         if self.calibration is None or mb is None:
             return
-        result = self.calibration.fit(mb.config.throttle)
-        self.calibration_result = result.to_dict()
-        self.outputs.throttle = Throttle.from_config(result.throttle or mb.config.throttle)
-        log.info("throttle calibration: %s", self.calibration_result)
+        if self.calibration.recorded or mb.throttle_fit is None:
+            fit = self.calibration.fit(mb.config.throttle)
+            if fit != mb.throttle_fit:
+                mb.throttle_fit = fit
+                self.memory.save()
+        self.outputs.throttle = Throttle.from_config(self._throttle_curve(mb))
+        log.info("throttle calibration: %s", mb.throttle_fit.to_dict())
 
-    @staticmethod
-    def _output_stage(mb: MushroomBody | None) -> OutputStage | None:
-        return None if mb is None else OutputStage(mb.config.steering, mb.config.throttle)
+    def _throttle_curve(self, mb: MushroomBody) -> ThrottleConfig:
+        """The curve the memory's fit found when calibration is on, else the configured one."""
+        fit = mb.throttle_fit
+        if self.calibration is None or fit is None or fit.throttle is None:
+            return mb.config.throttle
+        return fit.throttle
+
+    def _output_stage(self, mb: MushroomBody | None) -> OutputStage | None:
+        return None if mb is None else OutputStage(mb.config.steering, self._throttle_curve(mb))
 
     # --- controls ---------------------------------------------------------------------------
     def control(self, action: str, value: str) -> None:
@@ -203,7 +213,6 @@ class MushroomCore:
                 self.outputs = self._output_stage(self.memory.reset())
                 self.spacing = ViewSpacing(self.learn_every)
                 self.calibration = self._new_calibration()
-                self.calibration_result = None
             else:
                 raise ValueError("not a mushroom control")
             self.answers.forget()
@@ -223,6 +232,7 @@ class MushroomCore:
                 self.counts["rejected_memory_puts"] += 1
                 raise
             self.outputs = self._output_stage(mb)
+            self.calibration = self._new_calibration()  # its views were read by the old memory
             self.answers.forget()
             return views(mb)
 
@@ -234,6 +244,7 @@ class MushroomCore:
     def status(self) -> dict:
         with self._lock:
             mb = self.memory.mb
+            fit = None if mb is None or self.calibration is None else mb.throttle_fit
             memory = None if mb is None else {
                 "n_pn": mb.n_pn, "n_kc": mb.config.n_kc, "k": mb.k, "views": views(mb),
                 "depressed_fraction": dict(zip(MBON_NAMES, (round(float(f), 6) for f in
@@ -245,7 +256,7 @@ class MushroomCore:
                 "label_source": self.labeller.source,
                 "learning_nest": self.labeller.learning_nest,
                 "learn_every": self.spacing.every,
-                "throttle_calibration": self.calibration_result,
+                "throttle_calibration": None if fit is None else fit.to_dict(),
                 "last_step": self.answers.step,
                 "counts": dict(self.counts),
                 "refused": dict(self.labeller.refused),

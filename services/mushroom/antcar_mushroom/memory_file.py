@@ -4,7 +4,7 @@ Layout (all integers little-endian)::
 
     offset  size  field
     0       4     magic b"ACMB"
-    4       1     format version (4; 3 when the PN code is unknown)
+    4       1     format version (5; 3 when the PN code is unknown)
     5       2     header length H (uint16)
     7       H     header: a msgpack array of the HEADER_FIELDS values, in that order
     7+H     W     synapse levels: the (5, n_kc) uint8 levels (MBON_NAMES order, row-major), b
@@ -16,18 +16,26 @@ Layout (all integers little-endian)::
     7+H+W+P 4     CRC32 (zlib) of every byte before it
 
 The header is positional (field names are not stored) and the sparsity is one number (a float
-fraction of the layer, or an int k) so that files stay small: 3.2 kB for the paper's
-one-shot MB at N = 5,000, 7.8 kB with partial depression and PN adaptation (the paper's CSR
-layout: 8.74 kB). It holds `MBConfig.memory_parameters()` (n_pn, n_kc, pn_per_kc, sparsity,
-seed, pn_transform, nest_hemisphere, learning_rule, depression_rate, depression_levels,
-pn_adaptation, nest_learning_rule), ``views`` (views learned per label, [left, right, nest]),
-``wiring_crc32`` and, from format 4, ``pn_code`` (`antcar.pn_code.PNCode` as [resolution,
-channel, normalisation, mask_outer, mask_inner]: what the PN vectors the memory learned
-meant). Format 3 files (no PN code) still load; a memory whose code is unknown is saved as
-format 3 again, byte for byte, and takes the code of the first thumbnail the service reads.
-The wiring itself is not stored: it is regenerated
-from the seed, and the fingerprint detects the day a numpy or code change makes the same seed
-give a different wiring (the weights would then belong to other KCs).
+fraction of the layer, or an int k) so that files stay small: 3.2 kB for the paper's one-shot
+MB at N = 5,000, 7.8 kB with partial depression, PN adaptation and a fitted throttle curve (the
+paper's CSR layout: 8.74 kB). It holds `MBConfig.memory_parameters()` (n_pn, n_kc, pn_per_kc,
+sparsity, seed, pn_transform, nest_hemisphere, learning_rule, depression_rate,
+depression_levels, pn_adaptation, nest_learning_rule), ``views`` (views learned per label,
+[left, right, nest]), ``wiring_crc32``, from format 4 ``pn_code`` (`antcar.pn_code.PNCode` as
+[resolution, channel, normalisation, mask_outer, mask_inner]: what the PN vectors the memory
+learned meant) and from format 5 ``throttle_fit``: the throttle curve fitted from the learning
+walk (`antcar_mushroom.throttle_calibration`) as [midpoint, width, far_views, near_views,
+far_low, near_high, reason], with midpoint and width nil when the fit found no curve, and nil
+before any fit. The fields, their checks and the versions are in antcar_mushroom.memory_header.
+
+Older files still load, and `older_format_note` says what they lack: a format 4 file has no
+fitted curve (the configured one holds until a learning walk fits one; it is saved as format 5),
+a format 3 file has no PN code either; a memory whose code is unknown is saved as format 3
+again, byte for byte, and takes the code of the first thumbnail the service reads.
+
+The wiring itself is not stored: it is regenerated from the seed, and the fingerprint detects
+the day a numpy or code change makes the same seed give a different wiring (the weights would
+then belong to other KCs).
 
 `load` checks everything and raises `MemoryFileError` naming the file and the problem. `save`
 is atomic (temp file in the same folder, fsync, rename), so a crash leaves the old file or the
@@ -40,7 +48,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import json
 import math
 import os
@@ -50,30 +57,27 @@ import time
 import zlib
 from pathlib import Path
 
-import msgpack
 import numpy as np
 
 from antcar.files import write_atomically
-from antcar.pn_code import PNCode
-from antcar_mushroom.kc import Sparsity
 from antcar_mushroom.labels import N_MBONS, Label
 from antcar_mushroom.learning import OneShotDepression, bits_per_synapse
+from antcar_mushroom.memory_header import (
+    FORMAT_VERSION,
+    VERSIONS,
+    WITHOUT_PN_CODE,
+    MemoryFileError,
+    config_from_header,
+    older_format_note,
+    pack_header,
+    unpack_header,
+)
 from antcar_mushroom.model import MBConfig, MushroomBody
+from antcar_mushroom.throttle_calibration import CalibrationResult
 
 MAGIC = b"ACMB"
-FORMAT_VERSION = 4
-WITHOUT_PN_CODE = 3  # the format before the PN code; read, and written for an unknown code
 _PREFIX = struct.Struct("<4sBH")
 _CRC = struct.Struct("<I")
-
-
-class MemoryFileError(ValueError):
-    """A memory file (or memory bytes) that cannot be used; the message says which and why."""
-
-    def __init__(self, source: str | Path, problem: str) -> None:
-        super().__init__(f"memory file {source}: {problem}")
-        self.source = str(source)
-        self.problem = problem
 
 
 def _header(mb: MushroomBody) -> dict:
@@ -82,12 +86,17 @@ def _header(mb: MushroomBody) -> dict:
         **mb.config.memory_parameters(),
         "views": [views[label] for label in Label],
         "wiring_crc32": mb.wiring_fingerprint(),
+        "throttle_fit": None if mb.throttle_fit is None else mb.throttle_fit.to_list(),
     }
 
 
 def encode(mb: MushroomBody) -> bytes:
-    """The memory file's bytes for `mb`."""
+    """The memory file's bytes for `mb`; ValueError for a fitted throttle curve in a memory
+    whose PN code is unknown (format 3 holds neither; the service fits only after thumbnails,
+    which give the code)."""
     version = FORMAT_VERSION if mb.config.pn_code is not None else WITHOUT_PN_CODE
+    if version == WITHOUT_PN_CODE and mb.throttle_fit is not None:
+        raise ValueError("a memory whose PN code is unknown cannot keep a throttle fit")
     header = pack_header(_header(mb), version)
     bits = mb.bits_per_synapse
     levels = np.unpackbits(mb.depression.reshape(-1, 1), axis=1)[:, 8 - bits:]
@@ -128,9 +137,9 @@ def decode(data: bytes, source: str | Path = "<bytes>",
     if magic != MAGIC:
         raise MemoryFileError(source, f"bad magic {magic!r}: not an AntCar memory file "
                                       f"(expected {MAGIC!r})")
-    if version not in (WITHOUT_PN_CODE, FORMAT_VERSION):
+    if version not in VERSIONS:
         raise MemoryFileError(source, f"unsupported format version {version} (this code reads "
-                                      f"versions {WITHOUT_PN_CODE} and {FORMAT_VERSION})")
+                                      f"versions {', '.join(map(str, VERSIONS))})")
     weights_at = header_at + header_len
     if len(data) < weights_at + _CRC.size:
         raise MemoryFileError(source, f"truncated: {len(data)} bytes, but the header alone "
@@ -151,7 +160,7 @@ def decode(data: bytes, source: str | Path = "<bytes>",
     if len(data) != expected_len:
         raise MemoryFileError(source, f"size {len(data)} bytes does not match the header "
                                       f"(n_kc={header['n_kc']} needs {expected_len})")
-    config = _config_from_header(header, source, expected_config)
+    config = config_from_header(header, source, expected_config)
     mb = MushroomBody(config)
     if mb.wiring_fingerprint() != header["wiring_crc32"]:
         raise MemoryFileError(
@@ -178,6 +187,11 @@ def decode(data: bytes, source: str | Path = "<bytes>",
                    dict(zip(Label, header["views"], strict=True)), baseline)
     except ValueError as exc:
         raise MemoryFileError(source, f"invalid learned state: {exc}") from None
+    if header["throttle_fit"] is not None:
+        try:
+            mb.throttle_fit = CalibrationResult.from_list(header["throttle_fit"], config.throttle)
+        except ValueError as exc:
+            raise MemoryFileError(source, f"header field 'throttle_fit': {exc}") from None
     return mb
 
 
@@ -186,108 +200,6 @@ def _file_length(header: dict, header_len: int) -> int:
     baseline = 2 * header["n_pn"] if header["pn_adaptation"] == "mean" else 0
     return (_PREFIX.size + header_len + math.ceil(N_MBONS * header["n_kc"] * bits / 8)
             + baseline + _CRC.size)
-
-
-def pack_header(header: dict, version: int = FORMAT_VERSION) -> bytes:
-    """The header's bytes: its values in the order of the version's fields, as one msgpack
-    array."""
-    mode, value = header["sparsity"]
-    compact = {**header, "sparsity": float(value) if mode == "fraction" else int(value)}
-    return msgpack.packb([compact[key] for key in header_fields(version)], use_bin_type=True)
-
-
-# The wiring is rebuilt from the seed, not stored: these bounds keep a forged header from making
-# the reader build one the file does not pay for (n_kc is bounded by the file's length).
-MAX_N_PN = 1 << 20  # a 1024 x 1024 thumbnail
-MAX_PN_PER_KC = 1024
-
-_HEADER_TYPES = {
-    "n_pn": int, "n_kc": int, "pn_per_kc": int, "sparsity": list, "seed": int,
-    "pn_transform": str, "nest_hemisphere": int, "learning_rule": str,
-    "depression_rate": (float, type(None)), "depression_levels": (int, type(None)),
-    "pn_adaptation": str, "nest_learning_rule": (str, type(None)), "views": list,
-    "wiring_crc32": int, "pn_code": list,
-}
-HEADER_FIELDS = tuple(_HEADER_TYPES)
-_PN_CODE_TYPES = tuple(type(value) for value in PNCode(1, "", "", 0.0, 0.0).to_list())
-
-
-def header_fields(version: int) -> tuple[str, ...]:
-    """The header's fields in a file of format `version` (format 3 has no PN code)."""
-    return HEADER_FIELDS if version == FORMAT_VERSION else HEADER_FIELDS[:-1]
-
-
-def unpack_header(raw: bytes, source: str | Path, version: int = FORMAT_VERSION) -> dict:
-    try:
-        values = msgpack.unpackb(raw, raw=False)
-    except Exception as exc:  # msgpack raises several unrelated types on damaged bytes
-        raise MemoryFileError(source, f"header is not valid msgpack ({type(exc).__name__}); the "
-                                      "file is corrupted or truncated") from None
-    fields = header_fields(version)
-    if not isinstance(values, list) or len(values) != len(fields):
-        raise MemoryFileError(source, f"header is not an array of the {len(fields)} fields "
-                                      f"{', '.join(fields)} of format {version}")
-    header = {"pn_code": None, **dict(zip(fields, values, strict=True))}
-    sparsity = header["sparsity"]
-    if isinstance(sparsity, float):
-        header["sparsity"] = ["fraction", sparsity]
-    elif isinstance(sparsity, int) and not isinstance(sparsity, bool):
-        header["sparsity"] = ["fixed", sparsity]
-    for key, kind in _HEADER_TYPES.items():
-        if key not in fields:
-            continue
-        value = header.get(key)
-        if not isinstance(value, kind) or isinstance(value, bool):
-            names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
-            raise MemoryFileError(source, f"header field {key!r} is missing or not a "
-                                          f"{names}: {value!r}")
-    if header["n_kc"] < 1:
-        raise MemoryFileError(source, f"header field 'n_kc' must be positive: {header['n_kc']}")
-    for key, most in (("n_pn", MAX_N_PN), ("pn_per_kc", MAX_PN_PER_KC)):
-        if not 1 <= header[key] <= most:
-            raise MemoryFileError(source, f"header field {key!r} must be 1..{most}: "
-                                          f"{header[key]}")
-    levels = header["depression_levels"]
-    if levels is not None and levels < 2:  # the file's length is computed from it next
-        raise MemoryFileError(source, f"header field 'depression_levels' must be 2 or more: "
-                                      f"{levels}")
-    views = header["views"]
-    if len(views) != len(Label) or not all(isinstance(v, int) and v >= 0 for v in views):
-        raise MemoryFileError(source, f"header field 'views' must be {len(Label)} non-negative "
-                                      f"counts [left, right, nest]: {views!r}")
-    code = header["pn_code"]
-    if code is not None and (len(code) != len(_PN_CODE_TYPES) or not all(
-            isinstance(v, kind) for v, kind in zip(code, _PN_CODE_TYPES, strict=False))):
-        raise MemoryFileError(source, "header field 'pn_code' must be [resolution, channel, "
-                                      f"normalisation, mask_outer, mask_inner]: {code!r}")
-    return header
-
-
-def _config_from_header(header: dict, source: str | Path,
-                        expected: MBConfig | None) -> MBConfig:
-    params = {key: header[key] for key in MBConfig().memory_parameters()}
-    code = None if params["pn_code"] is None else PNCode(*params["pn_code"])
-    if expected is not None:
-        running = expected.memory_parameters()
-        differences = [_difference(key, params[key], running[key]) for key in running
-                       if params[key] != running[key]
-                       and not (key == "pn_code" and None in (params[key], running[key]))]
-        if differences:
-            raise MemoryFileError(source, "parameter mismatch: " + "; ".join(differences))
-        return dataclasses.replace(expected, pn_code=code)  # an unknown code stays unknown
-    try:
-        sparsity = Sparsity(*params.pop("sparsity"))
-        params["pn_code"] = code
-        return MBConfig(sparsity=sparsity, **{k: v for k, v in params.items() if v is not None})
-    except (TypeError, ValueError) as exc:
-        raise MemoryFileError(source, f"invalid parameters in header: {exc}") from None
-
-
-def _difference(key: str, in_file, running) -> str:
-    if key == "pn_code":  # None (unknown) on either side is never a difference
-        return (f"the PN code is {PNCode(*in_file)} in the file but {PNCode(*running)} in the "
-                "running config (relearn, or use the optic lobes it was learned with)")
-    return f"{key} is {in_file!r} in the file but {running!r} in the running config"
 
 
 def save(mb: MushroomBody, path: str | Path) -> int:
@@ -316,9 +228,12 @@ def load(path: str | Path, expected_config: MBConfig | None = None) -> MushroomB
 def describe(path: str | Path) -> dict:
     """Size and contents of a memory file, for people and tools."""
     mb = load(path)
+    data = Path(path).read_bytes()
     return {
         "path": str(path),
-        "file_bytes": Path(path).stat().st_size,
+        "file_bytes": len(data),
+        "format_version": data[4],
+        "older_format": older_format_note(data),
         "weights_bytes": mb.memory_bytes(),
         "csr_bytes_uint16": csr_bytes(mb.depression, 2) if mb.config.n_kc <= 1 << 16 else None,
         "csr_bytes_int32": csr_bytes(mb.depression, 4),

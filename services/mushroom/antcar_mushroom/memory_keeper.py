@@ -2,11 +2,11 @@
 
 The number of PNs and the PN code come from the first thumbnail unless a memory file exists,
 whose values then hold. The file is saved atomically every `save_every` learned views, after a
-reset and a replacement, and on shutdown; a save that fails (a read-only or full folder) keeps
-the memory in use and is tried again at the next save point. A file that exists but cannot be
-used (corrupt, or learned with other model parameters) stops the service at start with an error
-naming the file; it is never overwritten. With `reset` it is renamed aside
-(`<name>.corrupt-<timestamp>`) and the service starts empty.
+reset, a replacement and a new throttle fit (the core calls `save`), and on shutdown; a save
+that fails (a read-only or full folder) keeps the memory in use and is tried again at the next
+save point. A file that exists but cannot be used (corrupt, or learned with other model
+parameters) stops the service at start with an error naming the file; it is never overwritten.
+With `reset` it is renamed aside (`<name>.corrupt-<timestamp>`) and the service starts empty.
 """
 
 from __future__ import annotations
@@ -58,9 +58,11 @@ class MemoryKeeper:
             log.warning("%s; renamed aside to %s, starting with an empty memory",
                         exc, self.store.set_aside())
             return None
+        self._note_older_format(path.read_bytes(), path)
         mb = self.store.load_or_new(self.model_config(found.n_pn, found.pn_code), reset=reset)
-        log.info("memory %s: %d PNs, PN code %s, views %s", path, mb.n_pn,
-                 mb.config.pn_code or "unknown (format 3)", views(mb))
+        log.info("memory %s: %d PNs, PN code %s, views %s, throttle fit %s", path, mb.n_pn,
+                 mb.config.pn_code or "unknown (format 3)", views(mb),
+                 None if mb.throttle_fit is None else mb.throttle_fit.to_dict())
         return mb
 
     def create(self, n_pn: int, code: PNCode) -> MushroomBody:
@@ -93,8 +95,15 @@ class MemoryKeeper:
                                           f"{self.mb.n_pn} (the camera's PN count)")
         code = None if self.mb is None else self.mb.config.pn_code
         self.mb = memory_file.decode(data, source, self.model_config(n_pn, code))
+        self._note_older_format(data, source)
         self.save()
         return self.mb
+
+    @staticmethod
+    def _note_older_format(data: bytes, source: str | Path) -> None:
+        note = memory_file.older_format_note(data)
+        if note is not None:
+            log.info("memory %s: %s", source, note)
 
     def encoded(self) -> bytes | None:
         """The memory file's bytes, None while there is no memory."""
@@ -123,9 +132,10 @@ class MemoryKeeper:
             self.save()
 
     def flush(self) -> None:
-        """Save views learned since the last save (shutdown), a warm-up's ended first."""
+        """Save what changed since the last save that worked (shutdown), a warm-up's ended
+        first."""
         self.end_warmup()
-        if self.unsaved:
+        if self.unsaved or self.save_error is not None:
             self.save()
 
 

@@ -49,6 +49,7 @@ import math
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -67,6 +68,9 @@ from antcar_mushroom.learning import (
 from antcar_mushroom.memory import VisualMemory
 from antcar_mushroom.outputs import SteeringConfig, ThrottleConfig
 from antcar_mushroom.pn_transforms import PN_TRANSFORMS, PNTransform, check_pn, identity
+
+if TYPE_CHECKING:
+    from antcar_mushroom.throttle_calibration import CalibrationResult
 
 HemisphereViews = tuple[PNTransform, PNTransform]
 PN_ADAPTATIONS = ("none", "mean")
@@ -226,6 +230,9 @@ class MushroomBody(VisualMemory):
         self.pn_baseline = np.zeros(config.n_pn, dtype=np.float16)
         self._n_views = dict.fromkeys(Label, 0)
         self._warmup: list[tuple[np.ndarray, np.ndarray]] = []  # (PNs, labels) learned in it
+        # The throttle curve fitted from the walk this memory learned (throttle_calibration),
+        # kept in its file so that a restarted service homes with it; None until a fit.
+        self.throttle_fit: CalibrationResult | None = None
 
     # --- coding ---------------------------------------------------------------------------
     def kc_active(self, pn: np.ndarray) -> np.ndarray:

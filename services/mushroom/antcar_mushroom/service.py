@@ -14,7 +14,9 @@ Modes (`Control set_mode idle|learn|home` on `mushroom_control`):
   wall time on the robot) is refused and the view is not learned.
 - home: as idle, plus a `DriveCommand` (source autonomous) per thumbnail: steering from the MB
   steering stage, throttle from the nest MBON's throttle stage. Entering home mode resets the
-  steering and throttle filters.
+  steering and throttle filters and fits the throttle curve from the learning walk
+  (`[mushroom.throttle_calibration]`); the fit is kept in the memory file, so a service
+  restarted after learning homes with the curve it fitted (docs/closed_loop.md, Experiment 4).
 Spacing (`learn_every`, default 1: every view): in learn mode only one view per `learn_every`
 offered views is learned, spread evenly (1.35 learns 20 views of every 27), so a long walk at
 the simulator's 8 Hz learns about as many views as the paper's robot did (`ViewSpacing`). The
@@ -30,13 +32,13 @@ DriveCommand but never learned twice (`antcar.lockstep.StepAnswers`). Free-runni
 (`awaited_home_vector`, null when none).
 
 The memory: the number of PNs and the PN code (resolution, channel, normalisation, mask) come
-from the first thumbnail unless a memory file exists, whose values then hold (a format-3 file has no
-code and takes the first thumbnail's). A thumbnail with another n_pn or PN code is rejected
-(logged naming both, counted in the status under `rejected`, never acted on). The memory file
-(`memory_path`, repo-relative unless absolute) is saved atomically every `save_every` learned
-views, after `reset_memory` and a put, and on shutdown. A file that exists but cannot be used
-(corrupt, or learned with other model parameters) stops the service at start with an error
-naming the file; it is never overwritten.
+from the first thumbnail unless a memory file exists, whose values then hold (a format-3 file
+has no code and takes the first thumbnail's). A thumbnail with another n_pn or PN code is
+rejected (logged naming both, counted in the status under `rejected`, never acted on). The
+memory file (`memory_path`, repo-relative unless absolute) is saved atomically every
+`save_every` learned views, after `reset_memory`, a put and a new throttle fit, and on shutdown.
+A file that exists but cannot be used (corrupt, or learned with other model parameters) stops
+the service at start with an error naming the file; it is never overwritten.
 `--reset-memory` renames it aside (`<name>.corrupt-<timestamp>`) and starts empty.
 
 Queryable `memory`: a get without payload answers the memory file's bytes; a get WITH a payload

@@ -75,6 +75,38 @@ class CalibrationResult:
     near_high: float | None  # the nest views' `quantile` from above
     reason: str
 
+    def to_list(self) -> list:
+        """The result as a memory file stores it: [midpoint, width, far_views, near_views,
+        far_low, near_high, reason], midpoint and width None when no curve was fitted."""
+        curve = self.throttle
+        return [None if curve is None else curve.midpoint, None if curve is None else curve.width,
+                self.far_views, self.near_views, self.far_low, self.near_high, self.reason]
+
+    @classmethod
+    def from_list(cls, values: list, base: ThrottleConfig) -> CalibrationResult:
+        """The result `to_list` gave, its curve `base` with the stored midpoint and width (the
+        running throttle limits hold); ValueError naming what is wrong."""
+        if len(values) != 7:
+            raise ValueError(f"needs 7 values [midpoint, width, far_views, near_views, far_low, "
+                             f"near_high, reason]; got {len(values)}")
+        midpoint, width, far_views, near_views, far_low, near_high, reason = values
+        for name, count in (("far_views", far_views), ("near_views", near_views)):
+            if not isinstance(count, int) or isinstance(count, bool) or count < 0:
+                raise ValueError(f"{name} must be a non-negative integer; got {count!r}")
+        for name, value in (("far_low", far_low), ("near_high", near_high)):
+            if value is not None and not (isinstance(value, float) and np.isfinite(value)):
+                raise ValueError(f"{name} must be a finite float or None; got {value!r}")
+        if not isinstance(reason, str):
+            raise ValueError(f"reason must be a string; got {reason!r}")
+        if midpoint is None and width is None:
+            return cls(None, far_views, near_views, far_low, near_high, reason)
+        curve = (midpoint, width, far_low, near_high)
+        if not all(isinstance(v, float) and np.isfinite(v) for v in curve):
+            raise ValueError("a fitted curve needs finite float midpoint, width, far_low and "
+                             f"near_high; got {', '.join(map(repr, curve))}")
+        return cls(replace(base, midpoint=midpoint, width=width), far_views, near_views,
+                   far_low, near_high, reason)
+
     def to_dict(self) -> dict:
         return {"fitted": self.throttle is not None, "far_views": self.far_views,
                 "near_views": self.near_views, "far_low": self.far_low,
@@ -97,6 +129,11 @@ class ThrottleCalibration:
         elif self.config.far_m <= distance_m < self.config.far_max_m:
             self.far.append(float(nest_unfamiliarity))
 
+    @property
+    def recorded(self) -> int:
+        """Walk views recorded for the fit (near and far)."""
+        return len(self.near) + len(self.far)
+
     def fit(self, base: ThrottleConfig) -> CalibrationResult:
         """`base` with its midpoint and width fitted (its throttle limits are kept)."""
         c = self.config
@@ -111,5 +148,5 @@ class ThrottleCalibration:
             return CalibrationResult(None, *counts, far_low, near_high,
                                      "near and far views overlap: no curve separates them")
         fitted = replace(base, midpoint=(far_low + near_high) / 2.0,
-                         width=(far_low - near_high) / _SPAN_WIDTHS)
+                         width=float((far_low - near_high) / _SPAN_WIDTHS))
         return CalibrationResult(fitted, *counts, far_low, near_high, "fitted")
