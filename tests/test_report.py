@@ -127,3 +127,64 @@ def test_a_report_kept_without_its_run_folders_keeps_the_figures_it_has(tmp_path
     (tmp_path / "exp4" / "nest_unfamiliarity.png").write_bytes(b"\x89PNG")
     assert suite_figures(tmp_path, document) == document["figures"]
     assert suite_figures(tmp_path, {"experiments": {"exp2": [entry]}}) == {}
+
+
+def closed_loop_entry(family: str, seed: int, successes: int) -> dict:
+    """A report's entry for an exp2 run, as `report_runs.run_closed_loop` writes it."""
+    return {"family": family, "role": "development", "seed": seed,
+            "folder": f"exp2/{family}-s{seed}", "releases": 12, "successes": successes,
+            "search_distance_m": {"mean": 3.1, "sd": 1.2, "n_poses": 40},
+            "paper": {"successes": "12/12"}, "plots": ["homing.png"], "scale": 1.0,
+            "targets": []}
+
+
+def test_the_readme_figure_is_copied_from_its_run_into_the_block(tmp_path):
+    from antcar_lab.report_readme import README_FIGURES, update
+
+    figure = README_FIGURES["exp2"]
+    report = tmp_path / "report"
+    document = {"quick": False, "wall_seconds": 60.0, "families": [], "experiments": {"exp2": [
+        closed_loop_entry("field", figure.seed, 9),
+        closed_loop_entry(figure.family, figure.seed, 11)]}}
+    run = report / "exp2" / f"{figure.family}-s{figure.seed}"
+    run.mkdir(parents=True)
+    (run / figure.plot).write_bytes(b"\x89PNG homing of the declared run")
+    (report / "exp2" / f"field-s{figure.seed}").mkdir()
+    (report / "exp2" / f"field-s{figure.seed}" / figure.plot).write_bytes(b"\x89PNG another")
+    (report / "report.json").write_text(json.dumps(document))
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    readme = repo / "README.md"
+    readme.write_text("# Results\n\n<!-- antcar report: exp2 -->\nstale\n"
+                      "<!-- antcar report: exp2 end -->\n\nafter\n")
+    done = subprocess.run([sys.executable, "-m", "antcar.cli", "report", "--from",
+                           str(report / "report.json"), "--readme", str(readme)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    image = figure.image("exp2", quick=False)
+    assert (repo / image).read_bytes() == (run / figure.plot).read_bytes()
+    assert f"copied its README figure {run / figure.plot} to {image}" in done.stdout
+    text = readme.read_text()
+    block = text[text.index("<!-- antcar report: exp2 -->"):text.index("exp2 end -->")]
+    (line,) = [line for line in block.splitlines() if line.startswith("![")]
+    assert line.endswith(f"]({image})") and "11/12 releases" in line
+    assert f"{figure.family}, test seed {figure.seed}" in line and text.endswith("\nafter\n")
+
+    # Read back without its run folders (as docs/report/ keeps it): nothing is copied, the
+    # image already there stays in the block, and the note says why.
+    (run / figure.plot).unlink()
+    (repo / image).write_bytes(b"\x89PNG kept")
+    _, notes = update(readme, document, report / "report.md")
+    assert (repo / image).read_bytes() == b"\x89PNG kept"
+    assert f"({image})" in readme.read_text()
+    assert notes == [f"exp2: README figure not copied: {run / figure.plot} is not there (a "
+                     f"report kept without its run folders); {image} is kept as it was"]
+    (repo / image).unlink()
+    _, notes = update(readme, document, report / "report.md")
+    assert f"({image})" not in readme.read_text() and "neither" in notes[0]
+    # A report whose declared run failed shows no figure, and says so.
+    document["experiments"]["exp2"][1] = {**document["experiments"]["exp2"][1], "error": "x"}
+    (run / figure.plot).write_bytes(b"\x89PNG homing of the declared run")
+    _, notes = update(readme, document, report / "report.md")
+    assert f"({image})" not in readme.read_text() and not (repo / image).exists()
+    assert notes[0].startswith(f"exp2: no README figure: the report has no {figure.family} seed")

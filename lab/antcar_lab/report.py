@@ -192,7 +192,9 @@ def suite_figures(out: Path, document: dict) -> dict[str, str]:
 
 
 def _write_readme(readme: Path, document: dict, report_md: Path) -> int:
-    written = report_readme.update(readme, document, report_md)
+    written, notes = report_readme.update(readme, document, report_md)
+    for note in notes:
+        print(f"report: {note}")
     print(f"report: rewrote the {', '.join(written)} block(s) of {readme}")
     return 0
 

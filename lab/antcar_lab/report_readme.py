@@ -12,6 +12,12 @@ closed-loop report and a quick Experiment 1 report can each keep their part up t
 is one row per family, its test seeds side by side, the paper's figures in the header and the
 missed targets named per family. A README without a block's markers is an error that names
 them, never a silent skip.
+
+An experiment with a `README_FIGURES` entry also shows one run's figure in its block: that run's
+plot is copied (atomically) into the repository beside the README, to `ReadmeFigure.image`,
+since the report's run folders are not kept there. A report read back with `--from` whose run
+folders are gone (docs/report/) copies nothing and keeps the image already there; a report
+without that run (or where it failed) shows no figure. Each case is said in a note.
 """
 
 from __future__ import annotations
@@ -20,11 +26,32 @@ import importlib
 import os
 import re
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 from antcar.files import write_atomically
 from antcar_lab.exp1_config import PAPER_TABLE
 from antcar_lab.report_runs import EXP1_CELLS
+
+
+@dataclass(frozen=True)
+class ReadmeFigure:
+    """The run whose plot the README shows under an experiment's block."""
+
+    family: str
+    seed: int  # a test seed of the family
+    plot: str  # a plot in the run's folder
+    shows: str  # what it shows, for the caption
+
+    def image(self, experiment: str, quick: bool) -> str:
+        """Where the copy goes, relative to the README's folder (one per protocol scale)."""
+        scale = "quick" if quick else "paper"
+        return f"docs/img/{experiment}_{Path(self.plot).stem}_{self.family}_{scale}.png"
+
+
+README_FIGURES = {
+    "exp2": ReadmeFigure("city", 0, "homing.png", "homing tracks, crosses at the releases"),
+}
 
 
 def begin_marker(experiment: str) -> str:
@@ -48,24 +75,63 @@ def paper_said(paper: dict) -> list[str]:
     return said
 
 
-def update(readme: Path, document: dict, report_path: Path) -> list[str]:
-    """Rewrite the blocks of `document`'s experiments in `readme` (atomically); the names of
-    the blocks rewritten. `report_path` is the report.md the blocks link to."""
+def update(readme: Path, document: dict, report_path: Path) -> tuple[list[str], list[str]]:
+    """Rewrite the blocks of `document`'s experiments in `readme` (atomically), copying their
+    README figures; (the names of the blocks rewritten, notes on the figures). `report_path` is
+    the report.md the blocks link to, in the folder of the report's runs."""
     text = readme.read_text()
-    link = os.path.relpath(report_path, readme.parent)
-    written = []
-    for experiment, entries in document["experiments"].items():
-        begin, end = begin_marker(experiment), end_marker(experiment)
-        pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.DOTALL)
-        found = pattern.search(text)
-        if not found:
+    for experiment in document["experiments"]:  # all checked before anything is copied
+        if not _block_pattern(experiment).search(text):
             raise ValueError(f"{readme} has no block for {experiment}: put the lines "
-                             f"{begin!r} and {end!r} where its table goes")
-        body = "\n".join([begin, *block(experiment, entries, document, link), end])
-        text = text[:found.start()] + body + text[found.end():]
-        written.append(experiment)
+                             f"{begin_marker(experiment)!r} and {end_marker(experiment)!r} "
+                             "where its table goes")
+    link = os.path.relpath(report_path, readme.parent)
+    notes = []
+    for experiment, entries in document["experiments"].items():
+        figure, note = readme_figure(experiment, entries, document["quick"], readme.parent,
+                                     report_path.parent)
+        notes += [note] if note else []
+        body = "\n".join([begin_marker(experiment), *block(experiment, entries, document, link),
+                          *figure, end_marker(experiment)])
+        text = _block_pattern(experiment).sub(lambda _, body=body: body, text, count=1)
     write_atomically(readme, text)
-    return written
+    return list(document["experiments"]), notes
+
+
+def _block_pattern(experiment: str) -> re.Pattern:
+    return re.compile(re.escape(begin_marker(experiment)) + r".*?"
+                      + re.escape(end_marker(experiment)), re.DOTALL)
+
+
+def readme_figure(experiment: str, entries: list[dict], quick: bool, readme_dir: Path,
+                  report_dir: Path) -> tuple[list[str], str | None]:
+    """The block's lines for the experiment's README figure, its run's plot copied from
+    `report_dir` first when it is there; (lines, a note on what was done or None)."""
+    figure = README_FIGURES.get(experiment)
+    if figure is None:
+        return [], None
+    image = figure.image(experiment, quick)
+    run = next((e for e in entries if (e["family"], e["seed"]) == (figure.family, figure.seed)
+                and "error" not in e), None)
+    if run is None:
+        return [], (f"{experiment}: no README figure: the report has no {figure.family} seed "
+                    f"{figure.seed} run that worked, so {image} is not shown")
+    source = report_dir / run["folder"] / figure.plot
+    if source.is_file():
+        (readme_dir / image).parent.mkdir(parents=True, exist_ok=True)
+        write_atomically(readme_dir / image, source.read_bytes())
+        note = f"{experiment}: copied its README figure {source} to {image}"
+    elif (readme_dir / image).is_file():
+        note = (f"{experiment}: README figure not copied: {source} is not there (a report kept "
+                f"without its run folders); {image} is kept as it was")
+    else:
+        return [], (f"{experiment}: no README figure: neither {source} (the run's folder is "
+                    f"gone) nor {image} is there")
+    scale = "quick protocol" if quick else "the paper's scale"
+    caption = (f"Experiment {experiment.removeprefix('exp')} at {scale}, {figure.family}, test "
+               f"seed {figure.seed}: {run['successes']}/{run['releases']} releases reach the "
+               f"nest ({figure.shows}; from the report)")
+    return [f"![{caption}]({image})", ""], note
 
 
 def block(experiment: str, entries: list[dict], document: dict, link: str) -> list[str]:
