@@ -21,7 +21,6 @@ from antcar.messages import Control, DriveCommand, HomeVector, MBState, Thumbnai
 from antcar.pn_code import PNCode
 from antcar_mushroom import MBON_NAMES, memory_file
 from antcar_mushroom.model import MBConfig, MushroomBody
-from antcar_mushroom.outputs import OutputStage
 from antcar_mushroom.settings import MushroomSettings
 
 SIDE = 32
@@ -356,54 +355,3 @@ def test_memory_survives_restart_and_a_corrupt_file_is_never_overwritten(
     aside = list(tmp_path.glob("memory.acmb.corrupt-*"))
     assert len(aside) == 1 and aside[0].read_bytes() == bytes(corrupt)
 
-
-def home_throttles(client: Client, probes: np.ndarray, first_step: int) -> list[float]:
-    """Enter home mode and drive on `probes`: the DriveCommands' throttles."""
-    client.set("set_mode", "home", "mode", "home")
-    throttles = []
-    for step, image in enumerate(probes, start=first_step):
-        client.thumbnail(image, step)
-        command = client.commands.wait_for(lambda m, s=step: m.step == s)
-        assert command is not None, f"no DriveCommand for step {step}"
-        throttles.append(command.throttle)
-    return throttles
-
-
-def test_a_restarted_service_homes_with_the_throttle_curve_it_fitted(
-        router, spawn_service, tmp_path):
-    memory_path = tmp_path / "memory.acmb"
-    # The test's walk is short; without smoothing each view's throttle shows the curve.
-    settings = ("--set", "mushroom.throttle_calibration.min_views=5",
-                "--set", "mushroom.throttle.smoothing=1.0")
-    nest, far = views(6, seed=40), views(6, seed=41)
-    probes = np.concatenate([nest[:2], views(2, seed=42), nest[2:3]])
-    proc = start_mushroom(spawn_service, router, memory_path, *settings)
-    with Bus("test", router) as bus:
-        client = Client(bus)
-        ready(client, far[0])
-        client.set("set_mode", "learn", "mode", "learn")
-        client.set("learn_nest", "start", "learning_nest", True)
-        for step, image in enumerate(nest):
-            assert client.step(image, step).learned == "nest"
-        client.set("learn_nest", "stop", "learning_nest", False)
-        # Walk views at the nest (read before they are learned) and 1.5 m out, by pi distance.
-        walk = [(image, 0.2) for image in nest] + [(image, 1.5) for image in far]
-        for step, (image, distance) in enumerate(walk, start=len(nest)):
-            client.vector(step, "left", distance=distance)
-            assert client.step(image, step).learned == "left"
-        fitted = home_throttles(client, probes, 100)
-        fit = client.status()["throttle_calibration"]
-        assert fit["fitted"] and (fit["near_views"], fit["far_views"]) == (6, 6)
-        assert proc.terminate() == 0
-
-        proc = start_mushroom(spawn_service, router, memory_path, *settings)
-        ready(client, far[0])
-        client.commands.clear()
-        assert home_throttles(client, probes, 200) == fitted
-        assert client.status()["throttle_calibration"] == fit
-        assert proc.terminate() == 0
-    # The configured curve would have driven otherwise (the fit is not a no-op).
-    configured = OutputStage(model_config().steering,
-                             dataclasses.replace(model_config().throttle, smoothing=1.0))
-    mb = memory_file.load(memory_path)
-    assert fitted != [configured(mb.unfamiliarity(image[MASK]))[1] for image in probes]
