@@ -9,6 +9,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "exp1-table": ("antcar_lab.exp1_table", "Experiment 1 table over N and resolution"),
     "diagnose": ("antcar_lab.mb_diagnostics", "why the MB loses information: KC codes, depression, "
                  "familiarity vs distance"),
+    "diagnose-nest": ("antcar_lab.nest_diagnostics", "the nest MBON's familiarity against "
+                      "distance from the nest, per way of learning the nest spin"),
     "report": ("antcar_lab.report", "Experiments 1-4 across the world suite beside the paper "
                "(report.md)"),
     "exp2": ("antcar_lab.exp2", "Experiment 2: operator-labelled circular walks, then homing"),
