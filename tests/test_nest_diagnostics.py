@@ -112,7 +112,7 @@ def _constructed_views(rng, n_pn: int) -> NestViews:
     spin = (shared + rng.standard_normal((40, n_pn))).astype(np.float32)
     walk = (shared + rng.standard_normal((60, n_pn))).astype(np.float32)
     far = (shared + rng.standard_normal((40, n_pn))).astype(np.float32)
-    return NestViews(nest=(0.0, 0.0), spin=spin, walk=walk,
+    return NestViews(nest=(0.0, 0.0), spin_start=[0.0, 0.0, 0.0], spin=spin, walk=walk,
                      walk_labels=rng.integers(0, 2, 60), test=np.concatenate([spin, far]),
                      test_distance=np.repeat([0.0, 1.5], 40))
 
@@ -162,6 +162,8 @@ def test_diagnose_nest_end_to_end_on_a_small_run(tmp_path, capsys):
     assert printed["schemes"] == document["schemes"]
     assert (out / "nest_familiarity.png").stat().st_size > 10_000
     assert document["nest"] == pytest.approx(choose_nest(get_world("field", 3), 8.0, 8.0, 3))
+    start_yaw = np.random.default_rng(3).uniform(-math.pi, math.pi)  # exp4's spin, seed 3
+    assert document["spin_start"] == pytest.approx([*document["nest"], start_yaw])
     assert document["views"]["spin"] == 360 and document["views"]["walk"] == 60
     assert document["configured_warmup"] == 360
     by_name = {s["name"]: s for s in document["schemes"]}
@@ -182,6 +184,8 @@ def test_diagnose_nest_refuses_a_bad_seed_or_setting(tmp_path, capsys):
     assert main(["diagnose-nest", "--set", "mushroom.n_kc=0", "--out", str(tmp_path),
                  "-q"]) == 2
     assert "n_kc" in capsys.readouterr().err
+    assert main(["diagnose-nest", "--spin-heading", "nan", "--out", str(tmp_path), "-q"]) == 2
+    assert "--spin-heading nan" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["diagnose-nest", "--world", "atlantis"])
     assert not (tmp_path / "results.json").exists()

@@ -8,7 +8,7 @@ values, then `--set`): the camera service's renderer and optic lobes give the vi
 
 - **the nest spin**: `SPIN_VIEWS` views one degree of heading apart on the full-lock circle
   through the nest, turning the `[teleop] spin_direction` way from the heading Experiment 4's
-  harness draws first for the seed (its spin is its first walk);
+  harness draws first for the seed (its spin is its first walk), or at `--spin-heading`;
 - **a stand-in for the walk**: `WALK_VIEWS` (the paper's 811) views at seeded random clear
   points within Experiment 4's 8 m walk radius, at random headings, labelled left or right at
   random (the nest MBON learns only nest views);
@@ -82,6 +82,7 @@ class NestViews:
     """The rendered PN vectors (float32 (B, n_pn)) of the spin, the walk and the tests."""
 
     nest: tuple[float, float]
+    spin_start: list[float]  # the spin's first pose (x, y, yaw)
     spin: np.ndarray
     walk: np.ndarray
     walk_labels: np.ndarray
@@ -102,8 +103,10 @@ def run_config(args: argparse.Namespace):
 
 
 def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
-                 show_progress: bool) -> tuple[NestViews, object]:
-    """Every view, and the optic lobes' config (for the mushroom body's n_pn)."""
+                 spin_heading_deg: float | None, show_progress: bool
+                 ) -> tuple[NestViews, object]:
+    """Every view, and the optic lobes (for the mushroom body's n_pn); the spin starts at
+    `spin_heading_deg` (None: where Experiment 4's does)."""
     from tqdm import tqdm
 
     from antcar.sim_settings import sim_settings
@@ -129,8 +132,10 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
     def is_clear(points: np.ndarray) -> np.ndarray:
         return world.clearance(points) >= CLEARANCE_M
 
-    # The harness's generator: the spin, its first walk, draws the first number.
-    start_yaw = float(np.random.default_rng(seed).uniform(-math.pi, math.pi))
+    if spin_heading_deg is None:  # the harness's generator: its first walk, the spin, draws first
+        start_yaw = float(np.random.default_rng(seed).uniform(-math.pi, math.pi))
+    else:
+        start_yaw = math.radians(spin_heading_deg)
     radius = drive_settings(config)[1].bicycle_params().min_turn_radius_m
     sign = 1 if teleop.spin_direction == "ccw" else -1
     spin = spin_poses(nest, start_yaw, radius, sign, SPIN_VIEWS)
@@ -151,7 +156,7 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
             progress.update(len(batch))
     pns = np.concatenate(pns)
     n_spin, n_walk = len(spin), len(walk)
-    views = NestViews(nest, pns[:n_spin], pns[n_spin:n_spin + n_walk], labels,
+    views = NestViews(nest, spin[0].tolist(), pns[:n_spin], pns[n_spin:n_spin + n_walk], labels,
                       pns[n_spin + n_walk:], distance)
     return views, lobes
 
@@ -203,6 +208,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bearing-step", type=float, default=TEST_BEARING_STEP_DEG,
                         metavar="DEG", help="degrees between test views round the nest "
                         f"(default {TEST_BEARING_STEP_DEG:g})")
+    parser.add_argument("--spin-heading", type=float, metavar="DEG",
+                        help="the heading the spin starts at, degrees counter-clockwise from "
+                        "+x (default: the one exp4 draws for the seed)")
     parser.add_argument("--out", type=Path, default=Path("out") / "diagnose-nest",
                         help="results.json and the figure go here (default out/diagnose-nest)")
     parser.add_argument("--json", action="store_true", help="print results.json on stdout")
@@ -217,6 +225,8 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--walk-views {args.walk_views} must be at least 1")
         if not 0 < args.bearing_step <= 360:
             raise ValueError(f"--bearing-step {args.bearing_step} must be in (0, 360]")
+        if args.spin_heading is not None and not math.isfinite(args.spin_heading):
+            raise ValueError(f"--spin-heading {args.spin_heading} must be finite")
         config = run_config(args)
         document = diagnose(config, args, not args.quiet)
     except (ConfigError, ValueError, OSError) as error:
@@ -243,7 +253,7 @@ def diagnose(config, args: argparse.Namespace, show_progress: bool) -> dict:
     started = time.perf_counter()
     model = MushroomSettings.from_config(config).model
     views, lobes = render_views(config, args.seed, args.walk_views, args.bearing_step,
-                                show_progress)
+                                args.spin_heading, show_progress)
     model = model.for_views(lobes.n_pn, None)
     sim = sim_settings(config)
     return {
@@ -251,6 +261,7 @@ def diagnose(config, args: argparse.Namespace, show_progress: bool) -> dict:
         "world": sim.world_file or sim.world, "seed": args.seed,
         "overrides": list(args.overrides),
         "nest": list(views.nest),
+        "spin_start": views.spin_start,
         "views": {"spin": len(views.spin), "walk": len(views.walk), "test": len(views.test)},
         "near_m": NEAR_M, "far_m": list(FAR_M),
         "pn_adaptation": model.pn_adaptation,
