@@ -122,7 +122,8 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
 
     world = load_world(sim_settings(config))
     teleop = teleop_settings(config)[0]
-    nest = choose_nest(world, teleop.random_radius_m, exp4.PROTOCOL.reach_m, seed)
+    walk_radius = float(getattr(teleop, exp4.PROTOCOL.radius_setting))
+    nest = choose_nest(world, walk_radius, exp4.PROTOCOL.reach_m, seed)
     source, lobe_config, _ = make_source("sim", camera_settings(config), config)
     lobes = OpticLobes(lobe_config)
     renderer = FisheyeRenderer(world, size=source.settings.size,
@@ -140,7 +141,7 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
     sign = 1 if teleop.spin_direction == "ccw" else -1
     spin = spin_poses(nest, start_yaw, radius, sign, SPIN_VIEWS)
     rng = np.random.default_rng([seed, 1])
-    walk = random_free_poses(nest, teleop.random_radius_m, walk_views, is_clear, rng)
+    walk = random_free_poses(nest, walk_radius, walk_views, is_clear, rng)
     labels = rng.choice([int(Label.LEFT), int(Label.RIGHT)], walk_views)
     bearings = np.arange(0.0, 360.0, bearing_step_deg)
     test, distance = facing_poses(nest, np.array(TEST_DISTANCES_M), bearings, TEST_JITTER_DEG,
