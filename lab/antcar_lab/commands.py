@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "worlds": ("antcar_lab.worlds", "the world suite: families, roles, seeds; --render draws them"),
     "bench": ("antcar_lab.bench", "benchmark the MB model and the renderer (JSON)"),
     "bench-loop": ("antcar_lab.bench_loop", "benchmark the closed loop over Zenoh (JSON)"),
+    "bench-hop": ("antcar_lab.bench_hop", "one message through the router per zenoh transport "
+                  "setting, and a cold decode (JSON)"),
     "loadtest": ("antcar_lab.loadtest.cli", "simulated robots against the mushroom service, "
                  "through Locust (JSON, sweep)"),
     "up": ("antcar_lab.up", "start a zenoh router and the four services (no Docker)"),

@@ -1,0 +1,219 @@
+"""`antcar bench-hop`: what a message costs through the router, with no model in the way.
+
+    antcar bench-hop --json [--quick]
+
+prints one JSON document (progress on stderr; without `--json` a short summary):
+
+- ``transports``: for each zenoh transport setting of ``TRANSPORTS``, the round trip of a
+  Thumbnail-sized message from this process through a router to an echo service and back.
+  The echo (`antcar_lab.hop_echo`) does what the mushroom service does minus the model: it
+  reads Thumbnails through `Bus.latest` and puts a DriveCommand, as a command, carrying the
+  thumbnail's stamp. Every setting has its own router and echo, applied to both ends (some
+  settings work only when both agree), and all of them run at once: thumbnails go to each in
+  turn, one at a time, ``gap_ms`` apart, so every setting sees the same machine load. p50 /
+  p99 in ms over ``n`` round trips, and ``large_delivered``: whether a 100 kB message (a raw
+  camera frame is bigger) crossed the router.
+- ``decode_us``: decoding one Thumbnail in this process, back to back and after sleeping one
+  frame period of 30 Hz, p50 / p90 in microseconds: what a cold start costs on this machine.
+- ``machine``: where the figures come from (they hold only for that machine).
+
+`antcar bench-loop` times the whole loop with the model; this command says how much of it the
+transport and the machine take before the model runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import threading
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+import numpy as np
+
+from antcar import intake
+from antcar.bus import Bus, BusConfig, topic_key
+from antcar.config import load
+from antcar.messages import DriveCommand, Header, Thumbnail
+from antcar_lab.bench import machine
+from antcar_lab.bench_loop import synthetic_thumbnails
+from antcar_lab.stack import ManagedProcess, free_port
+
+_NO_QOS = {"qos": {"enabled": False}}  # the low-latency transport refuses to start with QoS on
+TRANSPORTS: dict[str, dict] = {  # name: the zenoh config given to the router and both clients
+    "default": {},
+    "lowlatency": {"transport": {"unicast": {"lowlatency": True, **_NO_QOS}}},
+    "no_batching": {"transport": {"link": {"tx": {"queue": {"batching": {"enabled": False}}}}}},
+}
+LARGE_BYTES = 100_000
+FRAME_PERIOD_S = 1 / 30
+ANSWER_TIMEOUT_S = 0.05
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON document")
+    parser.add_argument("--quick", action="store_true",
+                        help="short runs (a rough figure, for tests)")
+
+
+def say(text: str) -> None:
+    print(f"[bench-hop] {text}", file=sys.stderr, flush=True)
+
+
+def _percentiles(values: list[float], *qs: int) -> dict:
+    return {f"p{q}": round(float(np.percentile(values, q)), 3) for q in qs}
+
+
+class Answers:
+    """The arrival time (time.time_ns) of the newest DriveCommand, by header stamp."""
+
+    def __init__(self, bus: Bus):
+        self.arrived: dict[int, int] = {}
+        self.event = threading.Event()
+        bus.subscribe("autonomous_cmd", DriveCommand, self._on_command)
+
+    def _on_command(self, command: DriveCommand) -> None:
+        self.arrived[command.header.stamp_ns] = time.time_ns()
+        self.event.set()
+
+
+class Transport:
+    """A router and an echo service with one zenoh transport setting, and this process's two
+    clients of them: `bus` sends and times the round trips, `listener` receives large messages.
+    """
+
+    def __init__(self, name: str, zenoh_config: dict, folder: Path, stack: ExitStack):
+        self.name = name
+        config_file = folder / f"{name}.json5"
+        config_file.write_text(json.dumps(zenoh_config))
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        bus_config = BusConfig(router=[endpoint], config_file=str(config_file))
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "ANTCAR_ZENOH_CONFIG": str(config_file)}
+        for part, argv in (
+                ("router", ["antcar_lab.router", "--listen", endpoint, "--config",
+                            str(config_file)]),
+                ("echo", ["antcar_lab.hop_echo", "--router", endpoint])):
+            process = ManagedProcess(f"{name}-{part}", [sys.executable, "-m", *argv], env,
+                                     None, None, threading.Lock())
+            stack.callback(process.stop, 5.0)
+        self.bus = stack.enter_context(Bus("bench", bus_config))
+        self.listener = stack.enter_context(Bus("bench-listener", bus_config))
+        self.answers = Answers(self.bus)
+        self.thumbnails = self.bus.publisher("thumbnail")
+        self.large_sizes: list[int] = []
+        self.listener.subscribe_payloads(topic_key(self.bus.robot, "frame"),
+                                         lambda _key, payload: self.large_sizes.append(
+                                             len(payload)))
+
+    def round_trip_ns(self, msg: Thumbnail) -> int | None:
+        """Publish `msg` and wait for its answer; None when none came in time."""
+        self.answers.event.clear()
+        sent = time.time_ns()
+        self.thumbnails.put(msg)
+        deadline = time.monotonic() + ANSWER_TIMEOUT_S
+        while msg.header.stamp_ns not in self.answers.arrived:
+            if not self.answers.event.wait(max(0.0, deadline - time.monotonic())):
+                return None
+            self.answers.event.clear()
+        return self.answers.arrived[msg.header.stamp_ns] - sent
+
+    def answered(self) -> bool:
+        return bool(self.answers.arrived)
+
+
+def bench_transports(count: int, gap_s: float, warmup: int) -> dict:
+    """Round trips through every setting of TRANSPORTS, interleaved; see the module doc."""
+    images, mask, lobe_config = synthetic_thumbnails(load(None, []), 16)
+    with tempfile.TemporaryDirectory(prefix="antcar-bench-hop-") as folder, ExitStack() as stack:
+        transports = [Transport(name, conf, Path(folder), stack)
+                      for name, conf in TRANSPORTS.items()]
+        say(f"{len(transports)} routers and echoes started; waiting for their first answers")
+        for transport in transports:
+            _wait_answering(transport, images[0], mask, lobe_config)
+        say(f"{count} round trips each, {gap_s * 1e3:g} ms apart, the settings in turn")
+        times: dict[str, list[int]] = {t.name: [] for t in transports}
+        lost = dict.fromkeys(times, 0)
+        for i in range(warmup + count):
+            for transport in transports:
+                msg = _thumbnail(transport.bus, images[i % len(images)], mask, lobe_config)
+                took = transport.round_trip_ns(msg)
+                if i >= warmup:
+                    if took is None:
+                        lost[transport.name] += 1
+                    else:
+                        times[transport.name].append(took)
+                time.sleep(gap_s)
+        for transport in transports:
+            transport.bus.put_bytes("frame", bytes(LARGE_BYTES))
+        time.sleep(0.5)
+        return {t.name: {"zenoh_config": TRANSPORTS[t.name], "n": len(times[t.name]),
+                         "lost": lost[t.name],
+                         **_percentiles([ns / 1e6 for ns in times[t.name]], 50, 99),
+                         "large_delivered": LARGE_BYTES in t.large_sizes}
+                for t in transports}
+
+
+def _thumbnail(bus: Bus, image: np.ndarray, mask: np.ndarray, lobe_config) -> Thumbnail:
+    return Thumbnail(header=bus.header("thumbnail", "camera", time.time_ns()), image=image,
+                     mask=mask, **lobe_config.thumbnail_fields())
+
+
+def _wait_answering(transport: Transport, image, mask, lobe_config, timeout: float = 30.0):
+    deadline = time.monotonic() + timeout
+    while not transport.answered():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the {transport.name} echo answered nothing in {timeout:g} s")
+        transport.round_trip_ns(_thumbnail(transport.bus, image, mask, lobe_config))
+        time.sleep(0.1)
+
+
+def bench_decode(count: int) -> dict:
+    """One Thumbnail decoded back to back, and after a frame period's sleep; see the module doc.
+    """
+    images, mask, lobe_config = synthetic_thumbnails(load(None, []), 16)
+    payloads = [Thumbnail(header=Header.now("antcar", i, "camera", time.time_ns()),
+                          image=image, mask=mask, **lobe_config.thumbnail_fields()).encode()
+                for i, image in enumerate(images)]
+    result = {}
+    for name, pause_s in (("back_to_back", 0.0), ("after_a_frame_period", FRAME_PERIOD_S)):
+        took = []
+        for i in range(count):
+            time.sleep(pause_s)
+            start = time.perf_counter_ns()
+            intake.accepted(Thumbnail, payloads[i % len(payloads)], 1 << 20, 1e9)
+            took.append((time.perf_counter_ns() - start) / 1e3)
+        result[name] = _percentiles(took, 50, 90)
+    result["ratio_p50"] = round(result["after_a_frame_period"]["p50"]
+                                / result["back_to_back"]["p50"], 1)
+    return result
+
+
+def benchmark(quick: bool = False) -> dict:
+    count, warmup, decodes = (60, 10, 60) if quick else (400, 30, 300)
+    say(f"decode: {decodes} thumbnails back to back and after {FRAME_PERIOD_S * 1e3:.1f} ms")
+    decode = bench_decode(decodes)
+    transports = bench_transports(count, FRAME_PERIOD_S / len(TRANSPORTS), warmup)
+    return {"note": "figures measured on this machine only (see machine); loopback",
+            "quick": quick, "transports": transports, "decode_us": decode,
+            "machine": machine()}
+
+
+def _summary(doc: dict) -> str:
+    lines = [f"round trip through the router, {name}: p50 {t['p50']:.3f} ms, p99 {t['p99']:.3f}"
+             f" ms ({t['n']} trips, {t['lost']} lost); 100 kB message delivered: "
+             f"{t['large_delivered']}" for name, t in doc["transports"].items()]
+    decode = doc["decode_us"]
+    lines.append(f"Thumbnail decode p50: {decode['back_to_back']['p50']:.0f} us back to back, "
+                 f"{decode['after_a_frame_period']['p50']:.0f} us after a frame period "
+                 f"({decode['ratio_p50']}x)")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    doc = benchmark(args.quick)
+    print(json.dumps(doc, indent=2) if args.json else _summary(doc))
+    return 0

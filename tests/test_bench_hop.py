@@ -1,0 +1,38 @@
+"""`antcar bench-hop --quick --json` starts a router and an echo per zenoh transport setting,
+times round trips through each, and prints one JSON document whose numbers are consistent
+(every round trip accounted for, percentiles ordered); the default transport carries a message
+bigger than a batch, and the low-latency one does not (why it is not the project's default)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from antcar_lab.bench_hop import TRANSPORTS
+
+
+@pytest.mark.slow
+def test_bench_hop_quick_prints_its_json_document():
+    done = subprocess.run([sys.executable, "-m", "antcar.cli", "bench-hop", "--quick", "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    doc = json.loads(done.stdout)
+    assert doc["quick"] is True
+    assert set(doc["transports"]) == set(TRANSPORTS)
+    for name, transport in doc["transports"].items():
+        assert transport["zenoh_config"] == TRANSPORTS[name]
+        assert transport["n"] + transport["lost"] == 60, name  # every round trip counted
+        assert transport["n"] >= 50, name
+        assert 0.0 < transport["p50"] <= transport["p99"] < 1000.0, name
+    assert doc["transports"]["default"]["large_delivered"] is True
+    assert doc["transports"]["no_batching"]["large_delivered"] is True
+    assert doc["transports"]["lowlatency"]["large_delivered"] is False  # no fragmentation
+
+    decode = doc["decode_us"]
+    for name in ("back_to_back", "after_a_frame_period"):
+        assert 0.0 < decode[name]["p50"] <= decode[name]["p90"], name
+    assert decode["ratio_p50"] == pytest.approx(
+        decode["after_a_frame_period"]["p50"] / decode["back_to_back"]["p50"], abs=0.06)
