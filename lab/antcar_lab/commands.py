@@ -21,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-loop": ("antcar_lab.bench_loop", "benchmark the closed loop over Zenoh (JSON)"),
     "bench-hop": ("antcar_lab.bench_hop", "one message through the router per zenoh transport "
                   "setting, and a cold decode (JSON)"),
+    "bench-one-core": ("antcar_lab.bench_one_core", "the lockstep loop pinned to one core for "
+                       "each N x r: which hold the paper's 8 Hz (JSON)"),
     "loadtest": ("antcar_lab.loadtest.cli", "simulated robots against the mushroom service, "
                  "through Locust (JSON, sweep)"),
     "up": ("antcar_lab.up", "start a zenoh router and the four services (no Docker)"),
