@@ -45,6 +45,9 @@ from antcar_lab.stack import Stack, override_strings
 
 TARGETS = {"latency_p50_ms": 1.0, "latency_p99_ms": 5.0, "lockstep_steps_per_s": 300.0}  # issue 13
 WARMUP_THUMBNAILS = 30
+# The first view builds the memory and, without numba's on-disk cache, compiles the kernel: tens
+# of seconds on a loaded 2-core machine, where 10 s failed the run.
+FIRST_ANSWER_TIMEOUT_S = 60.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -122,8 +125,9 @@ def bench_latency(config_overrides: list[str], rate_hz: float, seconds: float,
             send = ThumbnailSender(bus, images, mask, lobe_config, rate_hz)
             warmup = send(WARMUP_THUMBNAILS)  # the first view also creates the memory file
             last_stamp = warmup[-1][0]
-            if not _wait(lambda: timer.get(last_stamp) is not None, 10.0):
-                raise RuntimeError("the mushroom service answered no thumbnail in 10 s")
+            if not _wait(lambda: timer.get(last_stamp) is not None, FIRST_ANSWER_TIMEOUT_S):
+                raise RuntimeError("the mushroom service answered no thumbnail in "
+                                   f"{FIRST_ANSWER_TIMEOUT_S:g} s")
             published = send(count)
             time.sleep(0.5)
             latencies, lost, arrivals = [], 0, {}
