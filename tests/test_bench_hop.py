@@ -31,8 +31,9 @@ def test_bench_hop_quick_prints_its_json_document():
     assert doc["transports"]["no_batching"]["large_delivered"] is True
     assert doc["transports"]["lowlatency"]["large_delivered"] is False  # no fragmentation
 
-    decode = doc["decode_us"]
+    decode, sockets = doc["decode_us"], doc["socket_us"]
     for name in ("back_to_back", "after_a_frame_period"):
         assert 0.0 < decode[name]["p50"] <= decode[name]["p90"], name
+        assert 0.0 < sockets[name]["p50"] <= sockets[name]["p90"], name
     assert decode["ratio_p50"] == pytest.approx(
         decode["after_a_frame_period"]["p50"] / decode["back_to_back"]["p50"], abs=0.06)

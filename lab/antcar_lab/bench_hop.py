@@ -15,6 +15,9 @@ prints one JSON document (progress on stderr; without `--json` a short summary):
   camera frame is bigger) crossed the router.
 - ``decode_us``: decoding one Thumbnail in this process, back to back and after sleeping one
   frame period of 30 Hz, p50 / p90 in microseconds: what a cold start costs on this machine.
+- ``socket_us``: the floor under any transport: a Thumbnail-sized message over loopback TCP to
+  a thread that sends 64 bytes back, back to back and after a frame period, p50 / p90 in
+  microseconds. A trip through the router is four such legs plus zenoh's thread hand-offs.
 - ``machine``: where the figures come from (they hold only for that machine).
 
 `antcar bench-loop` times the whole loop with the model; this command says how much of it the
@@ -26,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import sys
 import tempfile
 import threading
@@ -38,9 +42,9 @@ import numpy as np
 from antcar import intake
 from antcar.bus import Bus, BusConfig, topic_key
 from antcar.config import load
-from antcar.messages import DriveCommand, Header, Thumbnail
+from antcar.messages import Header, Thumbnail
 from antcar_lab.bench import machine
-from antcar_lab.bench_loop import synthetic_thumbnails
+from antcar_lab.bench_loop import CommandTimer, synthetic_thumbnails
 from antcar_lab.stack import ManagedProcess, free_port
 
 _NO_QOS = {"qos": {"enabled": False}}  # the low-latency transport refuses to start with QoS on
@@ -50,6 +54,7 @@ TRANSPORTS: dict[str, dict] = {  # name: the zenoh config given to the router an
     "no_batching": {"transport": {"link": {"tx": {"queue": {"batching": {"enabled": False}}}}}},
 }
 LARGE_BYTES = 100_000
+THUMBNAIL_BYTES = 4_500  # an encoded 756-PN Thumbnail is about this size
 FRAME_PERIOD_S = 1 / 30
 ANSWER_TIMEOUT_S = 0.05
 
@@ -66,19 +71,6 @@ def say(text: str) -> None:
 
 def _percentiles(values: list[float], *qs: int) -> dict:
     return {f"p{q}": round(float(np.percentile(values, q)), 3) for q in qs}
-
-
-class Answers:
-    """The arrival time (time.time_ns) of the newest DriveCommand, by header stamp."""
-
-    def __init__(self, bus: Bus):
-        self.arrived: dict[int, int] = {}
-        self.event = threading.Event()
-        bus.subscribe("autonomous_cmd", DriveCommand, self._on_command)
-
-    def _on_command(self, command: DriveCommand) -> None:
-        self.arrived[command.header.stamp_ns] = time.time_ns()
-        self.event.set()
 
 
 class Transport:
@@ -102,7 +94,7 @@ class Transport:
             stack.callback(process.stop, 5.0)
         self.bus = stack.enter_context(Bus("bench", bus_config))
         self.listener = stack.enter_context(Bus("bench-listener", bus_config))
-        self.answers = Answers(self.bus)
+        self.answers = CommandTimer(self.bus)
         self.thumbnails = self.bus.publisher("thumbnail")
         self.large_sizes: list[int] = []
         self.listener.subscribe_payloads(topic_key(self.bus.robot, "frame"),
@@ -111,15 +103,10 @@ class Transport:
 
     def round_trip_ns(self, msg: Thumbnail) -> int | None:
         """Publish `msg` and wait for its answer; None when none came in time."""
-        self.answers.event.clear()
         sent = time.time_ns()
         self.thumbnails.put(msg)
-        deadline = time.monotonic() + ANSWER_TIMEOUT_S
-        while msg.header.stamp_ns not in self.answers.arrived:
-            if not self.answers.event.wait(max(0.0, deadline - time.monotonic())):
-                return None
-            self.answers.event.clear()
-        return self.answers.arrived[msg.header.stamp_ns] - sent
+        arrived = self.answers.wait_for(msg.header.stamp_ns, ANSWER_TIMEOUT_S)
+        return None if arrived is None else arrived - sent
 
     def answered(self) -> bool:
         return bool(self.answers.arrived)
@@ -192,14 +179,51 @@ def bench_decode(count: int) -> dict:
     return result
 
 
+def bench_socket(count: int) -> dict:
+    """Loopback TCP round trips to an echo thread; see the module doc."""
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        client = socket.create_connection(server.getsockname())
+        peer, _ = server.accept()
+    echo = threading.Thread(target=_echo_socket, args=(peer,), daemon=True)
+    echo.start()
+    payload = bytes(THUMBNAIL_BYTES)
+    result = {}
+    with client, peer:
+        client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        for name, pause_s in (("back_to_back", 0.0), ("after_a_frame_period", FRAME_PERIOD_S)):
+            took = []
+            for _ in range(count):
+                time.sleep(pause_s)
+                start = time.perf_counter_ns()
+                client.sendall(payload)
+                client.recv(64)
+                took.append((time.perf_counter_ns() - start) / 1e3)
+            result[name] = _percentiles(took, 50, 90)
+        client.shutdown(socket.SHUT_WR)
+        echo.join(5.0)
+    return result
+
+
+def _echo_socket(peer: socket.socket) -> None:
+    peer.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    received = 0
+    while chunk := peer.recv(1 << 16):
+        received += len(chunk)
+        while received >= THUMBNAIL_BYTES:  # one answer per whole message
+            received -= THUMBNAIL_BYTES
+            peer.sendall(bytes(64))
+
+
 def benchmark(quick: bool = False) -> dict:
     count, warmup, decodes = (60, 10, 60) if quick else (400, 30, 300)
     say(f"decode: {decodes} thumbnails back to back and after {FRAME_PERIOD_S * 1e3:.1f} ms")
     decode = bench_decode(decodes)
+    say(f"socket: {decodes} loopback TCP round trips back to back and after a frame period")
+    sockets = bench_socket(decodes)
     transports = bench_transports(count, FRAME_PERIOD_S / len(TRANSPORTS), warmup)
     return {"note": "figures measured on this machine only (see machine); loopback",
             "quick": quick, "transports": transports, "decode_us": decode,
-            "machine": machine()}
+            "socket_us": sockets, "machine": machine()}
 
 
 def _summary(doc: dict) -> str:
@@ -210,6 +234,9 @@ def _summary(doc: dict) -> str:
     lines.append(f"Thumbnail decode p50: {decode['back_to_back']['p50']:.0f} us back to back, "
                  f"{decode['after_a_frame_period']['p50']:.0f} us after a frame period "
                  f"({decode['ratio_p50']}x)")
+    sockets = doc["socket_us"]
+    lines.append(f"loopback TCP round trip p50: {sockets['back_to_back']['p50']:.0f} us back to "
+                 f"back, {sockets['after_a_frame_period']['p50']:.0f} us after a frame period")
     return "\n".join(lines)
 
 

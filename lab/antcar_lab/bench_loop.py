@@ -82,16 +82,24 @@ class CommandTimer:
 
     def __init__(self, bus: Bus):
         self.arrived: dict[int, int] = {}
-        self._lock = threading.Lock()
+        self._arrival = threading.Condition()
         bus.subscribe("autonomous_cmd", DriveCommand, self._on_command)
 
     def _on_command(self, command: DriveCommand) -> None:
         now = time.time_ns()
-        with self._lock:
+        with self._arrival:
             self.arrived.setdefault(command.header.stamp_ns, now)
+            self._arrival.notify_all()
 
     def get(self, stamp_ns: int) -> int | None:
-        with self._lock:
+        with self._arrival:
+            return self.arrived.get(stamp_ns)
+
+    def wait_for(self, stamp_ns: int, timeout: float) -> int | None:
+        """The arrival time of the command stamped `stamp_ns`, waiting up to `timeout` seconds
+        for it; None when it did not come."""
+        with self._arrival:
+            self._arrival.wait_for(lambda: stamp_ns in self.arrived, timeout)
             return self.arrived.get(stamp_ns)
 
 
@@ -125,7 +133,7 @@ def bench_latency(config_overrides: list[str], rate_hz: float, seconds: float,
             send = ThumbnailSender(bus, images, mask, lobe_config, rate_hz)
             warmup = send(WARMUP_THUMBNAILS)  # the first view also creates the memory file
             last_stamp = warmup[-1][0]
-            if not _wait(lambda: timer.get(last_stamp) is not None, FIRST_ANSWER_TIMEOUT_S):
+            if timer.wait_for(last_stamp, FIRST_ANSWER_TIMEOUT_S) is None:
                 raise RuntimeError("the mushroom service answered no thumbnail in "
                                    f"{FIRST_ANSWER_TIMEOUT_S:g} s")
             published = send(count)
@@ -201,15 +209,6 @@ class ThumbnailSender:
             published.append((stamp, time.time_ns()))
             self.publisher.put(msg)
         return published
-
-
-def _wait(predicate, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def cpu_seconds(pid: int) -> float | None:
