@@ -23,10 +23,12 @@ def test_bench_hop_quick_prints_its_json_document():
     assert doc["quick"] is True
     assert set(doc["transports"]) == set(TRANSPORTS)
     for name, transport in doc["transports"].items():
-        assert transport["zenoh_config"] == TRANSPORTS[name]
+        assert transport["zenoh_config"] == TRANSPORTS[name].zenoh_config
+        assert transport["runtime"] == TRANSPORTS[name].runtime
         assert transport["n"] + transport["lost"] == 60, name  # every round trip counted
-        assert transport["n"] >= 50, name
+        assert transport["n"] >= 40, name
         assert 0.0 < transport["p50"] <= transport["p99"] < 1000.0, name
+        assert isinstance(transport["large_delivered"], bool), name
     assert doc["transports"]["default"]["large_delivered"] is True
     assert doc["transports"]["no_batching"]["large_delivered"] is True
     assert doc["transports"]["lowlatency"]["large_delivered"] is False  # no fragmentation

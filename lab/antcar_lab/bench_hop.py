@@ -4,7 +4,8 @@
 
 prints one JSON document (progress on stderr; without `--json` a short summary):
 
-- ``transports``: for each zenoh transport setting of ``TRANSPORTS``, the round trip of a
+- ``transports``: for each zenoh transport setting of ``TRANSPORTS`` (a config, or the
+  threads of zenoh's runtime), the round trip of a
   Thumbnail-sized message from this process through a router to an echo service and back.
   The echo (`antcar_lab.hop_echo`) does what the mushroom service does minus the model: it
   reads Thumbnails through `Bus.latest` and puts a DriveCommand, as a command, carrying the
@@ -35,6 +36,7 @@ import tempfile
 import threading
 import time
 from contextlib import ExitStack
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,11 +49,29 @@ from antcar_lab.bench import machine
 from antcar_lab.bench_loop import CommandTimer, synthetic_thumbnails
 from antcar_lab.stack import ManagedProcess, free_port
 
+
+@dataclass(frozen=True)
+class Setting:
+    """A transport setting: `zenoh_config` for the router and both clients, and `runtime`, the
+    `ZENOH_RUNTIME` of the processes named in `runtime_in` (None: zenoh's own thread pools).
+    This process runs every setting's clients, so its own runtime is always zenoh's default."""
+
+    zenoh_config: dict
+    runtime: str | None = None
+    runtime_in: tuple[str, ...] = ("router", "echo")
+
+
 _NO_QOS = {"qos": {"enabled": False}}  # the low-latency transport refuses to start with QoS on
-TRANSPORTS: dict[str, dict] = {  # name: the zenoh config given to the router and both clients
-    "default": {},
-    "lowlatency": {"transport": {"unicast": {"lowlatency": True, **_NO_QOS}}},
-    "no_batching": {"transport": {"link": {"tx": {"queue": {"batching": {"enabled": False}}}}}},
+# Every zenoh runtime (application, accept, transmit, receive, network) on one worker thread.
+ONE_THREAD = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
+              "rx: (handover: app), net: (handover: app))")
+TRANSPORTS: dict[str, Setting] = {
+    "default": Setting({}),
+    "lowlatency": Setting({"transport": {"unicast": {"lowlatency": True, **_NO_QOS}}}),
+    "no_batching": Setting({"transport": {"link": {"tx": {"queue": {
+        "batching": {"enabled": False}}}}}}),
+    "one_runtime_thread": Setting({}, ONE_THREAD),
+    "router_one_runtime_thread": Setting({}, ONE_THREAD, ("router",)),
 }
 LARGE_BYTES = 100_000
 THUMBNAIL_BYTES = 4_500  # an encoded 756-PN Thumbnail is about this size
@@ -78,10 +98,10 @@ class Transport:
     clients of them: `bus` sends and times the round trips, `listener` receives large messages.
     """
 
-    def __init__(self, name: str, zenoh_config: dict, folder: Path, stack: ExitStack):
+    def __init__(self, name: str, setting: Setting, folder: Path, stack: ExitStack):
         self.name = name
         config_file = folder / f"{name}.json5"
-        config_file.write_text(json.dumps(zenoh_config))
+        config_file.write_text(json.dumps(setting.zenoh_config))
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         bus_config = BusConfig(router=[endpoint], config_file=str(config_file))
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "ANTCAR_ZENOH_CONFIG": str(config_file)}
@@ -89,8 +109,10 @@ class Transport:
                 ("router", ["antcar_lab.router", "--listen", endpoint, "--config",
                             str(config_file)]),
                 ("echo", ["antcar_lab.hop_echo", "--router", endpoint])):
-            process = ManagedProcess(f"{name}-{part}", [sys.executable, "-m", *argv], env,
-                                     None, None, threading.Lock())
+            runtime = ({"ZENOH_RUNTIME": setting.runtime}
+                       if setting.runtime and part in setting.runtime_in else {})
+            process = ManagedProcess(f"{name}-{part}", [sys.executable, "-m", *argv],
+                                     {**env, **runtime}, None, None, threading.Lock())
             stack.callback(process.stop, 5.0)
         self.bus = stack.enter_context(Bus("bench", bus_config))
         self.listener = stack.enter_context(Bus("bench-listener", bus_config))
@@ -116,8 +138,8 @@ def bench_transports(count: int, gap_s: float, warmup: int) -> dict:
     """Round trips through every setting of TRANSPORTS, interleaved; see the module doc."""
     images, mask, lobe_config = synthetic_thumbnails(load(None, []), 16)
     with tempfile.TemporaryDirectory(prefix="antcar-bench-hop-") as folder, ExitStack() as stack:
-        transports = [Transport(name, conf, Path(folder), stack)
-                      for name, conf in TRANSPORTS.items()]
+        transports = [Transport(name, setting, Path(folder), stack)
+                      for name, setting in TRANSPORTS.items()]
         say(f"{len(transports)} routers and echoes started; waiting for their first answers")
         for transport in transports:
             _wait_answering(transport, images[0], mask, lobe_config)
@@ -137,7 +159,7 @@ def bench_transports(count: int, gap_s: float, warmup: int) -> dict:
         for transport in transports:
             transport.bus.put_bytes("frame", bytes(LARGE_BYTES))
         time.sleep(0.5)
-        return {t.name: {"zenoh_config": TRANSPORTS[t.name], "n": len(times[t.name]),
+        return {t.name: {**asdict(TRANSPORTS[t.name]), "n": len(times[t.name]),
                          "lost": lost[t.name],
                          **_percentiles([ns / 1e6 for ns in times[t.name]], 50, 99),
                          "large_delivered": LARGE_BYTES in t.large_sizes}
