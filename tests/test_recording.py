@@ -214,3 +214,11 @@ def test_lockstep_order_keeps_a_view_before_a_mode_its_answer_had_not_seen():
     # The answer shows the control in effect: the view moves after it, to just before its answer.
     order = lockstep_order([view, control("learn"), answer("learn")])
     assert [type(item.message) for item in order] == [Control, Thumbnail, MBState]
+    # The recorder may even hear the control before the view (the end of a run: the last
+    # view answered in home mode, "idle" recorded ahead of it): the view still goes first.
+    order = lockstep_order([control("home"), control("idle"), view, answer("home")])
+    assert [(type(item.message), getattr(item.message, "value", None)) for item in order] == \
+        [(Control, "home"), (Thumbnail, None), (Control, "idle"), (MBState, None)]
+    # A control to the answer's own mode recorded ahead of the view stays ahead of it.
+    order = lockstep_order([control("idle"), control("home"), view, answer("home")])
+    assert [type(item.message) for item in order] == [Control, Control, Thumbnail, MBState]

@@ -72,20 +72,37 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
     Thumbnail, or the Pose a simulated camera renders it from) moves to just before its
     recorded answer (its drive command or MBState, whichever came first, where they were
     recorded). Not past a `set_mode` its MBState shows was not yet in effect: the recorder may
-    hear a control the run sent after the answer before it hears the answer. A step's home
-    vectors move just before the step's first view (the mushroom pairs them; recorded, a vector
-    may come a little after).
+    hear a control the run sent after the answer before it hears the answer, or even before
+    it hears a step's first Thumbnail (which then goes before every `set_mode` to another mode
+    recorded since the last one to the mode of the step's first answer). A step's home vectors
+    move just before the step's first view (the mushroom pairs them; recorded, a vector may
+    come a little after).
     """
     mode_of_step = {item.message.step: item.message.mode for item in items
                     if isinstance(item.message, MBState)}
+    first_mode_of_step: dict[int, str] = {}
+    for item in items:
+        if isinstance(item.message, MBState):
+            first_mode_of_step.setdefault(item.message.step, item.message.mode)
     position = {i: float(i) for i in range(len(items))}
     unanswered: dict[int, list[int]] = {}
+    latest_set_mode: dict[str, int] = {}  # mode -> index of the newest set_mode to it
+    held_back: set[int] = set()
     for i, item in enumerate(items):
         msg = item.message
+        if isinstance(msg, Control) and msg.action == "set_mode":
+            latest_set_mode[msg.value] = i
         if isinstance(msg, view) and msg.step >= 0:
+            first = msg.step not in unanswered
             unanswered.setdefault(msg.step, []).append(i)
+            mode = first_mode_of_step.get(msg.step)
+            ahead = [j for other, j in latest_set_mode.items()
+                     if other != mode and j > latest_set_mode.get(mode, -1)]
+            if first and isinstance(msg, Thumbnail) and mode is not None and ahead:
+                position[i] = min(ahead) - 0.5
+                held_back.add(i)
         elif topic_name(item) in ANSWERS and msg.step in unanswered:
-            for waiting in unanswered.pop(msg.step):
+            for waiting in [w for w in unanswered.pop(msg.step) if w not in held_back]:
                 later = [j for j in range(waiting + 1, i) if _sets_mode_other_than(
                     items[j], mode_of_step.get(msg.step))]
                 position[waiting] = (later[0] if later else i) - 0.5
