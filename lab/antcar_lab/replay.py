@@ -78,22 +78,24 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
     move just before the step's first view (the mushroom pairs them; recorded, a vector may
     come a little after).
     """
-    mode_of_step = {item.message.step: item.message.mode for item in items
-                    if isinstance(item.message, MBState)}
-    first_mode_of_step: dict[int, str] = {}
+    mode_of_step: dict[int, str] = {}  # the mode of a step's last answer
+    first_mode_of_step: dict[int, str] = {}  # and of its first
     for item in items:
         if isinstance(item.message, MBState):
+            mode_of_step[item.message.step] = item.message.mode
             first_mode_of_step.setdefault(item.message.step, item.message.mode)
     position = {i: float(i) for i in range(len(items))}
     unanswered: dict[int, list[int]] = {}
     latest_set_mode: dict[str, int] = {}  # mode -> index of the newest set_mode to it
+    seen_steps: set[int] = set()
     held_back: set[int] = set()
     for i, item in enumerate(items):
         msg = item.message
         if isinstance(msg, Control) and msg.action == "set_mode":
             latest_set_mode[msg.value] = i
         if isinstance(msg, view) and msg.step >= 0:
-            first = msg.step not in unanswered
+            first = msg.step not in seen_steps  # a repeat, even after the answer, is not
+            seen_steps.add(msg.step)
             unanswered.setdefault(msg.step, []).append(i)
             mode = first_mode_of_step.get(msg.step)
             ahead = [j for other, j in latest_set_mode.items()
