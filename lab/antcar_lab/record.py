@@ -38,6 +38,10 @@ from antcar_lab.recording import (
 
 log = logging.getLogger("antcar_lab.record")
 
+# Messages that may wait for the writer: about 20 s of a lockstep run at full speed with raw
+# frames. When it is full zenoh's thread waits, and the router drops sensor samples for us.
+QUEUE_CAPACITY = 20_000
+
 
 class McapSink:
     """An open MCAP file that takes bus messages, one channel per key (thread-safe)."""
@@ -92,6 +96,11 @@ class Recorder:
         self.sink = sink
         self.rejected: Counter[str] = Counter()
 
+    def write_all(self, samples) -> None:
+        """Records every sample of a `Bus.queued_samples` subscriber until it ends."""
+        for sample in samples:
+            self.on_payload(str(sample.key_expr), sample.payload.to_bytes())
+
     def on_payload(self, key: str, payload: bytes) -> None:
         try:
             msg = decode_any(payload)
@@ -138,12 +147,18 @@ def run(args: argparse.Namespace) -> int:
         return 1
     config = BusConfig.from_env(robot=args.robot, router=args.router)
     recorder = Recorder(sink)
+    writer = None
     try:
         with Bus("recorder", config, status=recorder.status) as bus:
-            bus.subscribe_payloads(f"antcar/{config.robot}/**", recorder.on_payload)
+            samples = bus.queued_samples(f"antcar/{config.robot}/**", QUEUE_CAPACITY)
+            writer = threading.Thread(target=recorder.write_all, args=(samples,),
+                                      name="mcap-writer")
+            writer.start()
             log.info("recording robot %r to %s (Ctrl-C stops)", config.robot, args.out)
             stop.wait(args.duration)
     finally:
+        if writer is not None:
+            writer.join()  # the bus is closed: the writer drains what is queued, then ends
         sink.close()
     print(json.dumps({"file": str(args.out), "messages": dict(sink.counts),
                       "not_recorded": dict(recorder.rejected)}, indent=2))

@@ -239,6 +239,17 @@ class Bus:
         self._declared.append(sub)
         return sub
 
+    def queued_samples(self, key_expr: str, capacity: int):
+        """A subscriber on `key_expr` whose samples wait in a FIFO of `capacity` until read;
+        iterating it yields them, and ends once it is undeclared and drained. Zenoh's own
+        thread fills the FIFO without Python's lock, so a consumer that is busy for a while
+        (the recorder compressing a chunk) does not stall the link and make the router drop
+        sensor samples meant for it."""
+        sub = self._open_session.declare_subscriber(key_expr,
+                                                    zenoh.handlers.FifoChannel(capacity))
+        self._declared.append(sub)
+        return sub
+
     def live_services(self, timeout: float = 1.0) -> list[str]:
         """The `<robot>/<service>` names whose liveliness tokens are present."""
         replies = self._open_session.liveliness().get("antcar/**/alive", timeout=timeout)
