@@ -8,7 +8,8 @@ The format is antcar_lab.recording's. The file is chunked (`--chunk-kib`, zstd-c
 each finished chunk is flushed to the OS, so a recorder that is killed leaves every complete
 chunk readable (`antcar replay --allow-truncated`); a clean stop writes the summary and index
 that Foxglove and the `mcap` tools use to seek. A payload that is not a valid antcar message is
-counted (`not_recorded` in the status and the final summary) and not recorded.
+counted (`not_recorded` in the status and the final summary) and not recorded. Samples wait
+for the writer thread in a bounded FIFO that zenoh fills (`QUEUE_CAPACITY`, docs/recording.md).
 """
 
 from __future__ import annotations
