@@ -29,7 +29,8 @@ def test_plan_uses_only_test_seeds_and_one_per_family_when_quick():
     every = plan(list(NAMES), ["exp1", "exp1-table"], quick=True, all_seeds=True)
     assert [(n, s) for e, n, s in every if e == "exp1"] == [
         (n, s) for n in NAMES for s in FAMILIES[n].test_seeds]
-    assert [(n, s) for e, n, s in every if e == "exp1-table"] == sorted(table)
+    assert [(n, s) for e, n, s in every if e == "exp1-table"] == [
+        (n, FAMILIES[n].test_seeds[0]) for n in NAMES]
 
 
 def test_check_marks_met_and_missed_with_the_shortfall():

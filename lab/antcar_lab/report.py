@@ -15,7 +15,8 @@ results.json and figures under ``DIR/<experiment>/<family>-s<seed>/``:
 - ``exp1``: `exp1.run_experiment`, learning-walk protocol, r = 7, for MB N = 5,000, MB
   N = 50,000 and perfect memory (one folder each);
 - ``exp1-table``: `exp1_table.run_table`, the N x r table with the literal (grid) protocol
-  (with ``--quick`` only for the first family asked for: it is the slowest part);
+  (with ``--quick`` only for the first family asked for, it is the slowest part; with
+  ``--quick --all-seeds`` for each family's first test seed);
 - ``exp2``, ``exp3``, ``exp4``: `closed_loop.harness.run_protocol` with each experiment's protocol
   (its `QUICK` one with ``--quick``), through the real services.
 
@@ -78,7 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{QUICK_NESTS} nests, the exp1 table for the first family only")
     parser.add_argument("--all-seeds", action="store_true",
                         help="with --quick: every test seed of each family, not only the first "
-                             "(the N x r table still runs once)")
+                             "(the N x r table: each family's first test seed)")
     parser.add_argument("--families", type=_names(NAMES), default=list(NAMES),
                         metavar="A,B", help=f"families of the suite (default all: "
                                             f"{','.join(NAMES)})")
@@ -220,11 +221,12 @@ def seeds(name: str, first_only: bool) -> tuple[int, ...]:
 def plan(families: list[str], experiments: list[str], quick: bool, all_seeds: bool = False
          ) -> list[tuple[str, str, int]]:
     """(experiment, family, seed) of every run, in order. Quick: one test seed per family
-    unless `all_seeds`, and the table only for the first family's first seed."""
+    unless `all_seeds`, and the table for the first family's first seed only (`all_seeds`:
+    for every family's first seed)."""
     units = []
     for experiment in experiments:
         table = quick and experiment == "exp1-table"
-        names = families[:1] if table else families
+        names = families[:1] if table and not all_seeds else families
         first_only = quick and (table or not all_seeds)
         units += [(experiment, name, seed) for name in names for seed in seeds(name, first_only)]
     return units
