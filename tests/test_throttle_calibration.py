@@ -10,8 +10,9 @@ from antcar_mushroom.outputs import Throttle
 from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCalibration
 
 
-def walk(near: np.ndarray, far: np.ndarray, beyond: np.ndarray) -> ThrottleCalibration:
-    calibration = ThrottleCalibration(CalibrationConfig(quantile=0.1))
+def walk(near: np.ndarray, far: np.ndarray, beyond: np.ndarray,
+         stop_point: float = 0.5) -> ThrottleCalibration:
+    calibration = ThrottleCalibration(CalibrationConfig(quantile=0.1, stop_point=stop_point))
     for u in near:
         calibration.add_walk_view(u, 0.2)
     for u in far:
@@ -36,6 +37,20 @@ def test_fitted_curve_stops_on_near_views_and_drives_on_far_ones():
     assert result.throttle.max_throttle == 0.5  # the limits are kept
 
 
+def test_stop_point_moves_the_midpoint_towards_the_far_views_and_keeps_the_width():
+    rng = np.random.default_rng(2)
+    near, far = rng.uniform(0.0, 0.1, 200), rng.uniform(0.3, 0.5, 200)
+    halfway = walk(near, far, []).fit(ThrottleConfig()).throttle
+    late = walk(near, far, [], stop_point=0.75).fit(ThrottleConfig())
+    low, high = late.near_high, late.far_low
+    assert late.throttle.midpoint == pytest.approx(low + 0.75 * (high - low))
+    assert halfway.midpoint == pytest.approx((low + high) / 2)
+    assert late.throttle.width == pytest.approx(halfway.width)
+    # the car slows from further out: below full speed at the far quantile, stopped at the near
+    throttle = Throttle.from_config(late.throttle)
+    assert throttle(high) < 0.9 * throttle(1.0) and throttle(low) <= 0.03 * throttle(1.0)
+
+
 def test_overlapping_groups_give_no_curve():
     rng = np.random.default_rng(1)
     same = rng.uniform(0.2, 0.4, 100)
@@ -49,7 +64,8 @@ def test_too_few_views_give_no_curve():
 
 
 @pytest.mark.parametrize("bad", [dict(near_m=0), dict(far_m=3.0), dict(quantile=0.6),
-                                 dict(min_views=0)])
+                                 dict(min_views=0), dict(stop_point=-0.1),
+                                 dict(stop_point=1.5)])
 def test_bad_settings_are_refused(bad):
     with pytest.raises(ValueError, match="throttle calibration"):
         CalibrationConfig(**bad)

@@ -41,7 +41,8 @@ class CalibrationConfig:
     near_m / far_m / far_max_m: walk views closer than near_m to the nest are "near", those
     from far_m to far_max_m away "far". quantile: the share of far views allowed below the
     full-speed point, and of near views above the stop point. min_views: fewer near or far
-    views than this and nothing is fitted."""
+    views than this and nothing is fitted. stop_point: where between the two quantiles the
+    midpoint sits, 0 at the near one, 1 at the far one (the width is the same either way)."""
 
     enabled: bool = True
     near_m: float = 0.5
@@ -49,6 +50,7 @@ class CalibrationConfig:
     far_max_m: float = 2.0
     quantile: float = 0.5
     min_views: int = 20
+    stop_point: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 < self.near_m <= self.far_m < self.far_max_m:
@@ -58,6 +60,9 @@ class CalibrationConfig:
         if not 0.0 <= self.quantile <= 0.5:
             raise ValueError(f"throttle calibration quantile must be in [0, 0.5]; got "
                              f"{self.quantile!r}")
+        if not 0.0 <= self.stop_point <= 1.0:
+            raise ValueError(f"throttle calibration stop_point must be in [0, 1]; got "
+                             f"{self.stop_point!r}")
         if isinstance(self.min_views, bool) or not isinstance(self.min_views, int) or \
                 self.min_views < 1:
             raise ValueError(f"throttle calibration min_views must be a positive integer; got "
@@ -147,6 +152,6 @@ class ThrottleCalibration:
         if far_low <= near_high:
             return CalibrationResult(None, *counts, far_low, near_high,
                                      "near and far views overlap: no curve separates them")
-        fitted = replace(base, midpoint=(far_low + near_high) / 2.0,
+        fitted = replace(base, midpoint=near_high + c.stop_point * (far_low - near_high),
                          width=float((far_low - near_high) / _SPAN_WIDTHS))
         return CalibrationResult(fitted, *counts, far_low, near_high, "fitted")
