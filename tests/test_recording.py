@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import base64
 import json
+import threading
 import time
 
 import numpy as np
 import pytest
+from helpers_bus import wait_until
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from antcar.bus import Bus
 from antcar.camera_frame import CameraFrame
 from antcar.messages import (
     Control,
@@ -186,6 +189,41 @@ def test_the_recorder_counts_and_skips_what_is_not_an_antcar_message(tmp_path):
     read = list(recording.read(tmp_path / "run.mcap"))
     assert [(i.key, i.message.encode()) for i in read] == \
         [("antcar/r/teleop/drive_cmd", command.encode())]
+
+
+def test_the_recorder_keeps_a_burst_while_its_writer_stalls_and_goes_on_after_a_failure(
+        router, tmp_path):
+    """300 raw frames (12 kB each) arrive while the first write takes 0.5 s and then fails:
+    they wait in the queue, and every later one is recorded, in order."""
+    sink = McapSink(tmp_path / "run.mcap", chunk_size=64 * 1024)
+    recorder = Recorder(sink)
+    real_write, stalled = sink.write, threading.Event()
+
+    def stall_then_fail_once(key, msg, log_time_ns):
+        if not stalled.is_set():
+            stalled.set()
+            time.sleep(0.5)
+            raise OSError("the disk hiccuped")
+        real_write(key, msg, log_time_ns)
+
+    sink.write = stall_then_fail_once
+    image = np.zeros((64, 64, 3), np.uint8)
+    with Bus("recorder", router) as bus, Bus("camera", router) as camera:
+        samples = bus.queued_samples(f"antcar/{router.robot}/**", 1000)
+        writer = threading.Thread(target=recorder.write_all, args=(samples,))
+        writer.start()
+        frames = camera.publisher("frame")
+        time.sleep(0.5)  # the subscription reaches the router
+        for step in range(300):
+            frames.put(CameraFrame(camera.header("frame"), image=image, circle=np.zeros(0),
+                                   step=step))
+            time.sleep(0.001)
+        wait_until(lambda: sum(sink.counts.values()) >= 299, timeout=30)
+    writer.join(timeout=10)
+    sink.close()
+    assert stalled.is_set() and not writer.is_alive()
+    steps = [item.message.step for item in recording.read(tmp_path / "run.mcap")]
+    assert steps == list(range(1, 300))
 
 
 def _recorded(topic: str, message) -> Recorded:

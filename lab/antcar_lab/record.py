@@ -98,9 +98,14 @@ class Recorder:
         self.rejected: Counter[str] = Counter()
 
     def write_all(self, samples) -> None:
-        """Records every sample of a `Bus.queued_samples` subscriber until it ends."""
+        """Records every sample of a `Bus.queued_samples` subscriber until it ends. A sample
+        that cannot be written is logged and the writer goes on: a writer that stopped would
+        leave the queue to fill and zenoh's thread waiting on it."""
         for sample in samples:
-            self.on_payload(str(sample.key_expr), sample.payload.to_bytes())
+            try:
+                self.on_payload(str(sample.key_expr), sample.payload.to_bytes())
+            except Exception:
+                log.exception("not recorded: a sample on %s", sample.key_expr)
 
     def on_payload(self, key: str, payload: bytes) -> None:
         try:
