@@ -51,6 +51,17 @@ def test_stop_point_moves_the_midpoint_towards_the_far_views_and_keeps_the_width
     assert throttle(high) < 0.9 * throttle(1.0) and throttle(low) <= 0.03 * throttle(1.0)
 
 
+def test_views_facing_away_from_the_nest_can_be_left_out():
+    facing = ThrottleCalibration(CalibrationConfig(max_nest_bearing_deg=90.0))
+    every = ThrottleCalibration(CalibrationConfig())
+    for calibration in (facing, every):
+        for u, distance, bearing in ((0.05, 0.2, 0.3), (0.5, 0.2, 2.5), (0.2, 1.5, -1.0),
+                                     (0.9, 1.5, -3.0)):
+            calibration.add_walk_view(u, distance, bearing)
+    assert (facing.near, facing.far) == ([0.05], [0.2])
+    assert (every.near, every.far) == ([0.05, 0.5], [0.2, 0.9])
+
+
 def test_overlapping_groups_give_no_curve():
     rng = np.random.default_rng(1)
     same = rng.uniform(0.2, 0.4, 100)
@@ -65,7 +76,9 @@ def test_too_few_views_give_no_curve():
 
 @pytest.mark.parametrize("bad", [dict(near_m=0), dict(far_m=3.0), dict(quantile=0.6),
                                  dict(min_views=0), dict(stop_point=-0.1),
-                                 dict(stop_point=1.5)])
+                                 dict(stop_point=1.5),
+                                 dict(max_nest_bearing_deg=0.0),
+                                 dict(max_nest_bearing_deg=200.0)])
 def test_bad_settings_are_refused(bad):
     with pytest.raises(ValueError, match="throttle calibration"):
         CalibrationConfig(**bad)

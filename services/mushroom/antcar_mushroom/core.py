@@ -159,7 +159,8 @@ class MushroomCore:
         if self.calibration is None or self.labeller.learning_nest:
             return
         if vector is not None and vector.valid and self.memory.mb.n_views[Label.NEST] > 0:
-            self.calibration.add_walk_view(nest_unfamiliarity, vector.distance)
+            self.calibration.add_walk_view(nest_unfamiliarity, vector.distance,
+                                           vector.nest_bearing)
 
     def _fit_throttle(self) -> None:
         """At the switch to homing: fit the curve from the walk views recorded since the memory

@@ -42,7 +42,9 @@ class CalibrationConfig:
     from far_m to far_max_m away "far". quantile: the share of far views allowed below the
     full-speed point, and of near views above the stop point. min_views: fewer near or far
     views than this and nothing is fitted. stop_point: where between the two quantiles the
-    midpoint sits, 0 at the near one, 1 at the far one (the width is the same either way)."""
+    midpoint sits, 0 at the near one, 1 at the far one (the width is the same either way).
+    max_nest_bearing_deg: only views whose nest bearing (path integration, egocentric) is
+    within this many degrees of straight ahead count, as homing views face the nest; 180: all."""
 
     enabled: bool = True
     near_m: float = 0.5
@@ -51,6 +53,7 @@ class CalibrationConfig:
     quantile: float = 0.5
     min_views: int = 20
     stop_point: float = 0.5
+    max_nest_bearing_deg: float = 180.0
 
     def __post_init__(self) -> None:
         if not 0 < self.near_m <= self.far_m < self.far_max_m:
@@ -60,6 +63,9 @@ class CalibrationConfig:
         if not 0.0 <= self.quantile <= 0.5:
             raise ValueError(f"throttle calibration quantile must be in [0, 0.5]; got "
                              f"{self.quantile!r}")
+        if not 0.0 < self.max_nest_bearing_deg <= 180.0:
+            raise ValueError(f"throttle calibration max_nest_bearing_deg must be in (0, 180]; "
+                             f"got {self.max_nest_bearing_deg!r}")
         if not 0.0 <= self.stop_point <= 1.0:
             raise ValueError(f"throttle calibration stop_point must be in [0, 1]; got "
                              f"{self.stop_point!r}")
@@ -128,7 +134,11 @@ class ThrottleCalibration:
         self.near: list[float] = []
         self.far: list[float] = []
 
-    def add_walk_view(self, nest_unfamiliarity: float, distance_m: float) -> None:
+    def add_walk_view(self, nest_unfamiliarity: float, distance_m: float,
+                      nest_bearing: float = 0.0) -> None:
+        """One walk view: its nest unfamiliarity, distance and nest bearing (rad, 0 ahead)."""
+        if abs(np.degrees(nest_bearing)) > self.config.max_nest_bearing_deg:
+            return
         if distance_m < self.config.near_m:
             self.near.append(float(nest_unfamiliarity))
         elif self.config.far_m <= distance_m < self.config.far_max_m:
