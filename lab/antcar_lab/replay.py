@@ -98,11 +98,12 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
             seen_steps.add(msg.step)
             unanswered.setdefault(msg.step, []).append(i)
             mode = first_mode_of_step.get(msg.step)
-            ahead = [j for other, j in latest_set_mode.items()
-                     if other != mode and j > latest_set_mode.get(mode, -1)]
-            if first and isinstance(msg, Thumbnail) and mode is not None and ahead:
-                position[i] = min(ahead) - 0.5
-                held_back.add(i)
+            if first and isinstance(msg, Thumbnail) and mode is not None:
+                ahead = [j for other, j in latest_set_mode.items()
+                         if other != mode and j > latest_set_mode.get(mode, -1)]
+                if ahead:
+                    position[i] = min(ahead) - 0.5
+                    held_back.add(i)
         elif topic_name(item) in ANSWERS and msg.step in unanswered:
             for waiting in [w for w in unanswered.pop(msg.step) if w not in held_back]:
                 later = [j for j in range(waiting + 1, i) if _sets_mode_other_than(

@@ -11,10 +11,12 @@ put the full-speed point, and the stop, metres out.)
 These near views are real views at the nest at any heading that were NOT learned as nest views
 (the spin's own views, once learned, are familiar by construction, and read before learning they
 are not: each turns to a heading not yet seen). The fitted logistic sits between the two groups:
-its midpoint halfway between the `quantile` of the far views from below and the `quantile` of
-the near views from above, its width such that the throttle is within 2 % of full at the
-first and of the minimum at the second (about: `Throttle` rescales its logistic to reach its limits
-at 0 and 1). Only learning-walk views are used, never a homing run's.
+its midpoint between the `quantile` of the far views from below and the `quantile` of the near
+views from above (halfway with the default `stop_point`), its width such that, at the default,
+the throttle is within 2 % of full at the first and of the minimum at the second (about:
+`Throttle` rescales its logistic to reach its limits at 0 and 1). `max_nest_bearing_deg` can
+keep only the views that face the nest. Only learning-walk views are used, never a homing
+run's.
 
 Measured in a development world (city, seed 10, one-shot nest MBON), the nest MBON's
 unfamiliarity falls only gently over the last metres (median 0.06 within 0.5 m against 0.10 at
