@@ -35,8 +35,10 @@ def _listen(router, spawn_service, folder, raw_settings: list[str], count: int):
         frames = Collector(bus, "frame", CameraFrame)
         thumbnails = Collector(bus, "thumbnail", Thumbnail)
         assert wait_until(lambda: len(thumbnails.messages) >= count, timeout=20.0), proc.log()
+        # Copies taken before the status query: the collectors go on filling while it runs, and
+        # the status can only count frames published before it was asked.
+        heard = list(thumbnails.messages), list(frames.messages)
         status = query_status(bus, "camera")
-        heard = thumbnails.messages, frames.messages
     assert proc.terminate() == 0
     return (*heard, status)
 

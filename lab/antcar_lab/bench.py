@@ -21,6 +21,11 @@ prints one JSON document:
 - ``learning``: median time to learn one view alone and in a batch (N = 5,000).
 - ``memory``: for N = 5,000 after learning several numbers of views, the memory file size, the
   bit-packed weights alone, and the CSR layout the paper uses (8.74 kB reported for N = 5,000).
+- ``configured``: the same single-view step for the model the services run (`[mushroom]` of
+  ``--config``, default config/antcar.toml: its PNs per KC, learning rules and PN adaptation;
+  the rows above use `MBConfig`'s defaults, the paper's structure with 4 PNs per KC), trained on
+  the same views, with its ratio to the row above of the same N, and its memory file after
+  1,000 views.
 - ``renders``: `antcar_camera.sim.bench.renders_per_second()`, or an error if unavailable.
 - ``machine``: where the figures come from; they are only valid for that machine.
 
@@ -60,6 +65,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="KCs per hemisphere to benchmark (default 5000,10000,50000)")
     parser.add_argument("--n-pn", type=int, default=N_PN, help=f"PN count (default {N_PN})")
     parser.add_argument("--batch", type=int, default=256, help="batch size (default 256)")
+    parser.add_argument("--config", help="TOML config whose [mushroom] model the `configured` "
+                        "section measures (default: config/antcar.toml)")
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -177,6 +184,28 @@ def bench_memory(n_pn: int, progress: Progress) -> dict:
     return {"n_kc": 5000, "paper_csr_bytes": PAPER_CSR_BYTES, "by_views": rows}
 
 
+def bench_configured(model: MBConfig, rows: list[dict], repeats: int,
+                     progress: Progress) -> dict:
+    """The services' model (`model`, n_pn and n_kc replaced) against the `mb` rows."""
+    by_size = []
+    for row in rows:
+        progress(f"N={row['n_kc']} configured model single-view step")
+        config = dataclasses.replace(model, n_pn=row["n_pn"], n_kc=row["n_kc"], pn_code=None)
+        mb = _trained(config, 60)
+        pool = _views(64, row["n_pn"], seed=row["n_kc"])
+        step = median_ms(lambda i, m=mb, p=pool: m.unfamiliarity(p[i % len(p)]), repeats)
+        by_size.append({"n_kc": row["n_kc"], "kernel": mb.hemispheres[0].kernel,
+                        "step_single_ms": step,
+                        "ratio_to_mb_row": step / row["step_single_ms"]["gather"]})
+    learned = _trained(dataclasses.replace(model, n_pn=rows[0]["n_pn"], n_kc=5000, pn_code=None),
+                       MEMORY_VIEWS[-1])
+    parameters = {key: value for key, value in model.memory_parameters().items()
+                  if key not in ("n_pn", "n_kc", "pn_code")}
+    return {"model": parameters, "by_size": by_size,
+            "memory_file_bytes_5000": memory_file.encoded_size(learned),
+            "memory_views": MEMORY_VIEWS[-1]}
+
+
 def bench_renders(quick: bool, progress: Progress) -> dict:
     progress("renders per second")
     try:
@@ -207,18 +236,32 @@ def machine() -> dict:
 
 
 def benchmark(sizes=DEFAULT_SIZES, n_pn: int = N_PN, batch: int = 256, quick: bool = False,
-              ) -> dict:
+              configured: MBConfig | None = None) -> dict:
+    """The document (module docstring); `configured`: the services' model (default: the
+    model of config/antcar.toml)."""
+    if configured is None:
+        configured = configured_model(None)
     repeats, batch_repeats = (50, 2) if quick else (400, 7)
-    progress = Progress(total=3 * 2 * len(sizes) + 3)
+    progress = Progress(total=3 * 2 * len(sizes) + len(sizes) + 3)
+    rows = [bench_size(n, n_pn, batch, repeats, batch_repeats, progress) for n in sizes]
     return {
         "note": "figures measured on this machine only (see machine); medians over repeats",
         "quick": quick,
         "machine": machine(),
-        "mb": [bench_size(n, n_pn, batch, repeats, batch_repeats, progress) for n in sizes],
+        "mb": rows,
+        "configured": bench_configured(configured, rows, repeats, progress),
         "learning": bench_learning(n_pn, batch, repeats, progress),
         "memory": bench_memory(n_pn, progress),
         "renders": bench_renders(quick, progress),
     }
+
+
+def configured_model(path: str | None) -> MBConfig:
+    """The `[mushroom]` model of a config file (default config/antcar.toml)."""
+    from antcar.config import load
+    from antcar_mushroom.settings import MushroomSettings
+
+    return MushroomSettings.from_config(load(path)).model
 
 
 def _table(doc: dict) -> str:
@@ -238,11 +281,26 @@ def _table(doc: dict) -> str:
     for row in doc["memory"]["by_views"]:
         lines.append(f"memory after {row['views']} views: file {row['file_bytes']} B, CSR "
                      f"{row['csr_bytes_uint16']} B (uint16) / {row['csr_bytes_int32']} B (int32)")
+    configured = doc["configured"]
+    lines.append("configured model (" + ", ".join(f"{k} {v}" for k, v in configured["model"].items()
+                                                  if v is not None) + "):")
+    for row in configured["by_size"]:
+        lines.append(f"{row['n_kc']:>7} {row['kernel']:>6} {row['step_single_ms']:9.3f} ms "
+                     f"({row['ratio_to_mb_row']:.2f}x the row above)")
+    lines.append(f"  memory file after {configured['memory_views']} views: "
+                 f"{configured['memory_file_bytes_5000']} B")
     lines.append(f"renders: {doc['renders']}")
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
-    doc = benchmark(args.sizes, args.n_pn, args.batch, args.quick)
+    from antcar.config import ConfigError
+
+    try:
+        model = configured_model(args.config)
+    except ConfigError as error:
+        print(f"antcar bench: {error}", file=sys.stderr)
+        return 2
+    doc = benchmark(args.sizes, args.n_pn, args.batch, args.quick, model)
     print(json.dumps(doc, indent=2) if args.json else _table(doc))
     return 0
