@@ -38,7 +38,8 @@ def reference_top_k(values: np.ndarray, k: int) -> np.ndarray:
 # --- wiring ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("n_pn, n_kc, s",
-                         [(800, 5000, 4), (800, 2000, 10), (6, 300, 5), (3, 50, 3)])
+                         [(800, 5000, 4), (800, 2000, 10), (6, 300, 5), (3, 50, 3),
+                          (756, 2000, 128), (756, 200, 756)])
 def test_each_kc_has_exactly_s_distinct_pns(n_pn, n_kc, s):
     layer = KCLayer(n_pn, n_kc, pn_per_kc=s, seed=1)
     assert layer.wiring.shape == (n_kc, s) and layer.wiring.dtype == np.int32
@@ -47,17 +48,20 @@ def test_each_kc_has_exactly_s_distinct_pns(n_pn, n_kc, s):
     assert (distinct == s).all()
 
 
-def test_wiring_uses_pns_uniformly():
-    wiring = random_wiring(N_PN, 50_000, 4, seed=3)
+@pytest.mark.parametrize("n_kc, s", [(50_000, 4), (5_000, 128)])
+def test_wiring_uses_pns_uniformly(n_kc, s):
+    """Both samplers: rejection (4 PNs per KC) and random orders (128, where a row without a
+    repeat is drawn once in 50,000 tries)."""
+    wiring = random_wiring(N_PN, n_kc, s, seed=3)
     uses = np.bincount(wiring.ravel(), minlength=N_PN)
-    expected = 50_000 * 4 / N_PN  # 250 per PN, standard deviation about 16
-    assert uses.min() > expected - 100 and uses.max() < expected + 100
-    # Rows must be uniform random 4-sets: the lowest PN of a row is >= m with probability
-    # C(800 - m, 4) / C(800, 4). Compare the empirical distribution (KS-style bound, ~5 sigma).
+    expected = n_kc * s / N_PN
+    assert np.abs(uses - expected).max() < 6 * math.sqrt(expected)
+    # Rows must be uniform random s-sets: the lowest PN of a row is >= m with probability
+    # C(800 - m, s) / C(800, s). Compare the empirical distribution (KS-style bound, ~5 sigma).
     m = np.arange(0, 600, 5)
-    exact = np.array([math.comb(N_PN - x, 4) / math.comb(N_PN, 4) for x in m])
+    exact = np.array([math.comb(N_PN - x, s) / math.comb(N_PN, s) for x in m])
     empirical = (wiring[:, :1] >= m).mean(axis=0)
-    assert np.abs(empirical - exact).max() < 0.01
+    assert np.abs(empirical - exact).max() < 2.5 / math.sqrt(n_kc)
 
 
 def test_same_seed_same_wiring_different_seed_different():

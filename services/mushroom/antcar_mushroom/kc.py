@@ -86,19 +86,47 @@ def random_wiring(n_pn: int, n_kc: int, pn_per_kc: int, seed: int | Sequence[int
 
     Rows are drawn with replacement and redrawn while they hold a repeated PN (rejection
     sampling keeps every set equally likely; it is fast when pn_per_kc is much smaller than
-    n_pn, as here). Sorting the rows only renumbers KCs, which are interchangeable.
+    n_pn, as here). When a row would almost never come out without a repeat (128 of 756 PNs:
+    1 draw in 50,000), each row is instead the first pn_per_kc of a random order of the PNs,
+    equally likely too; the switch is decided from n_pn and pn_per_kc alone, so every wiring
+    the rejection sampler could draw in reasonable time stays the same (memory files learned
+    with it still load). Sorting the rows only renumbers KCs, which are interchangeable.
     """
     if not 1 <= pn_per_kc <= n_pn:
         raise ValueError(f"pn_per_kc must be between 1 and n_pn={n_pn}; got {pn_per_kc}")
     rng = np.random.default_rng(seed)
-    wiring = np.sort(rng.integers(0, n_pn, size=(n_kc, pn_per_kc)), axis=1)
-    redraw = np.flatnonzero((np.diff(wiring, axis=1) == 0).any(axis=1))
-    while redraw.size:
-        rows = np.sort(rng.integers(0, n_pn, size=(redraw.size, pn_per_kc)), axis=1)
-        wiring[redraw] = rows
-        redraw = redraw[(np.diff(rows, axis=1) == 0).any(axis=1)]
+    if _distinct_row_chance(n_pn, pn_per_kc) < _MIN_DISTINCT_ROW_CHANCE:
+        wiring = np.sort(_random_orders(rng, n_pn, n_kc, pn_per_kc), axis=1)
+    else:
+        wiring = np.sort(rng.integers(0, n_pn, size=(n_kc, pn_per_kc)), axis=1)
+        redraw = np.flatnonzero((np.diff(wiring, axis=1) == 0).any(axis=1))
+        while redraw.size:
+            rows = np.sort(rng.integers(0, n_pn, size=(redraw.size, pn_per_kc)), axis=1)
+            wiring[redraw] = rows
+            redraw = redraw[(np.diff(rows, axis=1) == 0).any(axis=1)]
     wiring = wiring[np.lexsort(wiring.T[::-1])]
     return wiring.astype(np.int32)
+
+
+# Below this chance of a row without a repeated PN, rejection sampling would need thousands of
+# rounds: 64 of 756 PNs (the largest the Experiment 1 sweep used) is 0.066, 128 is 2e-5.
+_MIN_DISTINCT_ROW_CHANCE = 1e-3
+
+
+def _distinct_row_chance(n_pn: int, pn_per_kc: int) -> float:
+    """The chance that pn_per_kc PNs drawn with replacement are all distinct."""
+    return float(np.prod(1.0 - np.arange(pn_per_kc) / n_pn))
+
+
+def _random_orders(rng: np.random.Generator, n_pn: int, n_kc: int, pn_per_kc: int) -> np.ndarray:
+    """(n_kc, pn_per_kc): per row, the first pn_per_kc PNs of a uniformly random order (the
+    PNs with the smallest random keys), in chunks so the keys stay a few MB."""
+    rows_per_chunk = max(1, (1 << 20) // n_pn)
+    chunks = []
+    for start in range(0, n_kc, rows_per_chunk):
+        keys = rng.random((min(rows_per_chunk, n_kc - start), n_pn))
+        chunks.append(np.argpartition(keys, pn_per_kc - 1, axis=1)[:, :pn_per_kc])
+    return np.concatenate(chunks)
 
 
 def top_k_indices(values: np.ndarray, k: int) -> np.ndarray:
