@@ -30,6 +30,12 @@ from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCali
 
 log = logging.getLogger("antcar_mushroom")
 
+# `nest_view_turns` -> the np.rot90 quarter turns of each nest view learned besides the view as
+# seen. In-silico turned copies, as Experiment 1's side copies: the nest spin learns each
+# heading at one point of its circle through the nest, 0 to 1.08 m from it, and a copy turned
+# by 180 degrees adds that heading at the opposite point (docs/closed_loop.md, Experiment 4).
+NEST_VIEW_QUARTER_TURNS = {1: (), 2: (2,), 4: (1, 2, 3)}
+
 
 @dataclass(frozen=True)
 class Answer:
@@ -53,10 +59,16 @@ class MushroomCore:
     """The memory, the mode and the labelling; every method takes the one lock."""
 
     def __init__(self, memory: MemoryKeeper, labeller: Labeller, learn_every: float,
-                 calibration: CalibrationConfig | None = None):
+                 calibration: CalibrationConfig | None = None, nest_view_turns: int = 1):
         """calibration: the throttle calibration's settings; None or not `enabled`: the
-        configured throttle curve is kept."""
+        configured throttle curve is kept. nest_view_turns: headings each nest view is learned
+        at (`NEST_VIEW_QUARTER_TURNS`)."""
+        if nest_view_turns not in NEST_VIEW_QUARTER_TURNS:
+            raise ValueError(f"nest_view_turns must be one of "
+                             f"{', '.join(map(str, NEST_VIEW_QUARTER_TURNS))}; got "
+                             f"{nest_view_turns!r}")
         self.memory = memory
+        self.nest_view_turns = nest_view_turns
         self.counts = memory.counts
         self.mode = "idle"
         self.labeller = labeller
@@ -102,7 +114,8 @@ class MushroomCore:
                 self._calibrate_on(unfamiliarity[NEST_MBON], vector)
                 label = self.labeller.label(thumbnail, vector) if self._learning_moment() else None
                 if label is not None:
-                    mb.learn(pn, label, streaming=True)
+                    views = [pn, *self._turned(thumbnail)] if label == Label.NEST else [pn]
+                    mb.learn_batch(np.stack(views), [label] * len(views), streaming=True)
                     learned = label.name.lower()
                     self.memory.learned()
             self.counts["steps"] += 1
@@ -110,6 +123,21 @@ class MushroomCore:
                             steering, throttle, self.mode, learned)
             self.answers.remember(step, answer)
             return answer
+
+    def _turned(self, thumbnail: Thumbnail) -> list[np.ndarray]:
+        """The PN vectors of the view turned in place by the configured quarter turns: the
+        camera looks up, so a turn of the robot is a rotation of the image about its centre,
+        exact on the pixel grid for quarter turns of a mask they map onto itself."""
+        turned = []
+        for quarters in NEST_VIEW_QUARTER_TURNS[self.nest_view_turns]:
+            if not np.array_equal(np.rot90(thumbnail.mask, quarters), thumbnail.mask):
+                self.counts["unturned_nest_views"] += 1
+                if self.counts["unturned_nest_views"] == 1:
+                    log.error("nest views are learned as seen only: the thumbnail's mask does "
+                              "not map onto itself when turned by %d degrees", 90 * quarters)
+                return []
+            turned.append(np.rot90(thumbnail.image, quarters)[thumbnail.mask])
+        return turned
 
     def _learning_moment(self) -> bool:
         """Whether this learn-mode view is learned at all: every nest-spin view is, the others

@@ -42,6 +42,8 @@ class MushroomSettings:
     staleness_s: a HomeVector older than this (header stamps) is refused as a label.
     pair_timeout_s: lockstep: wall seconds to wait for HomeVector(step=n) to label step n.
     learn_every: learn one view per this many offered (`ViewSpacing`).
+    nest_view_turns: each nest view is learned as seen and turned in place, at 1, 2 or 4
+      headings in all (`antcar_mushroom.core.NEST_VIEW_QUARTER_TURNS`).
     throttle_calibration: fit the throttle curve from the learning walk when homing starts.
     fleet: the service for many robots (`FleetSettings`).
     model: the mushroom body (`MBConfig`), whose keys are in the `[mushroom]` table itself.
@@ -52,6 +54,7 @@ class MushroomSettings:
     staleness_s: float = setting(1.0, lo=0.0)
     pair_timeout_s: float = setting(2.0, lo=0.0)
     learn_every: float = setting(1.0, lo=1.0)
+    nest_view_turns: int = setting(1, choices=(1, 2, 4))
     throttle_calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     fleet: FleetSettings = field(default_factory=FleetSettings)
     model: MBConfig = same_table(MBConfig)
