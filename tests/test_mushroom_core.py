@@ -61,9 +61,11 @@ def vector(step: int, label: str) -> HomeVector:
 
 
 def make_core(tmp_path, save_every: int = 50, learn_every: float = 1.0,
-              calibration: CalibrationConfig | None = None) -> MushroomCore:
+              calibration: CalibrationConfig | None = None,
+              nest_view_turns: int = 1) -> MushroomCore:
     memory = MemoryKeeper(tmp_path / "memory.acmb", save_every, config, Counter())
-    return MushroomCore(memory, Labeller(staleness_s=1.0), learn_every, calibration)
+    return MushroomCore(memory, Labeller(staleness_s=1.0), learn_every, calibration,
+                        nest_view_turns)
 
 
 def test_learns_each_step_once_under_its_home_vector_label(tmp_path):
@@ -125,6 +127,44 @@ def test_home_mode_drives_with_the_output_stage_reset_on_entry(tmp_path):
             assert (answer.steering, answer.throttle) == (steering, throttle)
         core.control("set_mode", "idle")
         assert not core.handle(thumbnail(views[2], -1), None).drives
+
+
+@pytest.mark.parametrize("turns, quarters", [(1, ()), (2, (2,)), (4, (1, 2, 3))])
+def test_nest_views_are_learned_as_seen_and_turned_in_place(tmp_path, turns, quarters):
+    core = make_core(tmp_path, nest_view_turns=turns)
+    side_view, nest_view = images(2, seed=21)
+    core.control("set_mode", "learn")
+    core.control("set_label", "left")
+    assert core.handle(thumbnail(side_view, 0), None).learned == "left"
+    core.control("learn_nest", "start")
+    assert core.handle(thumbnail(nest_view, 1), None).learned == "nest"
+    # The replay learns the turned images themselves, as the camera would see them.
+    replay = MushroomBody(config(N_PN))
+    replay.learn(thumbnail(side_view, 0).pn(), "left")
+    turned = [np.rot90(nest_view, q) for q in (0, *quarters)]
+    replay.learn_batch(np.stack([thumbnail(view, 1).pn() for view in turned]),
+                       ["nest"] * len(turned))
+    mb = core.memory.mb
+    assert mb.n_views[Label.LEFT] == 1 and mb.n_views[Label.NEST] == turns
+    np.testing.assert_array_equal(mb.depression, replay.depression)
+    assert core.counts["unturned_nest_views"] == 0
+
+
+def test_nest_views_with_a_mask_a_turn_changes_are_learned_as_seen_only(tmp_path):
+    lopsided = MASK.copy()
+    assert lopsided[1, SIDE // 2]
+    lopsided[1, SIDE // 2] = False  # a pixel near the top, not its twin near the bottom
+    core = make_core(tmp_path, nest_view_turns=2)
+    core.control("set_mode", "learn")
+    core.control("learn_nest", "start")
+    assert core.handle(thumbnail(images(1, seed=22)[0], 0, mask=lopsided), None).learned == "nest"
+    assert core.memory.mb.n_views[Label.NEST] == 1
+    assert core.counts["unturned_nest_views"] == 1
+
+
+def test_nest_view_turns_must_be_1_2_or_4(tmp_path):
+    with pytest.raises(ValueError, match="nest_view_turns must be one of 1, 2, 4; got 3"):
+        make_core(tmp_path, nest_view_turns=3)
 
 
 def test_a_thumbnail_with_another_pn_count_is_rejected(tmp_path):
