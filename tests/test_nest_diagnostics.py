@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from antcar.cli import main
-from antcar_lab.nest_diagnostics import NestViews, Scheme, learn_scheme, schemes
+from antcar_lab.nest_diagnostics import (
+    NestViews,
+    Scheme,
+    learn_scheme,
+    schemes,
+    with_turned_copies,
+)
 from antcar_lab.nest_familiarity import (
     distance_profile,
     facing_poses,
@@ -146,6 +152,19 @@ def test_walk_first_learns_the_walk_then_the_spin():
     assert result["unfamiliarity"]["mean"][0] == pytest.approx(float(at_nest.mean()))
     spin_first = learn_scheme(model, Scheme("spin first", 0), views)
     assert spin_first["unfamiliarity"]["mean"][0] != result["unfamiliarity"]["mean"][0]
+
+
+@pytest.mark.parametrize("turns", [1, 2, 4])
+def test_spin_views_are_followed_by_their_turned_copies(turns):
+    mask = np.hypot(*np.mgrid[:20, :20] - 9.5) <= 9.5
+    spin = np.random.default_rng(5).random((3, int(mask.sum())), dtype=np.float32)
+    learned = with_turned_copies(spin, mask, turns)
+    assert learned.shape == (3 * turns, spin.shape[1])
+    np.testing.assert_array_equal(learned[::turns], spin)
+    if turns > 1:
+        # A half turn of a mask symmetric about its centre reverses the row-major PN order.
+        half = learned[turns // 2::turns]
+        np.testing.assert_array_equal(half, spin[:, ::-1])
 
 
 def test_diagnose_nest_end_to_end_on_a_small_run(tmp_path, capsys):

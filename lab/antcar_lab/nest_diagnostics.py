@@ -9,6 +9,8 @@ values, then `--set`): the camera service's renderer and optic lobes give the vi
 - **the nest spin**: `SPIN_VIEWS` views one degree of heading apart on the full-lock circle
   through the nest, turning the `[teleop] spin_direction` way from the heading Experiment 4's
   harness draws first for the seed (its spin is its first walk), or at `--spin-heading`;
+  each followed by its copies turned in place when `[mushroom] nest_view_turns` asks for them,
+  as the mushroom service learns them;
 - **a stand-in for the walk**: `WALK_VIEWS` (the paper's 811) views at seeded random clear
   points within Experiment 4's 8 m walk radius, at random headings, labelled left or right at
   random (the nest MBON learns only nest views);
@@ -164,6 +166,25 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
 
 # --- learning -------------------------------------------------------------------------------
 
+def with_turned_copies(spin: np.ndarray, mask: np.ndarray, nest_view_turns: int) -> np.ndarray:
+    """The spin's PN vectors, each followed by its copies turned in place, in the order the
+    mushroom service learns them (`[mushroom] nest_view_turns`)."""
+    from antcar_mushroom.core import turned_views
+
+    if nest_view_turns == 1:
+        return spin
+    image = np.zeros(mask.shape, np.float32)
+    rows = []
+    for pn in spin:
+        image[mask] = pn
+        turned = turned_views(image, mask, nest_view_turns)
+        if turned is None:
+            raise ValueError("nest_view_turns: the optic lobes' mask does not map onto itself "
+                             "under quarter turns")
+        rows += [pn, *turned]
+    return np.stack(rows)
+
+
 def learn_scheme(model, scheme: Scheme, views: NestViews) -> dict:
     """A fresh mushroom body learns the views as `scheme` says; its nest MBON's summary."""
     from antcar_mushroom import Label, MushroomBody
@@ -255,6 +276,8 @@ def diagnose(config, args: argparse.Namespace, show_progress: bool) -> dict:
     model = MushroomSettings.from_config(config).model
     views, lobes = render_views(config, args.seed, args.walk_views, args.bearing_step,
                                 args.spin_heading, show_progress)
+    turns = MushroomSettings.from_config(config).nest_view_turns
+    views.spin = with_turned_copies(views.spin, lobes.mask, turns)
     model = model.for_views(lobes.n_pn, None)
     sim = sim_settings(config)
     return {
@@ -267,6 +290,7 @@ def diagnose(config, args: argparse.Namespace, show_progress: bool) -> dict:
         "near_m": NEAR_M, "far_m": list(FAR_M),
         "pn_adaptation": model.pn_adaptation,
         "configured_warmup": model.pn_adaptation_warmup,
+        "nest_view_turns": turns,
         "schemes": [learn_scheme(model, s, views)
                     for s in schemes(model.pn_adaptation_warmup)],
         "wall_seconds": time.perf_counter() - started,

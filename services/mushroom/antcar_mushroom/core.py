@@ -37,6 +37,18 @@ log = logging.getLogger("antcar_mushroom")
 NEST_VIEW_QUARTER_TURNS = {1: (), 2: (2,), 4: (1, 2, 3)}
 
 
+def turned_views(image: np.ndarray, mask: np.ndarray, nest_view_turns: int
+                 ) -> list[np.ndarray] | None:
+    """The PN vectors (image[mask]) of the view turned in place by the quarter turns of
+    `nest_view_turns`; None when the mask does not map onto itself under them. The camera
+    looks up, so a turn of the robot is a rotation of the image about its centre, exact on the
+    pixel grid for quarter turns."""
+    quarters = NEST_VIEW_QUARTER_TURNS[nest_view_turns]
+    if any(not np.array_equal(np.rot90(mask, q), mask) for q in quarters):
+        return None
+    return [np.rot90(image, q)[mask] for q in quarters]
+
+
 @dataclass(frozen=True)
 class Answer:
     """What the service publishes for one thumbnail: an MBState, and in home mode a
@@ -125,19 +137,16 @@ class MushroomCore:
             return answer
 
     def _turned(self, thumbnail: Thumbnail) -> list[np.ndarray]:
-        """The PN vectors of the view turned in place by the configured quarter turns: the
-        camera looks up, so a turn of the robot is a rotation of the image about its centre,
-        exact on the pixel grid for quarter turns of a mask they map onto itself."""
-        turned = []
-        for quarters in NEST_VIEW_QUARTER_TURNS[self.nest_view_turns]:
-            if not np.array_equal(np.rot90(thumbnail.mask, quarters), thumbnail.mask):
-                self.counts["unturned_nest_views"] += 1
-                if self.counts["unturned_nest_views"] == 1:
-                    log.error("nest views are learned as seen only: the thumbnail's mask does "
-                              "not map onto itself when turned by %d degrees", 90 * quarters)
-                return []
-            turned.append(np.rot90(thumbnail.image, quarters)[thumbnail.mask])
-        return turned
+        """The PN vectors of the nest view turned in place (`turned_views`); none, counted and
+        logged, when the thumbnail's mask does not allow it."""
+        turned = turned_views(thumbnail.image, thumbnail.mask, self.nest_view_turns)
+        if turned is not None:
+            return turned
+        self.counts["unturned_nest_views"] += 1
+        if self.counts["unturned_nest_views"] == 1:
+            log.error("nest views are learned as seen only: the thumbnail's mask does not map "
+                      "onto itself when turned by quarter turns")
+        return []
 
     def _learning_moment(self) -> bool:
         """Whether this learn-mode view is learned at all: every nest-spin view is, the others
