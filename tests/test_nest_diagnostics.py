@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from antcar.cli import main
+from antcar.config import load as load_config
 from antcar_lab.nest_diagnostics import (
     NestViews,
     Scheme,
@@ -26,6 +27,7 @@ from antcar_lab.nest_familiarity import (
 )
 from antcar_mushroom import Label, MBConfig, MushroomBody
 from antcar_mushroom.labels import LABEL_MBONS
+from antcar_mushroom.settings import MushroomSettings
 
 
 def _every_point_clear(points: np.ndarray) -> np.ndarray:
@@ -183,16 +185,21 @@ def test_diagnose_nest_end_to_end_on_a_small_run(tmp_path, capsys):
     assert document["nest"] == pytest.approx(choose_nest(get_world("field", 3), 8.0, 8.0, 3))
     start_yaw = np.random.default_rng(3).uniform(-math.pi, math.pi)  # exp4's spin, seed 3
     assert document["spin_start"] == pytest.approx([*document["nest"], start_yaw])
-    assert document["views"]["spin"] == 360 and document["views"]["walk"] == 60
-    assert document["configured_warmup"] == 360
+    # The spin's 360 views, each with the turned copies the default config asks for.
+    settings = MushroomSettings.from_config(load_config())
+    turns, warmup = settings.nest_view_turns, settings.model.pn_adaptation_warmup
+    assert document["nest_view_turns"] == turns
+    assert document["views"]["spin"] == 360 * turns and document["views"]["walk"] == 60
+    assert document["configured_warmup"] == warmup
     by_name = {s["name"]: s for s in document["schemes"]}
-    assert "configured warm-up (360)" in by_name and "walk first, running mean" in by_name
+    configured = f"configured warm-up ({warmup})"
+    assert configured in by_name and "walk first, running mean" in by_name
     for s in document["schemes"]:
         assert 0.0 <= s["auc"] <= 1.0
         assert 0.0 < s["depressed_fraction"] < 1.0
         assert sum(s["unfamiliarity"]["n"]) == document["views"]["test"]
     # Views at the nest are more familiar to the nest MBON than views 8 m away.
-    configured = by_name["configured warm-up (360)"]["unfamiliarity"]
+    configured = by_name[configured]["unfamiliarity"]
     assert configured["distance_m"][0] == 0.0 and configured["distance_m"][-1] == 8.0
     assert configured["mean"][0] < configured["mean"][-1]
 
