@@ -195,7 +195,7 @@ def test_the_repository_config_reads_into_the_model():
 # config/antcar.toml chooses the project's (docs/exp1.md); config/presets/paper.toml goes back.
 PAPER_DEFAULTS = {"camera.normalisation", "mushroom.pn_per_kc", "mushroom.learning_rule",
                   "mushroom.pn_adaptation", "mushroom.pn_adaptation_warmup",
-                  "mushroom.nest_learning_rule",
+                  "mushroom.nest_learning_rule", "mushroom.nest_view_turns",
                   "mushroom.throttle.smoothing"}
 
 
