@@ -33,6 +33,9 @@ PAPER_RANDOM_RADIUS_M = 8.0
 LEARN_EVERY = 4.0
 # Full lock at throttle 0.094 (0.075 m/s) drives the 3.4 m circle of one turn in 360 steps.
 PAPER_SPIN_THROTTLE = 0.094
+# The PN baseline's warm-up is the spin, learned first: its 360 views and the turned copies
+# `[mushroom] nest_view_turns = 2` adds (the config's 360 is one spin without copies).
+PAPER_WARMUP_VIEWS = 720
 PAPER = {"stop_distances_m": [0.02, 0.0, 1.04]}
 
 PROTOCOL = Protocol(
@@ -45,7 +48,8 @@ PROTOCOL = Protocol(
     homing=HomingRules(reach_timeout_s=240.0, stop_speed_mps=STOP_SPEED_MPS, search_s=60.0),
     paper=PAPER,
     config={"teleop.random_radius_m": PAPER_RANDOM_RADIUS_M,
-            "teleop.spin_throttle": PAPER_SPIN_THROTTLE, "mushroom.learn_every": LEARN_EVERY},
+            "teleop.spin_throttle": PAPER_SPIN_THROTTLE, "mushroom.learn_every": LEARN_EVERY,
+            "mushroom.pn_adaptation_warmup": PAPER_WARMUP_VIEWS},
 )
 
 QUICK = Protocol(
