@@ -74,6 +74,26 @@ def test_too_few_views_give_no_curve():
     assert result.throttle is None and "needs 20" in result.reason
 
 
+@pytest.mark.parametrize("fill", [True, False])
+def test_too_few_near_views_are_filled_up_with_the_next_closest(fill):
+    calibration = ThrottleCalibration(CalibrationConfig(fill_near=fill))
+    for _ in range(5):
+        calibration.add_walk_view(0.0, 0.2)  # within near_m
+    distances = np.linspace(0.95, 0.55, 30)  # between near_m and far_m, farthest first
+    for distance in distances:
+        calibration.add_walk_view(distance / 10, distance)  # less familiar further out
+    for _ in range(30):
+        calibration.add_walk_view(0.3, 1.5)
+    result = calibration.fit(ThrottleConfig())
+    if not fill:
+        assert result.throttle is None and "has 30 and 5" in result.reason
+        return
+    closest = np.sort(distances)[:15]  # the 15 closest make the 5 near views up to 20
+    assert result.throttle is not None and result.near_views == 20
+    assert f"filled up to {closest[-1]:.2f} m" in result.reason
+    assert result.near_high == pytest.approx(np.quantile(np.r_[np.zeros(5), closest / 10], 0.5))
+
+
 @pytest.mark.parametrize("bad", [dict(near_m=0), dict(far_m=3.0), dict(quantile=0.6),
                                  dict(min_views=0), dict(stop_point=-0.1),
                                  dict(stop_point=1.5),

@@ -46,7 +46,11 @@ class CalibrationConfig:
     views than this and nothing is fitted. stop_point: where between the two quantiles the
     midpoint sits, 0 at the near one, 1 at the far one (the width is the same either way).
     max_nest_bearing_deg: only views whose nest bearing (path integration, egocentric) is
-    within this many degrees of straight ahead count, as homing views face the nest; 180: all."""
+    within this many degrees of straight ahead count, as homing views face the nest; 180: all.
+    fill_near: with fewer than min_views views within near_m, the near group is filled up with
+    the next closest views (all closer than far_m), so a walk that seldom came back to the nest
+    still fits a curve instead of keeping the configured one (whose midpoint, 0.3, stopped
+    cars 2-10 m out)."""
 
     enabled: bool = True
     near_m: float = 0.5
@@ -56,6 +60,7 @@ class CalibrationConfig:
     min_views: int = 20
     stop_point: float = 0.5
     max_nest_bearing_deg: float = 180.0
+    fill_near: bool = True
 
     def __post_init__(self) -> None:
         if not 0 < self.near_m <= self.far_m < self.far_max_m:
@@ -135,6 +140,7 @@ class ThrottleCalibration:
         self.config = config or CalibrationConfig()
         self.near: list[float] = []
         self.far: list[float] = []
+        self.between: list[tuple[float, float]] = []  # (distance, unfamiliarity), near_m..far_m
 
     def add_walk_view(self, nest_unfamiliarity: float, distance_m: float,
                       nest_bearing: float = 0.0) -> None:
@@ -143,27 +149,42 @@ class ThrottleCalibration:
             return
         if distance_m < self.config.near_m:
             self.near.append(float(nest_unfamiliarity))
-        elif self.config.far_m <= distance_m < self.config.far_max_m:
+        elif distance_m < self.config.far_m:
+            self.between.append((float(distance_m), float(nest_unfamiliarity)))
+        elif distance_m < self.config.far_max_m:
             self.far.append(float(nest_unfamiliarity))
 
     @property
     def recorded(self) -> int:
-        """Walk views recorded for the fit (near and far)."""
-        return len(self.near) + len(self.far)
+        """Walk views recorded for the fit (near, far and those between)."""
+        return len(self.near) + len(self.far) + len(self.between)
+
+    def _near_group(self) -> tuple[list[float], float | None]:
+        """The near views, filled up to min_views with the closest views between near_m and
+        far_m when `fill_near`; and the distance it reached (None: not filled)."""
+        c = self.config
+        missing = c.min_views - len(self.near)
+        if not c.fill_near or missing <= 0 or not self.between:
+            return self.near, None
+        closest = sorted(self.between)[:missing]
+        return self.near + [u for _, u in closest], closest[-1][0]
 
     def fit(self, base: ThrottleConfig) -> CalibrationResult:
         """`base` with its midpoint and width fitted (its throttle limits are kept)."""
         c = self.config
-        counts = (len(self.far), len(self.near))
+        near, filled_to = self._near_group()
+        counts = (len(self.far), len(near))
         if min(counts) < c.min_views:
             return CalibrationResult(None, *counts, None, None,
                                      f"needs {c.min_views} far and near views; has "
                                      f"{counts[0]} and {counts[1]}")
         far_low = float(np.quantile(self.far, c.quantile))
-        near_high = float(np.quantile(self.near, 1.0 - c.quantile))
+        near_high = float(np.quantile(near, 1.0 - c.quantile))
         if far_low <= near_high:
             return CalibrationResult(None, *counts, far_low, near_high,
                                      "near and far views overlap: no curve separates them")
         fitted = replace(base, midpoint=near_high + c.stop_point * (far_low - near_high),
                          width=float((far_low - near_high) / _SPAN_WIDTHS))
-        return CalibrationResult(fitted, *counts, far_low, near_high, "fitted")
+        reason = "fitted" if filled_to is None else \
+            f"fitted; near views filled up to {filled_to:.2f} m from the nest"
+        return CalibrationResult(fitted, *counts, far_low, near_high, reason)
