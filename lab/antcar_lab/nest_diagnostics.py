@@ -273,10 +273,10 @@ def diagnose(config, args: argparse.Namespace, show_progress: bool) -> dict:
     from antcar_mushroom.settings import MushroomSettings
 
     started = time.perf_counter()
-    model = MushroomSettings.from_config(config).model
+    settings = MushroomSettings.from_config(config)
+    model, turns = settings.model, settings.nest_view_turns
     views, lobes = render_views(config, args.seed, args.walk_views, args.bearing_step,
                                 args.spin_heading, show_progress)
-    turns = MushroomSettings.from_config(config).nest_view_turns
     views.spin = with_turned_copies(views.spin, lobes.mask, turns)
     model = model.for_views(lobes.n_pn, None)
     sim = sim_settings(config)
