@@ -8,7 +8,7 @@ when floor(i / learn_every) steps up), not from the service's own code.
 from __future__ import annotations
 
 from helpers_bus import wait_until
-from test_mushroom_service import Client, ready, start_mushroom, views
+from test_mushroom_service import NEST_TURNS, Client, ready, start_mushroom, views
 
 from antcar.bus import Bus
 
@@ -32,7 +32,8 @@ def test_learn_every_thins_the_learned_views_but_not_the_nest_spin(router, spawn
         assert [client.step(images[i], i).learned for i in (10, 11, 12)] == ["nest"] * 3
         client.set("learn_nest", "stop", "learning_nest", False)
         status = client.status()
-        assert status["memory"]["views"] == {"left": 4, "right": 0, "nest": 3}
+        # every spin view, each with its turned copies
+        assert status["memory"]["views"] == {"left": 4, "right": 0, "nest": 3 * NEST_TURNS}
         assert status["counts"]["spaced_out_views"] == 6
         # A fresh memory restarts the count: its first offered view is learned again.
         client.control("reset_memory")

@@ -50,6 +50,17 @@ def model_config(n_pn: int = N_PN) -> MBConfig:
     return MushroomSettings.from_config(config).model.for_views(n_pn, CODE)
 
 
+# Headings each nest view is learned at, with the repository's config (`nest_view_turns`).
+NEST_TURNS = MushroomSettings.from_config(load()).nest_view_turns
+
+
+def as_learned(image: np.ndarray, label: str) -> np.ndarray:
+    """The PN vectors the service learns for a view: a nest view also turned in place by
+    equal steps of a full turn (the camera looks up: a turn is a rotation of the image)."""
+    turns = NEST_TURNS if label == "nest" else 1
+    return np.stack([np.rot90(image, q)[MASK] for q in range(0, 4, 4 // turns)])
+
+
 class Client:
     """The test's side of the bus: camera, pi and operator publishers, MB outputs collected."""
 
@@ -156,10 +167,11 @@ def test_learns_paired_home_vector_labels_once_per_step(mushroom):
 
     expected = MushroomBody(model_config())
     for image, label in zip(images, labels, strict=True):
-        expected.learn(image[MASK], label, streaming=True)
+        pns = as_learned(image, label)
+        expected.learn_batch(pns, [label] * len(pns), streaming=True)
     assert client.memory() == memory_file.encode(expected)
     status = client.status()
-    assert status["memory"]["views"] == {"left": 3, "right": 2, "nest": 1}
+    assert status["memory"]["views"] == {"left": 3, "right": 2, "nest": NEST_TURNS}
     assert status["counts"]["repeated_steps"] >= 1
 
     # What the service reports for a learned view agrees with the model's meaning, once the
@@ -209,7 +221,7 @@ def test_operator_label_and_nest_spin_override_path_integration(mushroom):
     client.control("set_label", "up")  # not a label: ignored, counted
     assert wait_until(lambda: client.status()["counts"].get("bad_controls") == 1)
     assert client.status()["label_source"] == "pi"
-    assert client.status()["memory"]["views"] == {"left": 1, "right": 2, "nest": 1}
+    assert client.status()["memory"]["views"] == {"left": 1, "right": 2, "nest": NEST_TURNS}
 
 
 def test_home_mode_steers_towards_the_familiar_side(mushroom):
