@@ -1,8 +1,9 @@
 """Record the demo, replay it into a fresh mushroom, relearn on it: through real processes.
 
 The module fixture starts a router and the four services (`Stack`), two `antcar record`
-processes, and `antcar demo --attach --releases 1` against them. One recorder is stopped with
-SIGINT (a clean close); the other, with small chunks, is SIGKILLed as the demo ends (a crash).
+processes, and `antcar demo --attach --quick --releases 1` against them (the short protocol:
+what is recorded matters here, not how well it homes). One recorder is stopped with SIGINT (a
+clean close); the other, with small chunks, is SIGKILLed as the demo ends (a crash).
 The camera publishes its raw frames too (`[camera.raw] every = 1`), for `relearn --raw`.
 """
 
@@ -59,8 +60,8 @@ def demo(tmp_path_factory):
         crashed = start_recorder(env, tmp / "crashed.mcap", tmp / "crashed.log",
                                  "--chunk-kib", "16")
         try:
-            done = antcar("demo", "--attach", "--releases", 1, "--out", tmp / "demo", "-q",
-                          env=env)
+            done = antcar("demo", "--attach", "--quick", "--releases", 1, "--out", tmp / "demo",
+                          "-q", env=env)
             assert done.returncode == 0, done.stdout + done.stderr
         finally:
             crashed.kill()
