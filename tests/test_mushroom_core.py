@@ -62,10 +62,10 @@ def vector(step: int, label: str) -> HomeVector:
 
 def make_core(tmp_path, save_every: int = 50, learn_every: float = 1.0,
               calibration: CalibrationConfig | None = None,
-              nest_view_turns: int = 1) -> MushroomCore:
+              nest_view_turns: int = 1, walk_view_turns: int = 1) -> MushroomCore:
     memory = MemoryKeeper(tmp_path / "memory.acmb", save_every, config, Counter())
     return MushroomCore(memory, Labeller(staleness_s=1.0), learn_every, calibration,
-                        nest_view_turns)
+                        nest_view_turns, walk_view_turns)
 
 
 def test_learns_each_step_once_under_its_home_vector_label(tmp_path):
@@ -147,7 +147,35 @@ def test_nest_views_are_learned_as_seen_and_turned_in_place(tmp_path, turns, qua
     mb = core.memory.mb
     assert mb.n_views[Label.LEFT] == 1 and mb.n_views[Label.NEST] == turns
     np.testing.assert_array_equal(mb.depression, replay.depression)
-    assert core.counts["unturned_nest_views"] == 0
+    assert core.counts["unturned_views"] == 0
+
+
+@pytest.mark.parametrize("source", ["pi", "operator"])
+def test_walk_views_turned_180_degrees_are_learned_on_the_other_side(tmp_path, source):
+    core = make_core(tmp_path, walk_view_turns=2, nest_view_turns=1)
+    left_view, right_view, nest_view = images(3, seed=23)
+    core.control("set_mode", "learn")
+    for step, (view, label) in enumerate([(left_view, "left"), (right_view, "right")]):
+        if source == "operator":
+            core.control("set_label", label)
+        answer = core.handle(thumbnail(view, step), vector(step, label))
+        assert answer.learned == label
+    core.control("learn_nest", "start")
+    assert core.handle(thumbnail(nest_view, 2), None).learned == "nest"
+    # The replay learns each turned image itself, under the side the nest is on once turned.
+    replay = MushroomBody(config(N_PN))
+    for view, sides in [(left_view, ["left", "right"]), (right_view, ["right", "left"])]:
+        replay.learn_batch(np.stack([thumbnail(v, 0).pn() for v in (view, np.rot90(view, 2))]),
+                           sides)
+    replay.learn(thumbnail(nest_view, 0).pn(), "nest")
+    mb = core.memory.mb
+    assert (mb.n_views[Label.LEFT], mb.n_views[Label.RIGHT], mb.n_views[Label.NEST]) == (2, 2, 1)
+    np.testing.assert_array_equal(mb.depression, replay.depression)
+
+
+def test_walk_view_turns_must_be_1_or_2(tmp_path):
+    with pytest.raises(ValueError, match="walk_view_turns must be 1 or 2; got 4"):
+        make_core(tmp_path, walk_view_turns=4)
 
 
 def test_nest_views_with_a_mask_a_turn_changes_are_learned_as_seen_only(tmp_path):
@@ -159,7 +187,7 @@ def test_nest_views_with_a_mask_a_turn_changes_are_learned_as_seen_only(tmp_path
     core.control("learn_nest", "start")
     assert core.handle(thumbnail(images(1, seed=22)[0], 0, mask=lopsided), None).learned == "nest"
     assert core.memory.mb.n_views[Label.NEST] == 1
-    assert core.counts["unturned_nest_views"] == 1
+    assert core.counts["unturned_views"] == 1
 
 
 def test_nest_view_turns_must_be_1_2_or_4(tmp_path):

@@ -35,6 +35,9 @@ log = logging.getLogger("antcar_mushroom")
 # heading at one point of its circle through the nest, 0 to 1.08 m from it, and a copy turned
 # by 180 degrees adds that heading at the opposite point (docs/closed_loop.md, Experiment 4).
 NEST_VIEW_QUARTER_TURNS = {1: (), 2: (2,), 4: (1, 2, 3)}
+# A walk view turned 180 degrees in place sees the nest on its other side, whatever the bearing,
+# so the copy's label needs no home vector: left and right swap.
+OTHER_SIDE = {Label.LEFT: Label.RIGHT, Label.RIGHT: Label.LEFT}
 
 
 def turned_views(image: np.ndarray, mask: np.ndarray, nest_view_turns: int
@@ -71,16 +74,21 @@ class MushroomCore:
     """The memory, the mode and the labelling; every method takes the one lock."""
 
     def __init__(self, memory: MemoryKeeper, labeller: Labeller, learn_every: float,
-                 calibration: CalibrationConfig | None = None, nest_view_turns: int = 1):
+                 calibration: CalibrationConfig | None = None, nest_view_turns: int = 1,
+                 walk_view_turns: int = 1):
         """calibration: the throttle calibration's settings; None or not `enabled`: the
         configured throttle curve is kept. nest_view_turns: headings each nest view is learned
-        at (`NEST_VIEW_QUARTER_TURNS`)."""
+        at (`NEST_VIEW_QUARTER_TURNS`). walk_view_turns: 2 also learns each left or right view
+        turned 180 degrees, under the other side's label (`OTHER_SIDE`)."""
         if nest_view_turns not in NEST_VIEW_QUARTER_TURNS:
             raise ValueError(f"nest_view_turns must be one of "
                              f"{', '.join(map(str, NEST_VIEW_QUARTER_TURNS))}; got "
                              f"{nest_view_turns!r}")
+        if walk_view_turns not in (1, 2):
+            raise ValueError(f"walk_view_turns must be 1 or 2; got {walk_view_turns!r}")
         self.memory = memory
         self.nest_view_turns = nest_view_turns
+        self.walk_view_turns = walk_view_turns
         self.counts = memory.counts
         self.mode = "idle"
         self.labeller = labeller
@@ -126,8 +134,8 @@ class MushroomCore:
                 self._calibrate_on(unfamiliarity[NEST_MBON], vector)
                 label = self.labeller.label(thumbnail, vector) if self._learning_moment() else None
                 if label is not None:
-                    views = [pn, *self._turned(thumbnail)] if label == Label.NEST else [pn]
-                    mb.learn_batch(np.stack(views), [label] * len(views), streaming=True)
+                    views, labels = self._with_copies(pn, label, thumbnail)
+                    mb.learn_batch(np.stack(views), labels, streaming=True)
                     learned = label.name.lower()
                     self.memory.learned()
             self.counts["steps"] += 1
@@ -136,17 +144,23 @@ class MushroomCore:
             self.answers.remember(step, answer)
             return answer
 
-    def _turned(self, thumbnail: Thumbnail) -> list[np.ndarray]:
-        """The PN vectors of the nest view turned in place (`turned_views`); none, counted and
-        logged, when the thumbnail's mask does not allow it."""
-        turned = turned_views(thumbnail.image, thumbnail.mask, self.nest_view_turns)
-        if turned is not None:
-            return turned
-        self.counts["unturned_nest_views"] += 1
-        if self.counts["unturned_nest_views"] == 1:
-            log.error("nest views are learned as seen only: the thumbnail's mask does not map "
-                      "onto itself when turned by quarter turns")
-        return []
+    def _with_copies(self, pn: np.ndarray, label: Label, thumbnail: Thumbnail
+                     ) -> tuple[list[np.ndarray], list[Label]]:
+        """The view and its copies turned in place, with their labels: a nest view's turns
+        (`nest_view_turns`) stay nest views, a walk view's half turn (`walk_view_turns`) goes
+        to the other side. A mask that a turn would change gets no copies (counted, logged)."""
+        nest = label == Label.NEST
+        turns = self.nest_view_turns if nest else self.walk_view_turns
+        if turns == 1:
+            return [pn], [label]
+        turned = turned_views(thumbnail.image, thumbnail.mask, turns)
+        if turned is None:
+            self.counts["unturned_views"] += 1
+            if self.counts["unturned_views"] == 1:
+                log.error("views are learned as seen only: the thumbnail's mask does not map "
+                          "onto itself when turned by quarter turns")
+            return [pn], [label]
+        return [pn, *turned], [label] + [label if nest else OTHER_SIDE[label]] * len(turned)
 
     def _learning_moment(self) -> bool:
         """Whether this learn-mode view is learned at all: every nest-spin view is, the others

@@ -71,7 +71,8 @@ class FleetCore:
         memory = MemoryKeeper(self.folder / f"{name}.acmb", settings.save_every,
                               settings.model.for_views, Counter())
         core = MushroomCore(memory, Labeller(settings.staleness_s), settings.learn_every,
-                            settings.throttle_calibration, settings.nest_view_turns)
+                            settings.throttle_calibration, settings.nest_view_turns,
+                            settings.walk_view_turns)
         self.counts["robots_seen"] += 1
         return Robot(core, ByStep(HOME_VECTORS_KEPT), self.clock())
 

@@ -82,7 +82,8 @@ class MushroomService:
         memory = MemoryKeeper(settings.memory_file(), settings.save_every,
                               settings.model.for_views, Counter(), reset_memory)
         self.core = MushroomCore(memory, Labeller(settings.staleness_s), settings.learn_every,
-                                 settings.throttle_calibration, settings.nest_view_turns)
+                                 settings.throttle_calibration, settings.nest_view_turns,
+                                 settings.walk_view_turns)
         self.home_vectors: ByStep[HomeVector] = ByStep(HOME_VECTORS_KEPT)
         self.hops = HopMarks()
         self._publish_marks = (0, 0)  # time.time_ns() before and after the newest answer's put

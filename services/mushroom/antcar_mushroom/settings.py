@@ -44,6 +44,8 @@ class MushroomSettings:
     learn_every: learn one view per this many offered (`ViewSpacing`).
     nest_view_turns: each nest view is learned as seen and turned in place, at 1, 2 or 4
       headings in all (`antcar_mushroom.core.NEST_VIEW_QUARTER_TURNS`).
+    walk_view_turns: each left or right view is learned as seen (1), or also turned 180
+      degrees in place (2) under the other side's label.
     throttle_calibration: fit the throttle curve from the learning walk when homing starts.
     fleet: the service for many robots (`FleetSettings`).
     model: the mushroom body (`MBConfig`), whose keys are in the `[mushroom]` table itself.
@@ -55,6 +57,7 @@ class MushroomSettings:
     pair_timeout_s: float = setting(2.0, lo=0.0)
     learn_every: float = setting(1.0, lo=1.0)
     nest_view_turns: int = setting(1, choices=(1, 2, 4))
+    walk_view_turns: int = setting(1, choices=(1, 2))
     throttle_calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     fleet: FleetSettings = field(default_factory=FleetSettings)
     model: MBConfig = same_table(MBConfig)
