@@ -30,23 +30,23 @@ from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCali
 
 log = logging.getLogger("antcar_mushroom")
 
-# `nest_view_turns` -> the np.rot90 quarter turns of each nest view learned besides the view as
-# seen. In-silico turned copies, as Experiment 1's side copies: the nest spin learns each
-# heading at one point of its circle through the nest, 0 to 1.08 m from it, and a copy turned
-# by 180 degrees adds that heading at the opposite point (docs/closed_loop.md, Experiment 4).
-NEST_VIEW_QUARTER_TURNS = {1: (), 2: (2,), 4: (1, 2, 3)}
+# Headings a view is learned at (`nest_view_turns`, `walk_view_turns`) -> the np.rot90 quarter
+# turns of it learned besides the view as seen. In-silico turned copies, as Experiment 1's side
+# copies: the nest spin learns each heading at one point of its circle through the nest, 0 to
+# 1.08 m from it, and a copy turned by 180 degrees adds that heading at the opposite point
+# (docs/closed_loop.md, Experiment 4).
+VIEW_QUARTER_TURNS = {1: (), 2: (2,), 4: (1, 2, 3)}
 # A walk view turned 180 degrees in place sees the nest on its other side, whatever the bearing,
 # so the copy's label needs no home vector: left and right swap.
 OTHER_SIDE = {Label.LEFT: Label.RIGHT, Label.RIGHT: Label.LEFT}
 
 
-def turned_views(image: np.ndarray, mask: np.ndarray, nest_view_turns: int
-                 ) -> list[np.ndarray] | None:
-    """The PN vectors (image[mask]) of the view turned in place by the quarter turns of
-    `nest_view_turns`; None when the mask does not map onto itself under them. The camera
-    looks up, so a turn of the robot is a rotation of the image about its centre, exact on the
-    pixel grid for quarter turns."""
-    quarters = NEST_VIEW_QUARTER_TURNS[nest_view_turns]
+def turned_views(image: np.ndarray, mask: np.ndarray, turns: int) -> list[np.ndarray] | None:
+    """The PN vectors (image[mask]) of the view turned in place by the quarter turns that give
+    `turns` headings (`VIEW_QUARTER_TURNS`); None when the mask does not map onto itself under
+    them. The camera looks up, so a turn of the robot is a rotation of the image about its
+    centre, exact on the pixel grid for quarter turns."""
+    quarters = VIEW_QUARTER_TURNS[turns]
     if any(not np.array_equal(np.rot90(mask, q), mask) for q in quarters):
         return None
     return [np.rot90(image, q)[mask] for q in quarters]
@@ -78,11 +78,11 @@ class MushroomCore:
                  walk_view_turns: int = 1):
         """calibration: the throttle calibration's settings; None or not `enabled`: the
         configured throttle curve is kept. nest_view_turns: headings each nest view is learned
-        at (`NEST_VIEW_QUARTER_TURNS`). walk_view_turns: 2 also learns each left or right view
+        at (`VIEW_QUARTER_TURNS`). walk_view_turns: 2 also learns each left or right view
         turned 180 degrees, under the other side's label (`OTHER_SIDE`)."""
-        if nest_view_turns not in NEST_VIEW_QUARTER_TURNS:
+        if nest_view_turns not in VIEW_QUARTER_TURNS:
             raise ValueError(f"nest_view_turns must be one of "
-                             f"{', '.join(map(str, NEST_VIEW_QUARTER_TURNS))}; got "
+                             f"{', '.join(map(str, VIEW_QUARTER_TURNS))}; got "
                              f"{nest_view_turns!r}")
         if walk_view_turns not in (1, 2):
             raise ValueError(f"walk_view_turns must be 1 or 2; got {walk_view_turns!r}")

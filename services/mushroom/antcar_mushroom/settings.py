@@ -43,7 +43,7 @@ class MushroomSettings:
     pair_timeout_s: lockstep: wall seconds to wait for HomeVector(step=n) to label step n.
     learn_every: learn one view per this many offered (`ViewSpacing`).
     nest_view_turns: each nest view is learned as seen and turned in place, at 1, 2 or 4
-      headings in all (`antcar_mushroom.core.NEST_VIEW_QUARTER_TURNS`).
+      headings in all (`antcar_mushroom.core.VIEW_QUARTER_TURNS`).
     walk_view_turns: each left or right view is learned as seen (1), or also turned 180
       degrees in place (2) under the other side's label.
     throttle_calibration: fit the throttle curve from the learning walk when homing starts.
