@@ -186,14 +186,15 @@ def test_diagnose_nest_end_to_end_on_a_small_run(tmp_path, capsys):
     assert document["nest"] == pytest.approx(choose_nest(get_world("field", 3), 8.0, 8.0, 3))
     start_yaw = np.random.default_rng(3).uniform(-math.pi, math.pi)  # exp4's spin, seed 3
     assert document["spin_start"] == pytest.approx([*document["nest"], start_yaw])
-    # The spin's 360 views, each with the turned copies the default config asks for, and the
+    # The spin's views, each with the turned copies the default config asks for, and the
     # warm-up of Experiment 4's paper-scale protocol, whose config the command uses.
     settings = MushroomSettings.from_config(load_config())
     turns = settings.nest_view_turns
     warmup = exp4.PROTOCOL.config.get("mushroom.pn_adaptation_warmup",
                                       settings.model.pn_adaptation_warmup)
     assert document["nest_view_turns"] == turns
-    assert document["views"]["spin"] == 360 * turns and document["views"]["walk"] == 60
+    assert document["views"]["spin"] == exp4.PAPER_SPIN_VIEWS * turns
+    assert document["views"]["walk"] == 60
     assert document["configured_warmup"] == warmup
     by_name = {s["name"]: s for s in document["schemes"]}
     configured = f"configured warm-up ({warmup})"

@@ -6,8 +6,8 @@ several ways of learning the same views (the evidence behind `[mushroom] pn_adap
 Offline, without the bus, from the run's config (config/antcar.toml, Experiment 4's paper-scale
 values, then `--set`): the camera service's renderer and optic lobes give the views of
 
-- **the nest spin**: `SPIN_VIEWS` views one degree of heading apart on the full-lock circle
-  through the nest, turning the `[teleop] spin_direction` way from the heading Experiment 4's
+- **the nest spin**: `exp4.PAPER_SPIN_VIEWS` views evenly spaced in heading on the full-lock
+  circle through the nest, turning the `[teleop] spin_direction` way from the heading Experiment 4's
   harness draws first for the seed (its spin is its first walk), or at `--spin-heading`;
   each followed by its copies turned in place when `[mushroom] nest_view_turns` asks for them,
   as the mushroom service learns them;
@@ -45,7 +45,6 @@ from antcar_lab.nest_familiarity import (
     spin_poses,
 )
 
-SPIN_VIEWS = 360  # the paper's initial full rotation; exp4's spin throttle gives 360 steps
 WALK_VIEWS = 811  # the paper's Experiment 4 walk: 348 left, 463 right
 CLEARANCE_M = 0.3  # walk and test views no closer than this to a world object
 TEST_DISTANCES_M = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
@@ -141,7 +140,7 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
         start_yaw = math.radians(spin_heading_deg)
     radius = drive_settings(config)[1].bicycle_params().min_turn_radius_m
     sign = 1 if teleop.spin_direction == "ccw" else -1
-    spin = spin_poses(nest, start_yaw, radius, sign, SPIN_VIEWS)
+    spin = spin_poses(nest, start_yaw, radius, sign, exp4.PAPER_SPIN_VIEWS)
     rng = np.random.default_rng([seed, 1])
     walk = random_free_poses(nest, walk_radius, walk_views, is_clear, rng)
     labels = rng.choice([int(Label.LEFT), int(Label.RIGHT)], walk_views)
