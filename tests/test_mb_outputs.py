@@ -11,7 +11,9 @@ from antcar_mushroom import (
     MushroomBody,
     OutputStage,
     Steering,
+    SteeringConfig,
     Throttle,
+    side_balance,
     steering_signal,
 )
 
@@ -37,6 +39,36 @@ def test_steering_signal_formula_and_clipping():
     assert Steering(gain=0.25).update(u) == 0.1875
     assert Steering(gain=2.0).update(u) == 1.0  # clipped
     assert Steering(gain=10.0).update(u[[1, 0, 3, 2, 4]]) == -1.0
+
+
+def test_side_balance_undoes_a_lopsided_walk_and_keeps_the_learned_sides():
+    mb = MushroomBody()
+    left_views, right_views = random_views(60, seed=3), random_views(15, seed=4)
+    mb.learn_batch(left_views, [Label.LEFT] * 60)
+    mb.learn_batch(right_views, [Label.RIGHT] * 15)
+    novel = mb.unfamiliarity_batch(random_views(40, seed=5))
+    factors = side_balance(mb.weights.mean(axis=1))
+    # Four times as many left views: an unrelated view reads as "nest on the left".
+    assert steering_signal(novel).mean() > 0.2
+    assert factors[4] == 1.0 and factors[0] > 1.0 > factors[1]
+    assert abs(steering_signal(novel * factors).mean()) < 0.25 * steering_signal(novel).mean()
+    # The learned views still steer towards their own side once balanced.
+    assert (steering_signal(mb.unfamiliarity_batch(left_views) * factors) > 0).all()
+    assert (steering_signal(mb.unfamiliarity_batch(right_views) * factors) < 0).all()
+    balanced = Steering.from_config(SteeringConfig(gain=1.0, balance_sides=True))
+    plain = Steering.from_config(SteeringConfig(gain=1.0))
+    for steering in (balanced, plain):
+        steering.balance(mb.weights.mean(axis=1))
+    np.testing.assert_array_equal(plain.factors, np.ones(5))
+    assert balanced.update(novel[0]) == pytest.approx(float(steering_signal(novel[0] * factors)))
+
+
+def test_side_balance_of_equal_or_empty_sides_is_one_and_bad_weights_are_named():
+    np.testing.assert_array_equal(side_balance(np.array([0.6, 0.6, 0.5, 0.5, 0.2])), np.ones(5))
+    np.testing.assert_array_equal(side_balance(np.array([0.0, 0.0, 0.4, 0.2, 1.0]))[:2], [1, 1])
+    for bad in (np.ones(4), np.array([0.5, np.nan, 0.5, 0.5, 0.5]), -np.ones(5)):
+        with pytest.raises(ValueError, match="mean weights"):
+            side_balance(bad)
 
 
 def test_steering_smoothing_follows_a_step_gradually():

@@ -129,6 +129,31 @@ def test_home_mode_drives_with_the_output_stage_reset_on_entry(tmp_path):
         assert not core.handle(thumbnail(views[2], -1), None).drives
 
 
+def test_balanced_steering_takes_the_side_factors_of_the_memory_homing_starts_with(tmp_path):
+    steering = dataclasses.replace(STEERING, balance_sides=True)
+
+    def balanced(n_pn: int, code: PNCode | None = CODE) -> MBConfig:
+        return dataclasses.replace(config(n_pn, code), steering=steering)
+
+    memory = MemoryKeeper(tmp_path / "memory.acmb", 50, balanced, Counter())
+    core = MushroomCore(memory, Labeller(staleness_s=1.0), 1.0, None, 1, 1)
+    views = images(12, seed=7)
+    labels = ["left"] * 9 + ["right"] * 3  # a lopsided walk
+    core.control("set_mode", "learn")
+    for step, label in enumerate(labels):
+        core.control("set_label", label)
+        assert core.handle(thumbnail(views[step], step), None).learned == label
+    replay = MushroomBody(balanced(N_PN))
+    replay.learn_batch(np.stack([thumbnail(v, 0).pn() for v in views]), labels)
+    core.control("set_mode", "home")
+    outputs = OutputStage(steering, THROTTLE)
+    outputs.steering.balance(replay.weights.mean(axis=1))
+    assert outputs.steering.factors[0] > 1.0 > outputs.steering.factors[1]
+    for view in images(3, seed=8):
+        answer = core.handle(thumbnail(view, -1), None)
+        assert answer.steering == outputs(replay.unfamiliarity(thumbnail(view, -1).pn()))[0]
+
+
 @pytest.mark.parametrize("turns, quarters", [(1, ()), (2, (2,)), (4, (1, 2, 3))])
 def test_nest_views_are_learned_as_seen_and_turned_in_place(tmp_path, turns, quarters):
     core = make_core(tmp_path, nest_view_turns=turns)

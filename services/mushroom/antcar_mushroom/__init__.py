@@ -23,6 +23,7 @@ from antcar_mushroom.outputs import (
     SteeringConfig,
     Throttle,
     ThrottleConfig,
+    side_balance,
     steering_signal,
 )
 from antcar_mushroom.perfect_memory import PerfectMemory
@@ -48,6 +49,7 @@ __all__ = [
     "Throttle",
     "ThrottleConfig",
     "VisualMemory",
+    "side_balance",
     "steering_signal",
     "top_k_indices",
 ]

@@ -236,7 +236,11 @@ class MushroomCore:
         return fit.throttle
 
     def _output_stage(self, mb: MushroomBody | None) -> OutputStage | None:
-        return None if mb is None else OutputStage(mb.config.steering, self._throttle_curve(mb))
+        if mb is None:
+            return None
+        outputs = OutputStage(mb.config.steering, self._throttle_curve(mb))
+        outputs.steering.balance(mb.weights.mean(axis=1))
+        return outputs
 
     # --- controls ---------------------------------------------------------------------------
     def control(self, action: str, value: str) -> None:
@@ -250,6 +254,7 @@ class MushroomCore:
                     self.memory.end_warmup()
                 if value == "home" and self.outputs is not None:
                     self.outputs.reset()
+                    self.outputs.steering.balance(self.memory.mb.weights.mean(axis=1))
                     if self.mode != "home":
                         self._fit_throttle()
                 self.mode = value

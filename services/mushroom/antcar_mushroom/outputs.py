@@ -27,15 +27,39 @@ def steering_signal(unfamiliarity: np.ndarray) -> np.ndarray:
     return (u[..., 1] + u[..., 3]) - (u[..., 0] + u[..., 2])
 
 
+def side_balance(mean_weight: np.ndarray) -> np.ndarray:
+    """Per-MBON factors (5,) that undo a lopsided walk, from each MBON's mean synapse weight
+    (`MushroomBody.weights.mean(axis=1)`).
+
+    A side that learned more views has more depressed synapses, so it reads lower for any
+    view, familiar or not, and the car turns towards it everywhere: a walk with 2.5 times as
+    many left views as right ones circles left. An unrelated view's unfamiliarity is about the
+    mean weight of the MBON's synapses, so each side MBON is scaled by its hemisphere pair's
+    mean weight over its own: equal sides (and the nest MBON) get 1, and the raw signal keeps
+    its scale. A pair with no intact synapse left keeps 1."""
+    weight = np.asarray(mean_weight, dtype=np.float64)
+    if weight.shape != (5,) or not np.all(np.isfinite(weight)) or np.any(weight < 0):
+        raise ValueError(f"mean weights must be 5 finite values >= 0; got {mean_weight!r}")
+    factors = np.ones(5)
+    for pair in ((0, 1), (2, 3)):
+        w = weight[list(pair)]
+        if np.all(w > 0):
+            factors[list(pair)] = w.mean() / w
+    return factors.astype(np.float32)
+
+
 @dataclass(frozen=True)
 class SteeringConfig:
     """gain: output per unit of raw signal. smoothing: EMA weight of the newest raw signal
     (1 = no smoothing). derivative_gain: weight of the per-step change of the smoothed signal
-    (damps oscillation; per control step, the loop runs at a fixed rate)."""
+    (damps oscillation; per control step, the loop runs at a fixed rate). balance_sides: scale
+    the side MBONs by `side_balance` of the memory homing starts with (the paper does not say;
+    config/antcar.toml gives the evidence)."""
 
     gain: float = 4.0  # config/antcar.toml [mushroom.steering] says why
     smoothing: float = 1.0
     derivative_gain: float = 0.0
+    balance_sides: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 < self.smoothing <= 1.0:
@@ -50,9 +74,11 @@ class Steering:
 
     def __init__(self, gain: float = SteeringConfig.gain,
                  smoothing: float = SteeringConfig.smoothing,
-                 derivative_gain: float = SteeringConfig.derivative_gain):
-        self.config = SteeringConfig(gain, smoothing, derivative_gain)
+                 derivative_gain: float = SteeringConfig.derivative_gain,
+                 balance_sides: bool = SteeringConfig.balance_sides):
+        self.config = SteeringConfig(gain, smoothing, derivative_gain, balance_sides)
         self._smoothed: float | None = None
+        self.factors = np.ones(5, np.float32)  # side_balance's, set by `balance`
 
     @classmethod
     def from_config(cls, config: SteeringConfig) -> Steering:
@@ -62,8 +88,14 @@ class Steering:
         """Forget the filter state (e.g. when homing restarts)."""
         self._smoothed = None
 
+    def balance(self, mean_weight: np.ndarray) -> None:
+        """Scale the side MBONs for a memory with these mean synapse weights, when the config
+        asks for it (`side_balance`)."""
+        if self.config.balance_sides:
+            self.factors = side_balance(mean_weight)
+
     def update(self, unfamiliarity: np.ndarray) -> float:
-        raw = float(steering_signal(unfamiliarity))
+        raw = float(steering_signal(np.asarray(unfamiliarity, np.float32) * self.factors))
         c = self.config
         previous = raw if self._smoothed is None else self._smoothed
         self._smoothed = c.smoothing * raw + (1.0 - c.smoothing) * previous
