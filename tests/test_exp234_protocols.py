@@ -111,9 +111,7 @@ def test_exp4_starts_with_one_turn_at_the_nest_giving_the_paper_360_nest_views()
     turned = np.unwrap(spin["poses"][:, 2])
     assert abs(turned[-1] - turned[0]) == pytest.approx(2 * math.pi, abs=0.05)
     assert radii(spin["poses"]).max() < 1.1
-    # Each spin view is stored as seen and with its turned copies: the nest MBON's 360.
-    turns = MushroomSettings.from_config(protocol_config(exp4.PROTOCOL)).nest_view_turns
-    assert abs(learned(exp4.PROTOCOL, walks)[0] * turns - 360) <= 5
+    assert abs(learned(exp4.PROTOCOL, walks)[0] - 360) <= 5
 
 
 @pytest.mark.parametrize("protocol, count, reach_m", [

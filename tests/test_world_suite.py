@@ -139,7 +139,7 @@ def test_the_suite_lists_its_roles_and_seeds():
     assert {f.name for f in suite.families(suite.DEVELOPMENT)} == {"seville", "city", "field",
                                                                   "woodland"}
     for family in suite.families():
-        assert family.dev_seeds == (10, 11, 12) and family.test_seeds == (0, 1, 2)
+        assert family.dev_seeds == (10, 11, 12, 13, 14, 15) and family.test_seeds == (0, 1, 2)
         assert not set(family.dev_seeds) & set(family.test_seeds)
     with pytest.raises(ValueError, match="nowhere"):
         suite.family("nowhere")

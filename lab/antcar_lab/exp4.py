@@ -10,11 +10,12 @@ nest view, the slower the car. It is released at 3 points; a run ends when the c
 rest. The paper's robot stopped 0.02, 0 and 1.04 m from the nest.
 
 At the paper's scale (the default) the spin comes first, as the paper's "initial full
-rotation": one turn of 180 views, each learned as seen and turned 180° in place (the paper: 360
-nest views); then random walks of 163 m in all within 8 m, one view in `LEARN_EVERY` learned
-(the paper: 811); releases up to 8 m. `--quick`: Experiment 3's quick walks, then one spin at
-the `[teleop]` spin throttle (about 114 views), releases up to the 3 m walk radius. The
-harness, the definitions and the results.json fields are in `antcar_lab.closed_loop`.
+rotation": one turn slow enough to give 360 views, all learned (the paper: 360), each as seen
+and turned 180° in place; then random walks of 163 m in all within 8 m, one view in
+`LEARN_EVERY` learned (the paper: 811); releases up to 8 m. `--quick`: Experiment 3's quick
+walks, then one spin at the `[teleop]` spin throttle (about 114 views), releases up to the 3 m
+walk radius. The harness, the definitions and the results.json fields are in
+`antcar_lab.closed_loop`.
 """
 
 from __future__ import annotations
@@ -31,14 +32,14 @@ STOP_SPEED_MPS = 0.05  # below this the car counts as stopped (top speed 0.8 m/s
 PAPER_RANDOM_WALKS = tuple(LearningWalk("random", 1087) for _ in range(3))
 PAPER_RANDOM_RADIUS_M = 8.0
 LEARN_EVERY = 4.0
-# Full lock at throttle 0.188 (0.15 m/s) drives the 3.4 m circle of one turn in 180 steps;
-# with the 180-degree copy of each (`[mushroom] nest_view_turns = 2`) the nest MBON stores the
-# paper's 360. Half the speed gave 360 views and 720 stored, which depressed more of the nest
-# MBON's synapses and stopped fewer cars on the development seeds (docs/closed_loop.md).
-PAPER_SPIN_THROTTLE = 0.188
-PAPER_SPIN_VIEWS = 180
-# The PN baseline's warm-up is the spin, learned first: its views and their turned copies.
-PAPER_WARMUP_VIEWS = 360
+# Full lock at throttle 0.094 (0.075 m/s) drives the 3.4 m circle of one turn in 360 steps,
+# the paper's 360 nest views. Twice the speed (180 views, 360 stored with their copies) was no
+# better on the development seeds 10-15 (docs/closed_loop.md).
+PAPER_SPIN_THROTTLE = 0.094
+PAPER_SPIN_VIEWS = 360
+# The PN baseline's warm-up is the spin, learned first: its 360 views and the turned copies
+# `[mushroom] nest_view_turns = 2` adds (the config's 360 is one spin without copies).
+PAPER_WARMUP_VIEWS = 720
 PAPER = {"stop_distances_m": [0.02, 0.0, 1.04]}
 
 PROTOCOL = Protocol(

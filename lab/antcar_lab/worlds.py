@@ -139,11 +139,11 @@ def render_family(family: suite.Family, seed: int, out: Path) -> list[Path]:
 
 
 def _table(rows: list[dict]) -> str:
-    lines = [f"{'name':<9} {'role':<12} {'dev':<9} {'test':<6} {'triangles':>9}  bounds (m)"]
+    lines = [f"{'name':<9} {'role':<12} {'dev':<17} {'test':<6} {'triangles':>9}  bounds (m)"]
     for row in rows:
         bounds = ", ".join(f"{b:.0f}" for b in row["bounds"])
         lines.append(f"{row['name']:<9} {row['role']:<12} "
-                     f"{','.join(map(str, row['dev_seeds'])):<9} "
+                     f"{','.join(map(str, row['dev_seeds'])):<17} "
                      f"{','.join(map(str, row['test_seeds'])):<6} {row['triangles']:>9}  "
                      f"({bounds})  {row['description']}; {row['source']}")
     return "\n".join(lines)

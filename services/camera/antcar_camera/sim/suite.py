@@ -23,7 +23,9 @@ from .world import SEVILLE_SCALE, World, procedural, seville
 
 DEVELOPMENT = "development"
 HELD_OUT = "held-out"
-DEV_SEEDS = (10, 11, 12)
+# 13-15 joined when one closed-loop choice (exp4's spin speed) turned on 24 releases and not on
+# 72 (docs/closed_loop.md): one release's outcome is that sensitive to small changes.
+DEV_SEEDS = (10, 11, 12, 13, 14, 15)
 TEST_SEEDS = (0, 1, 2)
 
 
