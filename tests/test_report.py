@@ -4,6 +4,7 @@ results.json files, and the pieces that decide what runs and what counts as met.
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -12,6 +13,7 @@ import pytest
 from antcar_camera.sim.suite import FAMILIES, NAMES
 from antcar_lab.exp1_config import PAPER_TABLE
 from antcar_lab.report import plan
+from antcar_lab.report_readme import pooled, share
 from antcar_lab.report_runs import check
 
 
@@ -189,3 +191,30 @@ def test_the_readme_figure_is_copied_from_its_run_into_the_block(tmp_path):
     _, notes = update(readme, document, report / "report.md")
     assert f"({image})" not in readme.read_text() and not (repo / image).exists()
     assert notes[0].startswith(f"exp2: no README figure: the report has no {figure.family} seed")
+
+
+def wilson(count: int, total: int, z: float = 1.959964) -> tuple[float, float]:
+    p = count / total
+    centre = (p + z * z / (2 * total)) / (1 + z * z / total)
+    half = z * math.sqrt(p * (1 - p) / total + z * z / (4 * total * total)) / (1 + z * z / total)
+    return centre - half, centre + half
+
+
+@pytest.mark.parametrize("count, total", [(21, 45), (0, 12), (12, 12), (3, 7)])
+def test_share_gives_the_count_and_its_wilson_interval(count, total):
+    low, high = wilson(count, total)
+    assert share(count, total) == (f"{count} of {total} ({100 * count / total:.0f} %, "
+                                   f"{100 * low:.0f}–{100 * high:.0f} %)")
+
+
+def test_pooled_counts_every_seeds_releases_and_exp4_stops():
+    runs = [{**closed_loop_entry("city", 0, 2), "releases": 3,
+             "stop_distances_m": [0.5, 3.0, 9.0], "stopped": [True, True, False]},
+            {**closed_loop_entry("field", 0, 1), "releases": 3,
+             "stop_distances_m": [1.04, 0.2, 1.1], "stopped": [True, False, True]},
+            {"family": "woodland", "seed": 0, "error": "it crashed"}]
+    text = pooled("exp4", runs)
+    assert text.startswith("Every seed's releases together (2 seeds")
+    assert f"reached ≤ 1 m {share(3, 6)}" in text
+    assert f"stopped ≤ 1.04 m {share(2, 6)}" in text and f"never stopped {share(2, 6)}" in text
+    assert "stopped" not in pooled("exp3", runs[:2]).replace("reached", "")

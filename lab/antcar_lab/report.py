@@ -364,4 +364,4 @@ def _closed_loop_section(experiment: str, entries: list[dict], quick: bool) -> l
                      f"{stops} | {_verdicts(e)} |")
         figures.append(f"- {e['family']} seed {e['seed']}: [results]({e['folder']}/"
                        f"results.json), {_links(e['folder'], e['plots'])}")
-    return lines + ["", *figures, ""]
+    return lines + ["", report_readme.pooled(experiment, entries), "", *figures, ""]

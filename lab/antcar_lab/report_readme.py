@@ -142,6 +142,8 @@ def block(experiment: str, entries: list[dict], document: dict, link: str) -> li
               f"results.json and figures resolve in the folder the report wrote, `--out`).")
     table = {"exp1": _exp1_rows, "exp1-table": _table_rows}.get(experiment, _closed_loop_rows)
     lines = ["", source, "", *table(experiment, entries), ""]
+    if table is _closed_loop_rows:
+        lines += [pooled(experiment, entries), ""]
     figure = document.get("figures", {}).get(experiment)
     if figure:
         path = os.path.join(os.path.dirname(link), figure)
@@ -200,6 +202,33 @@ def _closed_loop_rows(experiment: str, entries: list[dict]) -> list[str]:
                 for d, stopped in zip(r["stop_distances_m"], r["stopped"], strict=True))) + " |"
         rows.append(f"{row} {_missed(runs)} |")
     return rows
+
+
+def share(count: int, total: int) -> str:
+    """'21 of 45 (47 %, 33–61 %)': a count with its Wilson 95 % interval."""
+    from scipy.stats import binomtest
+
+    if total == 0:
+        return "0 of 0"
+    interval = binomtest(count, total).proportion_ci(method="wilson")
+    return (f"{count} of {total} ({100 * count / total:.0f} %, "
+            f"{100 * interval.low:.0f}–{100 * interval.high:.0f} %)")
+
+
+def pooled(experiment: str, entries: list[dict]) -> str:
+    """The closed-loop releases of every seed together, each share with its 95 % interval:
+    one release's outcome turns on small changes (docs/closed_loop.md), so a count over a
+    few seeds is a sample, not a figure."""
+    ok = [e for e in entries if "error" not in e]
+    releases = sum(e["releases"] for e in ok)
+    parts = [f"reached ≤ 1 m {share(sum(e['successes'] for e in ok), releases)}"]
+    if "stop_distances_m" in importlib.import_module(f"antcar_lab.{experiment}").PAPER:
+        stops = [(d, s) for e in ok for d, s in zip(e["stop_distances_m"], e["stopped"],
+                                                      strict=True)]
+        parts += [f"stopped ≤ 1.04 m {share(sum(s and d <= 1.04 for d, s in stops), releases)}",
+                  f"never stopped {share(sum(not s for _, s in stops), releases)}"]
+    return (f"Every seed's releases together ({len(ok)} seeds, 95 % Wilson intervals): "
+            + "; ".join(parts) + ".")
 
 
 def _row(cells: list[str]) -> str:
