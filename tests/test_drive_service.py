@@ -80,6 +80,9 @@ def test_teleop_takes_priority_then_hands_back(drive):
     worker.start()
     try:
         time.sleep(0.5)
+        # The drive can apply the teleop command before send() returns, so "before" ends
+        # at a time taken before the send.
+        teleop_sent = time.time_ns()
         teleop_from = probe.send("teleop", 0.7, 0.4)
         teleop_until = probe.stream("teleop", 0.7, 0.4, seconds=1.0)
         time.sleep(1.0)
@@ -90,7 +93,7 @@ def test_teleop_takes_priority_then_hands_back(drive):
     during = [m for m in applied if teleop_from + 50 * 10**6 < m.header.stamp_ns < teleop_until]
     assert during and all((m.source, m.steering, m.throttle) == ("teleop", 0.7, 0.4)
                           for m in during), proc.log()
-    before = [m for m in applied if m.header.stamp_ns < teleop_from and not is_neutral(m)]
+    before = [m for m in applied if m.header.stamp_ns < teleop_sent and not is_neutral(m)]
     after = [m for m in applied if m.header.stamp_ns > teleop_until + 10**9 * 0.6]
     assert before and all(m.source == "autonomous" and m.steering == -0.5 for m in before)
     assert after and all(m.source == "autonomous" and m.steering == -0.5 for m in after)
