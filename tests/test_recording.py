@@ -260,3 +260,10 @@ def test_lockstep_order_keeps_a_view_before_a_mode_its_answer_had_not_seen():
     # A control to the answer's own mode recorded ahead of the view stays ahead of it.
     order = lockstep_order([control("idle"), control("home"), view, answer("home")])
     assert [type(item.message) for item in order] == [Control, Control, Thumbnail, MBState]
+    # The first homing view heard before the "home" that was in effect for it (a recorded
+    # demo): it goes after that control, not back before every earlier mode switch.
+    order = lockstep_order([control("learn"), control("idle"), view, control("home"),
+                            answer("home")])
+    assert [(type(item.message), getattr(item.message, "value", None)) for item in order] == \
+        [(Control, "learn"), (Control, "idle"), (Control, "home"), (Thumbnail, None),
+         (MBState, None)]

@@ -74,16 +74,21 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
     recorded). Not past a `set_mode` its MBState shows was not yet in effect: the recorder may
     hear a control the run sent after the answer before it hears the answer, or even before
     it hears a step's first Thumbnail (which then goes before every `set_mode` to another mode
-    recorded since the last one to the mode of the step's first answer). A step's home vectors
+    recorded since the last one to the mode of the step's first answer), unless a `set_mode`
+    to that mode comes between the view and its answer: then the view was heard before the
+    control in effect for it, and goes after it, just before its answer. A step's home vectors
     move just before the step's first view (the mushroom pairs them; recorded, a vector may
     come a little after).
     """
     mode_of_step: dict[int, str] = {}  # the mode of a step's last answer
     first_mode_of_step: dict[int, str] = {}  # and of its first
-    for item in items:
+    first_answer: dict[int, int] = {}  # the index of a step's first answer
+    for i, item in enumerate(items):
         if isinstance(item.message, MBState):
             mode_of_step[item.message.step] = item.message.mode
             first_mode_of_step.setdefault(item.message.step, item.message.mode)
+        if topic_name(item) in ANSWERS:
+            first_answer.setdefault(item.message.step, i)
     position = {i: float(i) for i in range(len(items))}
     unanswered: dict[int, list[int]] = {}
     latest_set_mode: dict[str, int] = {}  # mode -> index of the newest set_mode to it
@@ -98,7 +103,13 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
             seen_steps.add(msg.step)
             unanswered.setdefault(msg.step, []).append(i)
             mode = first_mode_of_step.get(msg.step)
-            if first and isinstance(msg, Thumbnail) and mode is not None:
+            # A set_mode to the answer's mode still to come before the answer: the view was
+            # heard before the control that was in effect for it, and the answer places it.
+            switch_ahead = mode is not None and any(
+                isinstance(items[j].message, Control) and items[j].message.action == "set_mode"
+                and items[j].message.value == mode
+                for j in range(i + 1, first_answer.get(msg.step, i)))
+            if first and isinstance(msg, Thumbnail) and mode is not None and not switch_ahead:
                 ahead = [j for other, j in latest_set_mode.items()
                          if other != mode and j > latest_set_mode.get(mode, -1)]
                 if ahead:

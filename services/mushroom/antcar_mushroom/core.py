@@ -239,8 +239,15 @@ class MushroomCore:
         if mb is None:
             return None
         outputs = OutputStage(mb.config.steering, self._throttle_curve(mb))
-        outputs.steering.balance(mb.weights.mean(axis=1))
+        self._balance_steering(outputs, mb)
         return outputs
+
+    @staticmethod
+    def _balance_steering(outputs: OutputStage, mb: MushroomBody) -> None:
+        """The side factors of `[mushroom.steering] balance_sides`, only when it is on: the
+        mean weights cost a pass over every synapse."""
+        if mb.config.steering.balance_sides:
+            outputs.steering.balance(mb.weights.mean(axis=1))
 
     # --- controls ---------------------------------------------------------------------------
     def control(self, action: str, value: str) -> None:
@@ -254,7 +261,7 @@ class MushroomCore:
                     self.memory.end_warmup()
                 if value == "home" and self.outputs is not None:
                     self.outputs.reset()
-                    self.outputs.steering.balance(self.memory.mb.weights.mean(axis=1))
+                    self._balance_steering(self.outputs, self.memory.mb)
                     if self.mode != "home":
                         self._fit_throttle()
                 self.mode = value
