@@ -57,10 +57,14 @@ def topic_name(item: Recorded) -> str | None:
     return TOPIC_NAMES.get(item.topic)
 
 
-def _sets_mode_other_than(item: Recorded, mode: str | None) -> bool:
+def _set_mode(item: Recorded) -> str | None:
+    """The mode a recorded `set_mode` control sets; None for any other message."""
     msg = item.message
-    return (mode is not None and isinstance(msg, Control) and msg.action == "set_mode"
-            and msg.value != mode)
+    return msg.value if isinstance(msg, Control) and msg.action == "set_mode" else None
+
+
+def _sets_mode_other_than(item: Recorded, mode: str | None) -> bool:
+    return mode is not None and _set_mode(item) not in (None, mode)
 
 
 def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
@@ -96,20 +100,18 @@ def lockstep_order(items: Sequence[Recorded], view: type[Message] = Thumbnail
     held_back: set[int] = set()
     for i, item in enumerate(items):
         msg = item.message
-        if isinstance(msg, Control) and msg.action == "set_mode":
+        if _set_mode(item) is not None:
             latest_set_mode[msg.value] = i
         if isinstance(msg, view) and msg.step >= 0:
             first = msg.step not in seen_steps  # a repeat, even after the answer, is not
             seen_steps.add(msg.step)
             unanswered.setdefault(msg.step, []).append(i)
             mode = first_mode_of_step.get(msg.step)
-            # A set_mode to the answer's mode still to come before the answer: the view was
+            # Not held back when a set_mode to its answer's mode comes before the answer: it was
             # heard before the control that was in effect for it, and the answer places it.
-            switch_ahead = mode is not None and any(
-                isinstance(items[j].message, Control) and items[j].message.action == "set_mode"
-                and items[j].message.value == mode
-                for j in range(i + 1, first_answer.get(msg.step, i)))
-            if first and isinstance(msg, Thumbnail) and mode is not None and not switch_ahead:
+            if first and isinstance(msg, Thumbnail) and mode is not None and not any(
+                    _set_mode(items[j]) == mode
+                    for j in range(i + 1, first_answer.get(msg.step, i))):
                 ahead = [j for other, j in latest_set_mode.items()
                          if other != mode and j > latest_set_mode.get(mode, -1)]
                 if ahead:

@@ -222,10 +222,13 @@ def pooled(experiment: str, entries: list[dict]) -> str:
     ok = [e for e in entries if "error" not in e]
     releases = sum(e["releases"] for e in ok)
     parts = [f"reached ≤ 1 m {share(sum(e['successes'] for e in ok), releases)}"]
-    if "stop_distances_m" in importlib.import_module(f"antcar_lab.{experiment}").PAPER:
+    paper = importlib.import_module(f"antcar_lab.{experiment}").PAPER
+    if "stop_distances_m" in paper:
+        farthest = max(paper["stop_distances_m"])  # the target's limit: the paper's farthest
         stops = [(d, s) for e in ok for d, s in zip(e["stop_distances_m"], e["stopped"],
                                                       strict=True)]
-        parts += [f"stopped ≤ 1.04 m {share(sum(s and d <= 1.04 for d, s in stops), releases)}",
+        parts += [f"stopped ≤ {farthest:g} m "
+                  f"{share(sum(s and d <= farthest for d, s in stops), releases)}",
                   f"never stopped {share(sum(not s for _, s in stops), releases)}"]
     return (f"Every seed's releases together ({len(ok)} seeds, 95 % Wilson intervals): "
             + "; ".join(parts) + ".")

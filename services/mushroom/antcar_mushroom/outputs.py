@@ -95,7 +95,9 @@ class Steering:
             self.factors = side_balance(mean_weight)
 
     def update(self, unfamiliarity: np.ndarray) -> float:
-        raw = float(steering_signal(np.asarray(unfamiliarity, np.float32) * self.factors))
+        if self.config.balance_sides:  # off: no copy of the five values on every step
+            unfamiliarity = np.asarray(unfamiliarity, np.float32) * self.factors
+        raw = float(steering_signal(unfamiliarity))
         c = self.config
         previous = raw if self._smoothed is None else self._smoothed
         self._smoothed = c.smoothing * raw + (1.0 - c.smoothing) * previous
