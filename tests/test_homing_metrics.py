@@ -9,6 +9,7 @@ import pytest
 
 from antcar_lab.homing_metrics import (
     angular_error,
+    catch,
     circular_mean,
     circular_mean_direction,
     distance_bands,
@@ -146,3 +147,47 @@ def test_homing_directions_stacks_scans_and_rejects_bad_input():
         zero_crossing_direction(np.array([1.0, np.nan, -1.0]))
     with pytest.raises(ValueError, match="rule"):
         zero_crossing_direction(sawtooth_scan(0.0), rule="biggest")
+
+
+# --- catch: where turning as the scan says comes to rest ----------------------------------------
+
+def _towards(home: float, bias: float = 0.0) -> np.ndarray:
+    """A scan that turns every heading towards `home` (left when home is to the left)."""
+    return np.sin(home - scan_headings(H)) + bias
+
+
+@pytest.mark.parametrize("home", [0.05, 1.0, -2.5, math.pi - 0.01])  # off the samples
+def test_a_scan_towards_home_catches_every_heading_and_one_away_none(home):
+    assert catch(_towards(home), home) == 1.0
+    assert catch(-_towards(home), home) == 0.0  # its stable crossing faces away
+
+
+def test_two_crossings_split_the_headings_between_their_basins():
+    scan = np.sin(2 * (0.3 - scan_headings(H)))  # stable at 0.3 and 0.3 + pi
+    assert catch(scan, 0.3) == pytest.approx(0.5, abs=1 / H)
+    assert catch(scan, 0.3 + math.pi) == pytest.approx(0.5, abs=1 / H)
+    assert catch(scan, 0.3 + math.pi / 2) == 0.0
+    # A tolerance wide enough for both crossings catches every nonzero sample.
+    assert catch(scan, 0.3 + math.pi / 2, tolerance=math.pi / 2 + 0.01) == pytest.approx(
+        np.mean(scan != 0))
+
+
+def test_a_bias_larger_than_the_scan_spins_the_robot_and_catches_nothing():
+    assert stable_crossings(_towards(0.5, bias=1.5)) == []
+    assert catch(_towards(0.5, bias=1.5), 0.5) == 0.0
+    # A smaller bias moves the crossing asin(bias) to the biased side: caught within 45
+    # degrees at bias 0.5 (30 degrees off), not at bias 0.9 (64 degrees off).
+    assert catch(_towards(0.5, bias=0.5), 0.5) == 1.0
+    assert catch(_towards(0.5, bias=0.9), 0.5) == 0.0
+
+
+def test_a_zero_sample_rests_where_it_faces_and_bad_scans_are_refused():
+    scan = _towards(math.pi)
+    scan[:4] = 0.0  # headings 0-30 degrees: facing away from home, they stay so
+    assert catch(scan, math.pi) == pytest.approx((H - 4) / H)
+    scan = _towards(0.1)
+    scan[0] = 0.0  # heading 0, within 45 degrees of home: it stays there, caught
+    assert catch(scan, 0.1) == 1.0
+    assert catch(np.zeros(H), 0.0) == 0.0  # no signal at all
+    with pytest.raises(ValueError, match="NaN"):
+        catch(np.array([0.1, math.nan, -0.1, 0.2]), 0.0)

@@ -11,6 +11,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                  "familiarity vs distance"),
     "diagnose-nest": ("antcar_lab.nest_diagnostics", "the nest MBON's familiarity against "
                       "distance from the nest, per way of learning the nest spin"),
+    "diagnose-steering": ("antcar_lab.steering_diagnostics", "where a run's learned memory "
+                          "steers a car, place by place round the nest"),
     "report": ("antcar_lab.report", "Experiments 1-4 across the world suite beside the paper "
                "(report.md)"),
     "exp2": ("antcar_lab.exp2", "Experiment 2: operator-labelled circular walks, then homing"),

@@ -197,6 +197,20 @@ def write_json(path: Path, document: dict) -> None:
                      .encode())
 
 
+def write_diagnosis(document: dict, out: Path, figure, summary_text, as_json: bool) -> int:
+    """A diagnostic command's ending: `figure(document, out)` and results.json written to `out`,
+    then the document (`as_json`) or `summary_text(document)` printed. Returns 0."""
+    out.mkdir(parents=True, exist_ok=True)
+    document["plots"] = [figure(document, out)]
+    write_json(out / "results.json", document)
+    if as_json:
+        print(json.dumps(document, indent=1, default=_json_default))
+    else:
+        print(summary_text(document))
+        print(f"written: {out / 'results.json'}, {out / document['plots'][0]}")
+    return 0
+
+
 def _json_default(value):
     if isinstance(value, np.generic):
         return value.item()

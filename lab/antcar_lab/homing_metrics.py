@@ -20,6 +20,8 @@ Two estimates of the homing direction come out of a scan:
   end there with how firmly they are pushed. ``rule="slope"`` picks the steepest crossing
   instead. Ties go to the larger slope, then the earlier crossing. No stable crossing (all
   samples of one sign or zero) gives NaN: a robot obeying that scan would spin on the spot.
+  `catch` asks the closed loop's question of a scan instead: from how many starting headings
+  does the robot come to rest facing within 45 degrees of the nest.
 * `circular_mean_direction` - every sample votes for the side the steering points to: the
   direction ``theta_j + pi/2`` (nest on the left) weighted by ``s_j``, so negative samples vote
   for ``theta_j - pi/2``. The estimate is the argument of ``sum_j s_j exp(i (theta_j + pi/2))``.
@@ -104,7 +106,13 @@ def stable_crossings(steering: np.ndarray) -> list[tuple[float, float, float]]:
     ``slope`` is the drop of steering per radian across the crossing (positive), ``direction``
     is in [0, 2 pi). See the module docstring for the definitions.
     """
-    s = _check_scan(steering)
+    return [(float(d), float(area), float(slope)) for d, area, slope, _ in
+            _crossings(_check_scan(steering))]
+
+
+def _crossings(s: np.ndarray) -> list[list]:
+    """`stable_crossings` of a checked scan as [direction, basin_area, slope, start], with start
+    the last positive sample before the crossing."""
     n = s.size
     step = 2.0 * np.pi / n
     nonzero = np.flatnonzero(s != 0)
@@ -129,15 +137,22 @@ def stable_crossings(steering: np.ndarray) -> list[tuple[float, float, float]]:
         slope = (s[ia] - s[ib]) / (gap * step)
         crossings.append([direction, 0.0, slope, ia])
     _add_basin_areas(s, crossings, step)
-    return [(float(d), float(area), float(slope)) for d, area, slope, _ in crossings]
+    return crossings
 
 
 def _add_basin_areas(s: np.ndarray, crossings: list[list], step: float) -> None:
     """Adds to each crossing the |s| * step of the samples that flow into it."""
-    # The last positive sample before each crossing, in ascending sample order.
-    starts = np.array([c[3] for c in crossings])
+    for j, k in _basins(s, [c[3] for c in crossings]).items():
+        crossings[k][1] += abs(s[j]) * step
+
+
+def _basins(s: np.ndarray, starts: list[int]) -> dict[int, int]:
+    """For each nonzero sample j, the index into `starts` (the last positive sample before each
+    stable crossing) of the crossing a robot turning as s[j] says reaches."""
+    starts = np.array(starts)
     order = np.argsort(starts)
     sorted_starts = starts[order]
+    flows = {}
     for j in np.flatnonzero(s != 0):
         if s[j] > 0:
             # Turning left: the first crossing whose positive end is at or after j.
@@ -145,7 +160,25 @@ def _add_basin_areas(s: np.ndarray, crossings: list[list], step: float) -> None:
         else:
             # Turning right: the last crossing whose positive end is before j.
             k = (np.searchsorted(sorted_starts, j, side="left") - 1) % len(order)
-        crossings[order[k]][1] += abs(s[j]) * step
+        flows[int(j)] = int(order[k])
+    return flows
+
+
+def catch(steering: np.ndarray, home: float, tolerance: float = math.radians(45)) -> float:
+    """The share of a scan's headings from which a robot turning as the steering says comes to
+    rest (at the stable crossing its turn reaches) within `tolerance` of `home`, the direction to
+    the nest (radians): 1 when the scan points home from any heading; a random crossing gives
+    tolerance / pi. A zero sample does not turn the robot: it is caught where its own heading is
+    within `tolerance`. A scan without a stable crossing catches nothing (the robot would spin
+    on the spot, or has no signal). A static picture: a car also moves while it turns."""
+    s = _check_scan(steering)
+    crossings = _crossings(s)
+    if not crossings:
+        return 0.0
+    ends = _basins(s, [c[3] for c in crossings])
+    rest = [crossings[ends[j]][0] if j in ends else heading
+            for j, heading in enumerate(scan_headings(s.size))]
+    return float(np.mean(angular_error(np.array(rest), home) <= tolerance))
 
 
 def zero_crossing_direction(steering: np.ndarray, rule: str = "area") -> float:

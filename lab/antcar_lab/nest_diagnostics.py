@@ -53,7 +53,6 @@ TEST_JITTER_DEG = 20.0
 NEAR_M = 0.5  # "at the nest": the stops the paper's robot made were within about this
 FAR_M = (1.0, 2.0)  # views the car should still drive on from
 WARMUP_SWEEP = (45, 90, 180, 360)
-RENDER_BATCH = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,28 +107,17 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
                  ) -> tuple[NestViews, object]:
     """Every view, and the optic lobes (for the mushroom body's n_pn); the spin starts at
     `spin_heading_deg` (None: where Experiment 4's does)."""
-    from tqdm import tqdm
-
-    from antcar.sim_settings import sim_settings
-    from antcar_camera.optic_lobes import OpticLobes
-    from antcar_camera.service import make_source
-    from antcar_camera.settings import camera_settings
-    from antcar_camera.sim.render import FisheyeRenderer
-    from antcar_camera.sim_source import load_world
     from antcar_drive.settings import drive_settings, teleop_settings
     from antcar_lab import exp4
     from antcar_lab.closed_loop.protocol import choose_nest
+    from antcar_lab.sim_views import SimViews
     from antcar_mushroom import Label
 
-    world = load_world(sim_settings(config))
+    sim_views = SimViews(config)
+    world = sim_views.world
     teleop = teleop_settings(config)[0]
     walk_radius = float(getattr(teleop, exp4.PROTOCOL.radius_setting))
     nest = choose_nest(world, walk_radius, exp4.PROTOCOL.reach_m, seed)
-    source, lobe_config, _ = make_source("sim", camera_settings(config), config)
-    lobes = OpticLobes(lobe_config)
-    renderer = FisheyeRenderer(world, size=source.settings.size,
-                               supersample=source.settings.supersample, fov_deg=source.fov_deg,
-                               camera_height=source.settings.camera_height)
 
     def is_clear(points: np.ndarray) -> np.ndarray:
         return world.clearance(points) >= CLEARANCE_M
@@ -149,18 +137,11 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
                                   is_clear, rng)
 
     everything = np.concatenate([spin, walk, test])
-    pns = []
-    with tqdm(total=len(everything), desc=f"render {world.name}", unit="view",
-              file=sys.stderr, disable=not show_progress) as progress:
-        for start in range(0, len(everything), RENDER_BATCH):
-            batch = everything[start:start + RENDER_BATCH]
-            pns.append(lobes.process_batch(renderer.render_batch(batch)))
-            progress.update(len(batch))
-    pns = np.concatenate(pns)
+    pns = sim_views.pns(everything, show_progress)
     n_spin, n_walk = len(spin), len(walk)
     views = NestViews(nest, spin[0].tolist(), pns[:n_spin], pns[n_spin:n_spin + n_walk], labels,
                       pns[n_spin + n_walk:], distance)
-    return views, lobes
+    return views, sim_views.lobes
 
 
 # --- learning -------------------------------------------------------------------------------
@@ -239,7 +220,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from antcar_lab.exp1 import write_json
+    from antcar_lab.exp1 import write_diagnosis
 
     try:
         if args.walk_views < 1:
@@ -253,17 +234,7 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError, OSError) as error:
         print(f"antcar diagnose-nest: {error}", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
-    document["plots"] = [figure(document, args.out)]
-    write_json(args.out / "results.json", document)
-    if args.json:
-        import json
-
-        print(json.dumps(document, indent=1))
-    else:
-        print(summary_text(document))
-        print(f"written: {args.out / 'results.json'}, {args.out / document['plots'][0]}")
-    return 0
+    return write_diagnosis(document, args.out, figure, summary_text, args.json)
 
 
 def diagnose(config, args: argparse.Namespace, show_progress: bool) -> dict:
