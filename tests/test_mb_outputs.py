@@ -8,6 +8,7 @@ from helpers_mb import random_views
 
 from antcar_mushroom import (
     Label,
+    LostSearch,
     MushroomBody,
     OutputStage,
     Steering,
@@ -69,6 +70,50 @@ def test_side_balance_of_equal_or_empty_sides_is_one_and_bad_weights_are_named()
     for bad in (np.ones(4), np.array([0.5, np.nan, 0.5, 0.5, 0.5]), -np.ones(5)):
         with pytest.raises(ValueError, match="mean weights"):
             side_balance(bad)
+
+
+def _sides(level: float) -> np.ndarray:
+    """Unfamiliarities with both sides alike (raw steering 0) at `level`, the nest MBON at 0.5."""
+    return np.array([level, level, level, level, 0.5], np.float32)
+
+
+def test_lost_search_turns_only_while_the_sides_read_clearly_above_their_best():
+    search = LostSearch(turn=0.5, margin=0.05, smoothing=1.0)
+    # Familiarity improving or holding: never lost.
+    assert [search(_sides(u)) for u in (0.55, 0.52, 0.50, 0.50, 0.53)] == [0.0] * 5
+    # More than the margin above the best (0.50): the turn, until the car is back.
+    assert search(_sides(0.56)) == 0.5
+    assert search(_sides(0.60)) == 0.5
+    assert search(_sides(0.54)) == 0.0
+    # The nest MBON plays no part.
+    assert search(np.array([0.51, 0.51, 0.51, 0.51, 1.0], np.float32)) == 0.0
+    search.reset()  # a new homing run: its own best
+    assert search(_sides(0.60)) == 0.0
+
+
+def test_lost_search_smoothing_lets_no_single_view_start_the_turn():
+    search = LostSearch(turn=-0.4, margin=0.05, smoothing=0.1)
+    for _ in range(30):
+        search(_sides(0.50))
+    assert search(_sides(0.80)) == 0.0  # one odd view moves the average 0.03
+    turns = [search(_sides(0.60)) for _ in range(30)]
+    assert turns[0] == 0.0 and turns[-1] == -0.4  # a lasting rise does
+
+
+def test_steering_adds_the_search_turn_only_when_configured():
+    rising = [_sides(u) for u in np.linspace(0.5, 0.7, 20)]
+    plain = Steering.from_config(SteeringConfig(gain=4.0))
+    searching = Steering.from_config(SteeringConfig(gain=4.0, search_turn=0.3,
+                                                    search_smoothing=1.0))
+    assert plain.search is None
+    assert [plain.update(u) for u in rising] == [0.0] * 20
+    commands = [searching.update(u) for u in rising]
+    assert commands[0] == 0.0 and commands[-1] == pytest.approx(0.3)
+    searching.reset()  # homing restarts: the best is forgotten
+    assert searching.update(rising[-1]) == 0.0
+    for bad in ({"search_turn": 1.5}, {"search_margin": -0.1}, {"search_smoothing": 0.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            SteeringConfig(**bad)
 
 
 def test_steering_smoothing_follows_a_step_gradually():

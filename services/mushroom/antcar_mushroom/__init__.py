@@ -18,6 +18,7 @@ from antcar_mushroom.learning import LEARNING_RULES, LearningRule, OneShotDepres
 from antcar_mushroom.memory import VisualMemory
 from antcar_mushroom.model import MBConfig, MushroomBody
 from antcar_mushroom.outputs import (
+    LostSearch,
     OutputStage,
     Steering,
     SteeringConfig,
@@ -36,6 +37,7 @@ __all__ = [
     "LEARNING_RULES",
     "Label",
     "LearningRule",
+    "LostSearch",
     "MBConfig",
     "MBON_NAMES",
     "MushroomBody",

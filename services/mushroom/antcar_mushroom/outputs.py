@@ -54,19 +54,64 @@ class SteeringConfig:
     (1 = no smoothing). derivative_gain: weight of the per-step change of the smoothed signal
     (damps oscillation; per control step, the loop runs at a fixed rate). balance_sides: scale
     the side MBONs by `side_balance` of the memory homing starts with (the paper does not say;
-    config/antcar.toml gives the evidence)."""
+    config/antcar.toml gives the evidence). search_turn, search_margin, search_smoothing: the
+    turn of `LostSearch` (0: off), and when it starts."""
 
     gain: float = 4.0  # config/antcar.toml [mushroom.steering] says why
     smoothing: float = 1.0
     derivative_gain: float = 0.0
     balance_sides: bool = False
+    search_turn: float = 0.0
+    search_margin: float = 0.05
+    search_smoothing: float = 0.05
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.smoothing <= 1.0:
-            raise ValueError(f"steering.smoothing must be in (0, 1]; got {self.smoothing!r}")
+        for name in ("smoothing", "search_smoothing"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ValueError(f"steering.{name} must be in (0, 1]; got "
+                                 f"{getattr(self, name)!r}")
         for name in ("gain", "derivative_gain"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"steering.{name} must be finite; got {getattr(self, name)!r}")
+        if not -1.0 <= self.search_turn <= 1.0:
+            raise ValueError(f"steering.search_turn must be in [-1, 1]; got "
+                             f"{self.search_turn!r}")
+        if not 0.0 <= self.search_margin < 1.0:
+            raise ValueError(f"steering.search_margin must be in [0, 1); got "
+                             f"{self.search_margin!r}")
+
+
+class LostSearch:
+    """A turn for a car that has driven out of what it knows (the paper has none; our choice).
+
+    The side MBONs read higher where the walks never went: views 12 m from the nest are less
+    familiar to them than views within 4 m for 90-97 % of pairs in the development worlds
+    (`antcar diagnose-steering`). A car whose steering points it out of the walks' area keeps
+    going, since away from its memory the left and right MBONs read alike. So while the side
+    MBONs' smoothed mean unfamiliarity is more than `margin` above the lowest it has been since
+    homing started (the most familiar place this run has seen, so no position and no
+    calibration is needed), `turn` is added to the steering: the car loops back towards where
+    its views were familiar, and the memory's own steering takes over there again."""
+
+    def __init__(self, turn: float, margin: float, smoothing: float):
+        self.turn, self.margin, self.smoothing = turn, margin, smoothing
+        self.reset()
+
+    def reset(self) -> None:
+        self._level: float | None = None
+        self._lowest = math.inf
+
+    def lost(self, unfamiliarity: np.ndarray) -> bool:
+        """Whether the car is lost, after one more view's unfamiliarities (5, `MBON_NAMES`)."""
+        side = float(np.mean(unfamiliarity[:NEST_MBON]))
+        w = self.smoothing
+        self._level = side if self._level is None else w * side + (1.0 - w) * self._level
+        self._lowest = min(self._lowest, self._level)
+        return self._level > self._lowest + self.margin
+
+    def __call__(self, unfamiliarity: np.ndarray) -> float:
+        """The turn to add for this view: `turn` while lost, else 0."""
+        return self.turn if self.lost(unfamiliarity) else 0.0
 
 
 class Steering:
@@ -75,10 +120,16 @@ class Steering:
     def __init__(self, gain: float = SteeringConfig.gain,
                  smoothing: float = SteeringConfig.smoothing,
                  derivative_gain: float = SteeringConfig.derivative_gain,
-                 balance_sides: bool = SteeringConfig.balance_sides):
-        self.config = SteeringConfig(gain, smoothing, derivative_gain, balance_sides)
+                 balance_sides: bool = SteeringConfig.balance_sides,
+                 search_turn: float = SteeringConfig.search_turn,
+                 search_margin: float = SteeringConfig.search_margin,
+                 search_smoothing: float = SteeringConfig.search_smoothing):
+        self.config = SteeringConfig(gain, smoothing, derivative_gain, balance_sides,
+                                     search_turn, search_margin, search_smoothing)
         self._smoothed: float | None = None
         self.factors = np.ones(5, np.float32)  # side_balance's, set by `balance`
+        self.search = (LostSearch(search_turn, search_margin, search_smoothing)
+                       if search_turn else None)
 
     @classmethod
     def from_config(cls, config: SteeringConfig) -> Steering:
@@ -87,6 +138,8 @@ class Steering:
     def reset(self) -> None:
         """Forget the filter state (e.g. when homing restarts)."""
         self._smoothed = None
+        if self.search is not None:
+            self.search.reset()
 
     def balance(self, mean_weight: np.ndarray) -> None:
         """Scale the side MBONs for a memory with these mean synapse weights, when the config
@@ -102,6 +155,8 @@ class Steering:
         previous = raw if self._smoothed is None else self._smoothed
         self._smoothed = c.smoothing * raw + (1.0 - c.smoothing) * previous
         command = c.gain * self._smoothed + c.derivative_gain * (self._smoothed - previous)
+        if self.search is not None:
+            command += self.search(unfamiliarity)
         return float(np.clip(command, -1.0, 1.0))
 
 
