@@ -78,40 +78,54 @@ def _sides(level: float) -> np.ndarray:
 
 
 def test_lost_search_turns_only_while_the_sides_read_clearly_above_their_best():
-    search = LostSearch(turn=0.5, margin=0.05, smoothing=1.0)
+    search = LostSearch(turn=0.5, margin=0.05, smoothing=1.0, spiral_views=1e9)
     # Familiarity improving or holding: never lost.
-    assert [search(_sides(u)) for u in (0.55, 0.52, 0.50, 0.50, 0.53)] == [0.0] * 5
+    assert [search(_sides(u)) for u in (0.55, 0.52, 0.50, 0.50, 0.53)] == [None] * 5
     # More than the margin above the best (0.50): the turn, until the car is back.
-    assert search(_sides(0.56)) == 0.5
-    assert search(_sides(0.60)) == 0.5
-    assert search(_sides(0.54)) == 0.0
+    assert search(_sides(0.56)) == pytest.approx(0.5)
+    assert search(_sides(0.60)) == pytest.approx(0.5)
+    assert search(_sides(0.54)) is None
     # The nest MBON plays no part.
-    assert search(np.array([0.51, 0.51, 0.51, 0.51, 1.0], np.float32)) == 0.0
+    assert search(np.array([0.51, 0.51, 0.51, 0.51, 1.0], np.float32)) is None
     search.reset()  # a new homing run: its own best
-    assert search(_sides(0.60)) == 0.0
+    assert search(_sides(0.60)) is None
 
 
-def test_lost_search_smoothing_lets_no_single_view_start_the_turn():
-    search = LostSearch(turn=-0.4, margin=0.05, smoothing=0.1)
+def test_lost_search_spirals_out_and_starts_again_after_the_car_is_back():
+    search = LostSearch(turn=-0.4, margin=0.05, smoothing=1.0, spiral_views=10)
+    search(_sides(0.50))
+    turns = np.array([search(_sides(0.60)) for _ in range(31)])
+    # turn / sqrt(1 + n / spiral_views): the radius (about 1 / turn) squared grows linearly.
+    np.testing.assert_allclose(turns, -0.4 / np.sqrt(1 + np.arange(31) / 10))
+    np.testing.assert_allclose(np.diff((0.4 / turns) ** 2), 0.1)
+    assert search(_sides(0.5)) is None  # back on familiar ground
+    assert search(_sides(0.60)) == pytest.approx(-0.4)  # lost again: tight loops first
+
+
+def test_lost_search_smoothing_lets_no_single_view_start_the_search():
+    search = LostSearch(turn=0.4, margin=0.05, smoothing=0.1, spiral_views=30)
     for _ in range(30):
         search(_sides(0.50))
-    assert search(_sides(0.80)) == 0.0  # one odd view moves the average 0.03
+    assert search(_sides(0.80)) is None  # one odd view moves the average 0.03
     turns = [search(_sides(0.60)) for _ in range(30)]
-    assert turns[0] == 0.0 and turns[-1] == -0.4  # a lasting rise does
+    assert turns[0] is None and turns[-1] is not None  # a lasting rise does
 
 
-def test_steering_adds_the_search_turn_only_when_configured():
-    rising = [_sides(u) for u in np.linspace(0.5, 0.7, 20)]
+def test_steering_is_replaced_by_the_search_only_when_configured():
+    left = np.array([0.4, 0.6, 0.4, 0.6, 0.5], np.float32)  # raw +0.4: turn left, 1 at gain 4
+    rising = [left + d for d in np.linspace(0.0, 0.2, 20, dtype=np.float32)]
     plain = Steering.from_config(SteeringConfig(gain=4.0))
-    searching = Steering.from_config(SteeringConfig(gain=4.0, search_turn=0.3,
-                                                    search_smoothing=1.0))
+    searching = Steering.from_config(SteeringConfig(gain=4.0, search_turn=-0.3,
+                                                    search_smoothing=1.0,
+                                                    search_spiral_views=1e9))
     assert plain.search is None
-    assert [plain.update(u) for u in rising] == [0.0] * 20
+    assert [plain.update(u) for u in rising] == [1.0] * 20
     commands = [searching.update(u) for u in rising]
-    assert commands[0] == 0.0 and commands[-1] == pytest.approx(0.3)
+    assert commands[0] == 1.0 and commands[-1] == pytest.approx(-0.3)  # the memory is ignored
     searching.reset()  # homing restarts: the best is forgotten
-    assert searching.update(rising[-1]) == 0.0
-    for bad in ({"search_turn": 1.5}, {"search_margin": -0.1}, {"search_smoothing": 0.0}):
+    assert searching.update(rising[-1]) == 1.0
+    for bad in ({"search_turn": 1.5}, {"search_margin": -0.1}, {"search_smoothing": 0.0},
+                {"search_spiral_views": 0.0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             SteeringConfig(**bad)
 

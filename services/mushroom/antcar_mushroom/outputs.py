@@ -54,8 +54,8 @@ class SteeringConfig:
     (1 = no smoothing). derivative_gain: weight of the per-step change of the smoothed signal
     (damps oscillation; per control step, the loop runs at a fixed rate). balance_sides: scale
     the side MBONs by `side_balance` of the memory homing starts with (the paper does not say;
-    config/antcar.toml gives the evidence). search_turn, search_margin, search_smoothing: the
-    turn of `LostSearch` (0: off), and when it starts."""
+    config/antcar.toml gives the evidence). search_turn, search_margin, search_smoothing,
+    search_spiral_views: `LostSearch`'s first turn (0: off), when it starts, and its spiral."""
 
     gain: float = 4.0  # config/antcar.toml [mushroom.steering] says why
     smoothing: float = 1.0
@@ -64,6 +64,7 @@ class SteeringConfig:
     search_turn: float = 0.0
     search_margin: float = 0.05
     search_smoothing: float = 0.05
+    search_spiral_views: float = 30.0
 
     def __post_init__(self) -> None:
         for name in ("smoothing", "search_smoothing"):
@@ -76,30 +77,39 @@ class SteeringConfig:
         if not -1.0 <= self.search_turn <= 1.0:
             raise ValueError(f"steering.search_turn must be in [-1, 1]; got "
                              f"{self.search_turn!r}")
+        if not (math.isfinite(self.search_spiral_views) and self.search_spiral_views > 0):
+            raise ValueError(f"steering.search_spiral_views must be positive; got "
+                             f"{self.search_spiral_views!r}")
         if not 0.0 <= self.search_margin < 1.0:
             raise ValueError(f"steering.search_margin must be in [0, 1); got "
                              f"{self.search_margin!r}")
 
 
 class LostSearch:
-    """A turn for a car that has driven out of what it knows (the paper has none; our choice).
+    """A search loop for a car that has driven out of what it knows (the paper has none; our
+    choice, after the development runs' cars that drove straight out of the walks' area).
 
     The side MBONs read higher where the walks never went: views 12 m from the nest are less
     familiar to them than views within 4 m for 90-97 % of pairs in the development worlds
-    (`antcar diagnose-steering`). A car whose steering points it out of the walks' area keeps
-    going, since away from its memory the left and right MBONs read alike. So while the side
-    MBONs' smoothed mean unfamiliarity is more than `margin` above the lowest it has been since
-    homing started (the most familiar place this run has seen, so no position and no
-    calibration is needed), `turn` is added to the steering: the car loops back towards where
-    its views were familiar, and the memory's own steering takes over there again."""
+    (`antcar diagnose-steering`), while out there the left and right MBONs read alike and the
+    steering signal says little. So while the side MBONs' smoothed mean unfamiliarity is more
+    than `margin` above the lowest it has been since homing started (the most familiar place
+    this run has seen: no position and no calibration needed), the steering is replaced by a
+    turn that starts at `turn` and falls as turn / sqrt(1 + n / spiral_views), n the views since
+    the car got lost: at a steady speed an outward spiral with about evenly spaced loops
+    (radius about proportional to 1 / turn, so its square grows linearly with the path), which
+    sweeps back over the familiar ground round where the car got lost. There the memory steers
+    again."""
 
-    def __init__(self, turn: float, margin: float, smoothing: float):
+    def __init__(self, turn: float, margin: float, smoothing: float, spiral_views: float):
         self.turn, self.margin, self.smoothing = turn, margin, smoothing
+        self.spiral_views = spiral_views
         self.reset()
 
     def reset(self) -> None:
         self._level: float | None = None
         self._lowest = math.inf
+        self.views_lost = 0
 
     def lost(self, unfamiliarity: np.ndarray) -> bool:
         """Whether the car is lost, after one more view's unfamiliarities (5, `MBON_NAMES`)."""
@@ -109,9 +119,13 @@ class LostSearch:
         self._lowest = min(self._lowest, self._level)
         return self._level > self._lowest + self.margin
 
-    def __call__(self, unfamiliarity: np.ndarray) -> float:
-        """The turn to add for this view: `turn` while lost, else 0."""
-        return self.turn if self.lost(unfamiliarity) else 0.0
+    def __call__(self, unfamiliarity: np.ndarray) -> float | None:
+        """The search's steering for this view, or None when the car is not lost."""
+        if not self.lost(unfamiliarity):
+            self.views_lost = 0
+            return None
+        self.views_lost += 1
+        return self.turn / math.sqrt(1.0 + (self.views_lost - 1) / self.spiral_views)
 
 
 class Steering:
@@ -123,13 +137,15 @@ class Steering:
                  balance_sides: bool = SteeringConfig.balance_sides,
                  search_turn: float = SteeringConfig.search_turn,
                  search_margin: float = SteeringConfig.search_margin,
-                 search_smoothing: float = SteeringConfig.search_smoothing):
+                 search_smoothing: float = SteeringConfig.search_smoothing,
+                 search_spiral_views: float = SteeringConfig.search_spiral_views):
         self.config = SteeringConfig(gain, smoothing, derivative_gain, balance_sides,
-                                     search_turn, search_margin, search_smoothing)
+                                     search_turn, search_margin, search_smoothing,
+                                     search_spiral_views)
         self._smoothed: float | None = None
         self.factors = np.ones(5, np.float32)  # side_balance's, set by `balance`
-        self.search = (LostSearch(search_turn, search_margin, search_smoothing)
-                       if search_turn else None)
+        self.search = (LostSearch(search_turn, search_margin, search_smoothing,
+                                  search_spiral_views) if search_turn else None)
 
     @classmethod
     def from_config(cls, config: SteeringConfig) -> Steering:
@@ -155,8 +171,9 @@ class Steering:
         previous = raw if self._smoothed is None else self._smoothed
         self._smoothed = c.smoothing * raw + (1.0 - c.smoothing) * previous
         command = c.gain * self._smoothed + c.derivative_gain * (self._smoothed - previous)
-        if self.search is not None:
-            command += self.search(unfamiliarity)
+        searching = None if self.search is None else self.search(unfamiliarity)
+        if searching is not None:
+            command = searching
         return float(np.clip(command, -1.0, 1.0))
 
 
