@@ -196,7 +196,8 @@ def test_the_repository_config_reads_into_the_model():
 PAPER_DEFAULTS = {"camera.normalisation", "mushroom.pn_per_kc", "mushroom.learning_rule",
                   "mushroom.pn_adaptation", "mushroom.pn_adaptation_warmup",
                   "mushroom.nest_learning_rule", "mushroom.nest_view_turns",
-                  "mushroom.throttle.smoothing"}
+                  "mushroom.throttle.smoothing", "mushroom.steering.gain",
+                  "mushroom.steering.balance_sides", "mushroom.steering.search_turn"}
 
 
 def _flat(value, where: str) -> dict:

@@ -168,7 +168,7 @@ def figure(document: dict, out: Path) -> str:
     from antcar_lab.plots import NEST_STYLE, save_figure
 
     fig, (ax_map, ax_catch) = plt.subplots(1, 2, figsize=(11, 5))
-    scale = 0.4 * min(d for d in document["distance_m"] if d > 0)
+    scale = 0.07 * max(document["distance_m"])  # arrow length: readable on the whole map
     for place in document["places"]:
         home = math.atan2(document["nest"][1] - place["y"], document["nest"][0] - place["x"])
         for h in place["as learned"]:
