@@ -144,6 +144,7 @@ class Steering:
                                      search_spiral_views)
         self._smoothed: float | None = None
         self.factors = np.ones(5, np.float32)  # side_balance's, set by `balance`
+        self._balanced = np.empty(5, np.float32)  # the scaled values, without a new array a step
         self.search = (LostSearch(search_turn, search_margin, search_smoothing,
                                   search_spiral_views) if search_turn else None)
 
@@ -164,8 +165,8 @@ class Steering:
             self.factors = side_balance(mean_weight)
 
     def update(self, unfamiliarity: np.ndarray) -> float:
-        if self.config.balance_sides:  # off: no copy of the five values on every step
-            unfamiliarity = np.asarray(unfamiliarity, np.float32) * self.factors
+        if self.config.balance_sides:
+            unfamiliarity = np.multiply(unfamiliarity, self.factors, out=self._balanced)
         raw = float(steering_signal(unfamiliarity))
         c = self.config
         previous = raw if self._smoothed is None else self._smoothed
