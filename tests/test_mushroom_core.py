@@ -154,6 +154,29 @@ def test_balanced_steering_takes_the_side_factors_of_the_memory_homing_starts_wi
         assert answer.steering == outputs(replay.unfamiliarity(thumbnail(view, -1).pn()))[0]
 
 
+def test_each_homing_start_gives_the_lost_search_a_fresh_reference(tmp_path):
+    steering = dataclasses.replace(STEERING, search_turn=0.7, search_smoothing=1.0,
+                                   search_margin=0.05, search_spiral_views=1e9)  # no spiral
+
+    def searching(n_pn: int, code: PNCode | None = CODE) -> MBConfig:
+        return dataclasses.replace(config(n_pn, code), steering=steering)
+
+    memory = MemoryKeeper(tmp_path / "memory.acmb", 50, searching, Counter())
+    core = MushroomCore(memory, Labeller(staleness_s=1.0), 1.0, None, 1, 1)
+    learned, novel = images(6, seed=31), images(1, seed=32)[0]
+    core.control("set_mode", "learn")
+    for step, view in enumerate(learned):
+        core.control("set_label", "left" if step % 2 else "right")
+        core.handle(thumbnail(view, step), None)
+    side = core.memory.mb.unfamiliarity(thumbnail(novel, 0).pn())[:4].mean()
+    assert side - core.memory.mb.unfamiliarity(thumbnail(learned[0], 0).pn())[:4].mean() > 0.05
+    core.control("set_mode", "home")
+    core.handle(thumbnail(learned[0], -1), None)  # familiar: the run's best so far
+    assert core.handle(thumbnail(novel, -2), None).steering == pytest.approx(0.7)  # lost
+    core.control("set_mode", "home")  # a new release: what it sees first is its best
+    assert core.handle(thumbnail(novel, -3), None).steering != pytest.approx(0.7)
+
+
 @pytest.mark.parametrize("turns, quarters", [(1, ()), (2, (2,)), (4, (1, 2, 3))])
 def test_nest_views_are_learned_as_seen_and_turned_in_place(tmp_path, turns, quarters):
     core = make_core(tmp_path, nest_view_turns=turns)
