@@ -197,6 +197,12 @@ def write_json(path: Path, document: dict) -> None:
                      .encode())
 
 
+def add_diagnosis_arguments(parser: argparse.ArgumentParser) -> None:
+    """--json and --quiet, as a diagnostic command (`write_diagnosis`) takes them."""
+    parser.add_argument("--json", action="store_true", help="print results.json on stdout")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+
+
 def write_diagnosis(document: dict, out: Path, figure, summary_text, as_json: bool) -> int:
     """A diagnostic command's ending: `figure(document, out)` and results.json written to `out`,
     then the document (`as_json`) or `summary_text(document)` printed. Returns 0."""

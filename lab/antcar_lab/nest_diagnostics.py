@@ -194,6 +194,7 @@ def learn_scheme(model, scheme: Scheme, views: NestViews) -> dict:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from antcar_camera.sim.suite import NAMES as WORLD_NAMES
+    from antcar_lab.exp1 import add_diagnosis_arguments
 
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = ("Writes results.json and nest_familiarity.png to --out. docs/closed_loop.md, "
@@ -215,8 +216,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "+x (default: the one exp4 draws for the seed)")
     parser.add_argument("--out", type=Path, default=Path("out") / "diagnose-nest",
                         help="results.json and the figure go here (default out/diagnose-nest)")
-    parser.add_argument("--json", action="store_true", help="print results.json on stdout")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    add_diagnosis_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -197,6 +197,8 @@ def figure(document: dict, out: Path) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from antcar_lab.exp1 import add_diagnosis_arguments
+
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = "Writes results.json and steering_field.png. docs/closed_loop.md, Experiment 4."
     parser.add_argument("run", type=Path, help="a run folder of antcar exp2, exp3, exp4 or demo")
@@ -210,8 +212,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--headings", type=int, default=HEADINGS,
                         help=f"headings per place (default {HEADINGS})")
     parser.add_argument("--out", type=Path, help="default: RUN/diagnose-steering")
-    parser.add_argument("--json", action="store_true", help="print results.json on stdout")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    add_diagnosis_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
