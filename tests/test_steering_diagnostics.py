@@ -87,3 +87,5 @@ def test_diagnose_steering_refuses_a_folder_without_a_run(tmp_path, capsys):
     assert "memory.acmb" in capsys.readouterr().err
     assert main(["diagnose-steering", str(run), "--bearings", "0", "-q"]) == 2
     assert "--bearings" in capsys.readouterr().err
+    assert main(["diagnose-steering", str(run), "--headings", "2", "-q"]) == 2
+    assert "--headings" in capsys.readouterr().err

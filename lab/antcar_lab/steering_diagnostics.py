@@ -222,6 +222,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.bearings < 1:
             raise ValueError(f"--bearings {args.bearings} must be at least 1")
+        if args.headings < 3:
+            raise ValueError(f"--headings {args.headings} must be at least 3")
         if not all(math.isfinite(d) and d >= 0 for d in args.distances):
             raise ValueError(f"--distances {args.distances} must be finite and >= 0")
         document = diagnose(args.run, args.memory, sorted(set(args.distances)), args.bearings,
