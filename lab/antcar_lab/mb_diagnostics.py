@@ -58,10 +58,9 @@ from antcar_lab.mb_statistics import (
     random_code_depression,
     shared_pattern,
 )
+from antcar_mushroom.outputs import NEST_MBON, SIDE_MBONS
 
 DEPRESSION_BATCH = 20
-SIDE_MBONS = (0, 1, 2, 3)
-NEST_MBON = 4
 
 
 # --- one nest -------------------------------------------------------------------------------

@@ -37,6 +37,7 @@ import numpy as np
 
 from antcar_lab import homing_metrics
 from antcar_lab.nest_familiarity import separation_auc
+from antcar_mushroom.outputs import SIDE_MBONS
 
 DISTANCES_M = (1.0, 2.0, 4.0, 6.0, 8.0, 12.0)
 BEARINGS = 12
@@ -44,7 +45,6 @@ HEADINGS = 36
 CATCH_TOLERANCE_DEG = 45.0
 CLEARANCE_M = 0.3
 NEAR_M = 4.0
-SIDE_MBONS = (0, 1, 2, 3)
 
 
 def place_poses(nest: tuple[float, float], distances, bearings: int, n_headings: int,
@@ -81,29 +81,31 @@ def summarise(places: np.ndarray, nest, unfamiliarity: np.ndarray, mean_weight: 
     at = np.round(np.hypot(*offset.T), 6)
     home = np.arctan2(-offset[:, 1], -offset[:, 0])
     tolerance = math.radians(CATCH_TOLERANCE_DEG)
-    rings = [float(d) for d in distances if np.any(at == round(float(d), 6))]
-    document = {"distance_m": rings, "places": [], "signals": {}}
+    on_ring = {float(d): at == round(float(d), 6) for d in distances}
+    on_ring = {d: mask for d, mask in on_ring.items() if mask.any()}
+    rings = list(on_ring)
+    document = {"distance_m": rings, "places": [
+        {"x": float(x), "y": float(y), "distance_m": float(d)}
+        for (x, y), d in zip(places, at, strict=True)], "signals": {}}
     for name, signal in signals(unfamiliarity, mean_weight).items():
-        per_place = [(homing_metrics.catch(s, h, tolerance),
-                      len(homing_metrics.stable_crossings(s)), float(np.mean(s)))
-                     for s, h in zip(signal, home, strict=True)]
-        catch, n_stable, bias = (np.array(column) for column in zip(*per_place, strict=True))
+        stable = [[direction for direction, _, _ in homing_metrics.stable_crossings(s)]
+                  for s in signal]
+        catch = np.array([homing_metrics.catch(s, h, tolerance)
+                          for s, h in zip(signal, home, strict=True)])
+        n_stable = np.array([len(headings) for headings in stable])
+        bias = np.array([float(np.mean(s)) for s in signal])  # each sweep's float32 mean
         document["signals"][name] = {
-            "catch": [float(catch[at == round(d, 6)].mean()) for d in rings],
-            "stable_headings": [float(n_stable[at == round(d, 6)].mean()) for d in rings],
-            "bias": [float(bias[at == round(d, 6)].mean()) for d in rings],
+            "catch": [float(catch[on_ring[d]].mean()) for d in rings],
+            "stable_headings": [float(n_stable[on_ring[d]].mean()) for d in rings],
+            "bias": [float(bias[on_ring[d]].mean()) for d in rings],
             "catch_all": float(catch.mean()),
         }
-        for i, s in enumerate(signal):
-            if name == "as learned":
-                document["places"].append({"x": float(places[i, 0]), "y": float(places[i, 1]),
-                                           "distance_m": float(at[i])})
-            document["places"][i][name] = [round(direction, 4) for direction, _, _ in
-                                           homing_metrics.stable_crossings(s)]
+        for place, headings in zip(document["places"], stable, strict=True):
+            place[name] = [round(h, 4) for h in headings]
     side = unfamiliarity[..., SIDE_MBONS].mean(axis=-1)  # (P, H)
-    document["side_unfamiliarity"] = [float(side[at == round(d, 6)].mean()) for d in rings]
+    document["side_unfamiliarity"] = [float(side[on_ring[d]].mean()) for d in rings]
     farthest = max(rings)
-    near, far = side[at <= NEAR_M].ravel(), side[at == round(farthest, 6)].ravel()
+    near, far = side[at <= NEAR_M].ravel(), side[on_ring[farthest]].ravel()
     document["lost_auc"] = (separation_auc(near, far) if len(near) and len(far) and
                             farthest > NEAR_M else None)
     return document

@@ -57,24 +57,16 @@ class ViewSet:
 def render_views(config: dict, count: int) -> ViewSet:
     """`count` views along a learning walk around the `[sim]` nest, through the optic lobes."""
     from antcar.sim_settings import sim_settings
-    from antcar_camera.optic_lobes import OpticLobes
-    from antcar_camera.settings import camera_settings
-    from antcar_camera.sim.render import FisheyeRenderer
-    from antcar_camera.sim_source import load_world
     from antcar_lab.learning_walks import WalkConfig, learning_walk
+    from antcar_lab.sim_views import SimViews
 
     if count < 1:
         raise ValueError(f"the load test needs at least one view; got {count}")
-    camera = camera_settings(config)
     sim = sim_settings(config)
-    renderer = FisheyeRenderer(load_world(sim), size=camera.sim.size,
-                               supersample=camera.sim.supersample,
-                               fov_deg=camera.optic_lobes.fov_deg,
-                               camera_height=camera.sim.camera_height)
+    views = SimViews(config)
     poses = learning_walk(WalkConfig(), (sim.nest_x, sim.nest_y))
     poses = poses[np.linspace(0, len(poses) - 1, count).round().astype(int)]
-    lobes = OpticLobes(camera.optic_lobes)
-    frames = renderer.render_batch(poses)
-    images = np.stack([lobes.to_image(pn) for pn in lobes.process_batch(frames)])
+    lobes = views.lobes
+    images = np.stack([lobes.to_image(pn) for pn in views.pns(poses)])
     return ViewSet(images.astype(np.float32), np.asarray(lobes.mask),
                    lobes.config.thumbnail_fields())

@@ -13,9 +13,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from antcar_mushroom.labels import MBON_NAMES
+from antcar_mushroom.labels import LABEL_MBONS, MBON_NAMES, Label
 
 NEST_MBON = MBON_NAMES.index("nest")
+SIDE_MBONS = tuple(sorted(LABEL_MBONS[Label.LEFT] + LABEL_MBONS[Label.RIGHT]))
 
 
 def steering_signal(unfamiliarity: np.ndarray) -> np.ndarray:
@@ -113,7 +114,7 @@ class LostSearch:
 
     def lost(self, unfamiliarity: np.ndarray) -> bool:
         """Whether the car is lost, after one more view's unfamiliarities (5, `MBON_NAMES`)."""
-        side = float(np.mean(unfamiliarity[:NEST_MBON]))
+        side = float(np.mean(unfamiliarity[:NEST_MBON]))  # SIDE_MBONS, as a view: they come first
         w = self.smoothing
         self._level = side if self._level is None else w * side + (1.0 - w) * self._level
         self._lowest = min(self._lowest, self._level)
