@@ -64,6 +64,10 @@ def test_diagnose_steering_finds_the_learned_ring_turning_cars_home(tmp_path, ca
     ring = document["distance_m"].index(3.0)
     # On the ring it learned, the memory turns most headings towards the nest (random: 0.25).
     assert document["signals"]["as learned"]["catch"][ring] >= 0.6
+    for signal in document["signals"].values():  # |mean| <= mean |x| (float32), a real signal
+        assert all(abs(b) <= m + 1e-6
+                   for b, m in zip(signal["bias"], signal["magnitude"], strict=True))
+        assert signal["magnitude"][ring] > 0
     # As many views on each side: balancing them keeps the ring turning cars home.
     assert document["signals"]["sides balanced"]["catch"][ring] >= 0.6
 

@@ -17,7 +17,8 @@ balanced (`outputs.side_balance`, `[mushroom.steering] balance_sides`). Per plac
   would give);
 - **stable headings**: how many headings the signal holds a car at;
 - **bias**: the signal's mean over headings, a turn asked for whatever the heading (a lopsided
-  walk's side reads as more familiar everywhere, and its cars circle);
+  walk's side reads as more familiar everywhere, and its cars circle), and its **magnitude**,
+  the mean |signal| (what the gain multiplies);
 - the side MBONs' mean **unfamiliarity** (how lost the place looks to the memory), and the AUC
   of "views within `NEAR_M` are more familiar than views at the farthest ring".
 
@@ -94,10 +95,12 @@ def summarise(places: np.ndarray, nest, unfamiliarity: np.ndarray, mean_weight: 
                           for s, h in zip(signal, home, strict=True)])
         n_stable = np.array([len(headings) for headings in stable])
         bias = np.array([float(np.mean(s)) for s in signal])  # each sweep's float32 mean
+        magnitude = np.abs(signal).mean(axis=-1)
         document["signals"][name] = {
             "catch": [float(catch[on_ring[d]].mean()) for d in rings],
             "stable_headings": [float(n_stable[on_ring[d]].mean()) for d in rings],
             "bias": [float(bias[on_ring[d]].mean()) for d in rings],
+            "magnitude": [float(magnitude[on_ring[d]].mean()) for d in rings],
             "catch_all": float(catch.mean()),
         }
         for place, headings in zip(document["places"], stable, strict=True):
