@@ -15,6 +15,7 @@ import sys
 import numpy as np
 import pytest
 
+from antcar.pn_code import PNCode
 from antcar_mushroom import KCLayer, Label, MBConfig, MushroomBody, kernel
 
 N_PN = 800
@@ -128,6 +129,27 @@ def test_learning_and_unfamiliarity_are_bit_identical_on_both_paths(rule, adapta
     assert np.array_equal(fast.pn_baseline, slow.pn_baseline)
     assert fast.depression.any()  # learning happened, so the comparison means something
     test_views = views(seed=12)
+    assert np.array_equal(fast.unfamiliarity_batch(test_views),
+                          slow.unfamiliarity_batch(test_views))
+    for view in test_views:
+        assert np.array_equal(fast.kc_active(view), slow.kc_active(view))
+        assert np.array_equal(fast.unfamiliarity(view), slow.unfamiliarity(view))
+
+
+def test_a_split_body_is_bit_identical_on_both_paths():
+    """The side MBONs on the inner disc, the nest MBON on its own layer (side_mask_outer)."""
+    pytest.importorskip("numba")
+    code = PNCode(32, "green", "ring", 0.97, 0.0)
+    models = [MushroomBody(MBConfig(n_pn=756, pn_code=code, pn_per_kc=8, side_mask_outer=0.85,
+                                    learning_rule="partial_depression", pn_adaptation="mean",
+                                    kernel=name))
+              for name in ("numba", "numpy")]
+    walk = views(seed=13, n_pn=756)
+    for model in models:
+        model.learn_batch(walk, [Label(i % 3) for i in range(len(walk))])
+    fast, slow = models
+    assert len(fast.layers) == 3 and np.array_equal(fast.depression, slow.depression)
+    test_views = views(seed=14, n_pn=756)
     assert np.array_equal(fast.unfamiliarity_batch(test_views),
                           slow.unfamiliarity_batch(test_views))
     for view in test_views:

@@ -7,6 +7,7 @@ PN values are small integers so float32 sums are exact whatever the summation or
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,6 +15,7 @@ import pytest
 from helpers_mb import N_PN, PARTIAL_ADAPTING, grey_level_views, random_views
 
 from antcar.config import ConfigError, read_table
+from antcar.pn_code import PNCode
 from antcar_mushroom import (
     LABEL_MBONS,
     MBON_NAMES,
@@ -236,6 +238,55 @@ def test_nest_mbon_reads_the_configured_hemisphere():
         depressed = np.flatnonzero(mb.weights[MBON_NAMES.index("nest")] == 0)
         assert np.array_equal(depressed, mb.kc_active(view)[hemisphere - 1])
 
+
+
+# --- the side MBONs reading part of the view (side_mask_outer) --------------------------------
+
+CODE = PNCode(32, "green", "ring", 0.97, 0.0)  # 756 PNs: the simulated camera's
+SPLIT = dataclasses.replace(PARTIAL_ADAPTING, n_pn=756, pn_code=CODE, pn_per_kc=8,
+                            nest_learning_rule="one_shot_depression", side_mask_outer=0.85)
+
+
+def test_the_side_mbons_read_the_inner_disc_and_the_nest_mbon_the_whole_view():
+    side = SPLIT.side_pns()
+    assert side.size == CODE.pns_within(0.85).size == 584  # down to -3.5 degrees
+    split = MushroomBody(SPLIT)
+    # The same model with one layer for all five MBONs, and one that only ever sees the inner
+    # disc: the split's nest MBON must answer as the first's, its side MBONs as the second's.
+    whole = MushroomBody(dataclasses.replace(SPLIT, side_mask_outer=1.0))
+    inner = MushroomBody(dataclasses.replace(SPLIT, n_pn=side.size, pn_code=None))
+    views = random_views(90, seed=21, n_pn=756)
+    labels = [Label.LEFT, Label.RIGHT, Label.NEST] * 30
+    for mb, pns in ((split, views), (whole, views), (inner, views[:, side])):
+        mb.learn_batch(pns, labels)
+    probe = random_views(12, seed=22, n_pn=756)
+    u_split = split.unfamiliarity_batch(probe)
+    assert np.array_equal(u_split[:, 4], whole.unfamiliarity_batch(probe)[:, 4])
+    assert np.array_equal(u_split[:, :4], inner.unfamiliarity_batch(probe[:, side])[:, :4])
+    assert not np.array_equal(u_split[:, :4], whole.unfamiliarity_batch(probe)[:, :4])
+    assert len(split.layers) == 3 and split.kc_active(probe[0]).shape == (3, split.k)
+    assert np.array_equal(np.stack([split.unfamiliarity(view) for view in probe]), u_split)
+    # The ground beyond the inner disc reaches the nest MBON only.
+    ground = np.setdiff1d(np.arange(756), side)
+    changed = probe.copy()
+    changed[:, ground] = random_views(12, seed=23, n_pn=ground.size)
+    u_changed = split.unfamiliarity_batch(changed)
+    assert np.array_equal(u_changed[:, :4], u_split[:, :4])
+    assert not np.array_equal(u_changed[:, 4], u_split[:, 4])
+    dense = dense_mushroom_body(split)
+    assert np.array_equal(dense.unfamiliarity_batch(probe), u_split)
+    assert dense.wiring_fingerprint() == split.wiring_fingerprint() != whole.wiring_fingerprint()
+
+
+@pytest.mark.parametrize(("changes", "problem"), [
+    ({"side_mask_outer": 0.0}, "side_mask_outer must be a number in"),
+    ({"side_mask_outer": 1.5}, "side_mask_outer must be a number in"),
+    ({"side_mask_outer": 0.05}, "keeps 4 PNs, fewer than pn_per_kc=8"),
+    ({"n_pn": 800}, "has 756 PNs, but the model has n_pn=800"),
+])
+def test_a_side_mask_that_cannot_work_is_refused_naming_it(changes, problem):
+    with pytest.raises(ValueError, match=problem):
+        dataclasses.replace(SPLIT, **changes)
 
 
 @pytest.mark.parametrize("config", [MBConfig(), PARTIAL_ADAPTING])

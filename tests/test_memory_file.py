@@ -18,7 +18,7 @@ from antcar.pn_code import PNCode
 from antcar_mushroom import Label, MBConfig, MushroomBody, Sparsity, SteeringConfig
 from antcar_mushroom import memory_file as mf
 from antcar_mushroom.memory_file import MemoryFileError, MemoryStore
-from antcar_mushroom.memory_header import WITHOUT_THROTTLE_FIT
+from antcar_mushroom.memory_header import WITHOUT_SIDE_MASK, WITHOUT_THROTTLE_FIT
 from antcar_mushroom.memory_keeper import MemoryKeeper
 from antcar_mushroom.outputs import ThrottleConfig
 from antcar_mushroom.throttle_calibration import ThrottleCalibration
@@ -346,7 +346,7 @@ def test_a_format_4_file_loads_without_a_fit_and_says_so(tmp_path):
     assert "format 4" in note and "no fitted throttle curve" in note
     assert mf.older_format_note(mf.encode(mb)) is None
     path = tmp_path / name
-    mf.save(with_fit(mb), path)  # saved again as format 5, the same memory plus the fit
+    mf.save(with_fit(mb), path)  # saved again in the current format, the memory plus the fit
     again = mf.load(path)
     assert path.read_bytes()[4] == mf.FORMAT_VERSION and again.throttle_fit == mb.throttle_fit
     assert np.array_equal(again.depression, mb.depression)
@@ -364,3 +364,45 @@ def test_the_service_logs_what_a_format_4_file_lacks(tmp_path, caplog):
         keeper = MemoryKeeper(path, 50, lambda _n_pn, _code: config, Counter())
     assert f"{path}: format 4 holds no fitted throttle curve" in caplog.text
     assert keeper.mb.throttle_fit is None and sum(keeper.mb.n_views.values()) == 40
+
+
+# --- side_mask_outer (format 6) and format 5 files -------------------------------------------
+
+def test_a_split_memory_round_trips_and_its_mask_must_match(tmp_path):
+    config = MBConfig(n_pn=756, pn_code=CODE, pn_per_kc=8, learning_rule="partial_depression",
+                      pn_adaptation="mean", side_mask_outer=0.85)
+    mb = trained(config)
+    assert len(mb.layers) == 3
+    path = tmp_path / "memory.acmb"
+    mf.save(mb, path)
+    assert path.read_bytes()[4] == mf.FORMAT_VERSION
+    loaded = mf.load(path, expected_config=config)
+    assert mf.encode(loaded) == path.read_bytes() and len(loaded.layers) == 3
+    assert mf.load(path).config.side_mask_outer == 0.85
+    probe = np.random.default_rng(2).random((5, 756), dtype=np.float32)
+    assert np.array_equal(loaded.unfamiliarity_batch(probe), mb.unfamiliarity_batch(probe))
+    with pytest.raises(MemoryFileError, match="side_mask_outer is 0.85 in the file but 0.9"):
+        mf.load(path, expected_config=MBConfig(**{**config.__dict__, "side_mask_outer": 0.9}))
+
+
+def test_a_format_5_file_loads_as_one_layer_and_a_split_config_refuses_it(tmp_path):
+    """The fixture was written by the format-5 code (before side_mask_outer was stored), with
+    tests/fixtures/make_v5_memory.py."""
+    name = "memory-v5-partial-mean.acmb"
+    data = (FIXTURES / name).read_bytes()
+    assert data[4] == WITHOUT_SIDE_MASK
+    mb = mf.decode(data, name)
+    assert mb.config.side_mask_outer == 1.0 and len(mb.layers) == 2
+    assert mb.throttle_fit is not None and sum(mb.n_views.values()) == 40
+    note = mf.older_format_note(data)
+    assert "format 5" in note and "one KC layer" in note
+    split = MBConfig(**{**mb.config.__dict__, "side_mask_outer": 0.7})
+    assert len(MushroomBody(split).layers) == 3
+    with pytest.raises(MemoryFileError, match="side_mask_outer is 1.0 in the file but 0.7"):
+        mf.decode(data, name, split)
+    path = tmp_path / name
+    mf.save(mb, path)  # saved again as format 6: the same memory
+    again = mf.load(path, expected_config=mb.config)
+    assert path.read_bytes()[4] == mf.FORMAT_VERSION
+    assert np.array_equal(again.depression, mb.depression)
+    assert again.throttle_fit == mb.throttle_fit

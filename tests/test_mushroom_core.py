@@ -16,7 +16,7 @@ import pytest
 from antcar.messages import Header, HomeVector, Thumbnail
 from antcar.pn_code import PNCode
 from antcar_mushroom import memory_file
-from antcar_mushroom.core import MushroomCore
+from antcar_mushroom.core import MushroomCore, rotated_view
 from antcar_mushroom.labelling import Labeller
 from antcar_mushroom.labels import Label
 from antcar_mushroom.memory_file import MemoryFileError
@@ -62,10 +62,11 @@ def vector(step: int, label: str) -> HomeVector:
 
 def make_core(tmp_path, save_every: int = 50, learn_every: float = 1.0,
               calibration: CalibrationConfig | None = None,
-              nest_view_turns: int = 1, walk_view_turns: int = 1) -> MushroomCore:
+              nest_view_turns: int = 1, walk_view_turns: int = 1,
+              side_copies_deg: float = 0.0) -> MushroomCore:
     memory = MemoryKeeper(tmp_path / "memory.acmb", save_every, config, Counter())
     return MushroomCore(memory, Labeller(staleness_s=1.0), learn_every, calibration,
-                        nest_view_turns, walk_view_turns)
+                        nest_view_turns, walk_view_turns, side_copies_deg=side_copies_deg)
 
 
 def test_learns_each_step_once_under_its_home_vector_label(tmp_path):
@@ -219,6 +220,50 @@ def test_walk_views_turned_180_degrees_are_learned_on_the_other_side(tmp_path, s
     mb = core.memory.mb
     assert (mb.n_views[Label.LEFT], mb.n_views[Label.RIGHT], mb.n_views[Label.NEST]) == (2, 2, 1)
     np.testing.assert_array_equal(mb.depression, replay.depression)
+
+
+def test_rotated_views_turn_as_the_camera_does():
+    """Against OpenCV's turn of the optic lobes (`rotate_pn`), and exact on quarter turns."""
+    cv2 = pytest.importorskip("cv2")
+    from antcar_camera.optic_lobes import OpticLobeConfig, OpticLobes, rotate_pn
+
+    lobes = OpticLobes(OpticLobeConfig(normalisation="ring"))
+    noise = np.random.default_rng(31).random((64, 64)).astype(np.float32)
+    pn = lobes.process((cv2.GaussianBlur(noise, (0, 0), 3) * 255).astype(np.uint8))
+    image = lobes.to_image(pn)
+    for turn in (0.3, -1.0, 2.5):
+        np.testing.assert_allclose(rotated_view(image, lobes.mask, turn),
+                                   rotate_pn(lobes, pn, turn), atol=1e-5)
+    np.testing.assert_array_equal(rotated_view(image, lobes.mask, 0.0), pn)
+    for quarters in (1, 2, 3):  # a right turn turns the content anticlockwise on screen
+        np.testing.assert_array_equal(rotated_view(image, lobes.mask, -quarters * np.pi / 2),
+                                      np.rot90(image, quarters)[lobes.mask])
+
+
+def test_views_labelled_by_path_integration_are_learned_with_side_copies(tmp_path):
+    core = make_core(tmp_path, side_copies_deg=45.0)
+    walk_view, operator_view, nest_view = images(3, seed=25)
+    core.control("set_mode", "learn")
+    assert core.handle(thumbnail(walk_view, 0), vector(0, "left")).learned == "left"
+    core.control("set_label", "right")  # an operator's label has no bearing: no copies
+    assert core.handle(thumbnail(operator_view, 1), vector(1, "left")).learned == "right"
+    core.control("learn_nest", "start")
+    assert core.handle(thumbnail(nest_view, 2), None).learned == "nest"
+    # The replay: the walk view, then it turned so the nest (0.5 rad to its left) is 45 degrees
+    # to its left and 45 degrees to its right.
+    bearing, side = vector(0, "left").nest_bearing, np.radians(45.0)
+    copies = [rotated_view(walk_view, MASK, bearing - side),
+              rotated_view(walk_view, MASK, bearing + side)]
+    replay = MushroomBody(config(N_PN))
+    replay.learn_batch(np.stack([thumbnail(walk_view, 0).pn(), *copies]),
+                       ["left", "left", "right"])
+    replay.learn(thumbnail(operator_view, 0).pn(), "right")
+    replay.learn(thumbnail(nest_view, 0).pn(), "nest")
+    mb = core.memory.mb
+    assert (mb.n_views[Label.LEFT], mb.n_views[Label.RIGHT], mb.n_views[Label.NEST]) == (2, 2, 1)
+    np.testing.assert_array_equal(mb.depression, replay.depression)
+    with pytest.raises(ValueError, match="side_copies_deg must be 0..90; got 120"):
+        make_core(tmp_path, side_copies_deg=120.0)
 
 
 def test_walk_view_turns_must_be_1_or_2(tmp_path):

@@ -31,12 +31,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
 import numpy as np
 
-from antcar.pn_code import NORMALISATIONS, PNCode
+from antcar.pn_code import NORMALISATIONS, PNCode, disk_mask
 
 CHANNELS = {"red": 0, "green": 1, "blue": 2}
 # OpenCV's Python wrapper accepts at most this many channels per array; batches are stacked along
@@ -130,22 +129,6 @@ class OpticLobeConfig:
         return {"deg_per_px": self.deg_per_px, "fov_deg": self.fov_deg, "channel": self.channel,
                 "normalisation": self.normalisation, "mask_outer": self.mask_outer,
                 "mask_inner": self.mask_inner}
-
-
-@lru_cache(maxsize=16)
-def _disk_mask_cached(size: int, outer: float, inner: float) -> np.ndarray:
-    rows, cols = np.mgrid[:size, :size]
-    centre = (size - 1) / 2.0
-    radius = np.hypot(rows - centre, cols - centre)
-    half = size / 2.0
-    mask = (radius <= outer * half) & (radius >= inner * half)
-    mask.setflags(write=False)
-    return mask
-
-
-def disk_mask(size: int, outer: float = 1.0, inner: float = 0.0) -> np.ndarray:
-    """Boolean (size, size) annulus of pixel centres with inner*size/2 <= r <= outer*size/2."""
-    return _disk_mask_cached(int(size), float(outer), float(inner))
 
 
 def crop_circle(

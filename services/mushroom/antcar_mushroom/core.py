@@ -12,6 +12,7 @@ them under one lock, so a control can never fall between reading the mode and an
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from dataclasses import dataclass
 
@@ -26,6 +27,7 @@ from antcar_mushroom.memory_file import MemoryFileError
 from antcar_mushroom.memory_keeper import MemoryKeeper, views
 from antcar_mushroom.model import MushroomBody
 from antcar_mushroom.outputs import NEST_MBON, OutputStage, Throttle, ThrottleConfig
+from antcar_mushroom.settings import MushroomSettings
 from antcar_mushroom.throttle_calibration import CalibrationConfig, ThrottleCalibration
 
 log = logging.getLogger("antcar_mushroom")
@@ -52,6 +54,30 @@ def turned_views(image: np.ndarray, mask: np.ndarray, turns: int) -> list[np.nda
     return [np.rot90(image, q)[mask] for q in quarters]
 
 
+def rotated_view(image: np.ndarray, mask: np.ndarray, dyaw_rad: float) -> np.ndarray:
+    """The PN vector (image[mask]) of the view as the robot would see it after turning in place
+    by `dyaw_rad` (left positive): the R x R image turned about its centre and sampled
+    bilinearly, zero beyond its edge, as `antcar_camera.optic_lobes.rotate_pn` does with OpenCV
+    (this service has numpy only). A direction at azimuth a (left positive) is at column
+    cx - rho sin a, row cy - rho cos a, and after the turn what was at a + d is seen at a."""
+    size = image.shape[0]
+    centre = (size - 1) / 2.0
+    rows, cols = np.nonzero(mask)
+    dx, dy = cols - centre, rows - centre
+    cos, sin = math.cos(dyaw_rad), math.sin(dyaw_rad)
+    x = centre + dx * cos + dy * sin
+    y = centre + dy * cos - dx * sin
+    padded = np.pad(np.asarray(image, np.float32), 1)  # a ring of zeros: beyond the edge
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
+    c0 = np.clip(x0.astype(np.intp) + 1, 0, size + 1)
+    r0 = np.clip(y0.astype(np.intp) + 1, 0, size + 1)
+    c1, r1 = np.minimum(c0 + 1, size + 1), np.minimum(r0 + 1, size + 1)
+    top = padded[r0, c0] * (1 - fx) + padded[r0, c1] * fx
+    bottom = padded[r1, c0] * (1 - fx) + padded[r1, c1] * fx
+    return (top * (1 - fy) + bottom * fy).astype(np.float32)
+
+
 @dataclass(frozen=True)
 class Answer:
     """What the service publishes for one thumbnail: an MBState, and in home mode a
@@ -75,11 +101,14 @@ class MushroomCore:
 
     def __init__(self, memory: MemoryKeeper, labeller: Labeller, learn_every: float,
                  calibration: CalibrationConfig | None = None, nest_view_turns: int = 1,
-                 walk_view_turns: int = 1):
+                 walk_view_turns: int = 1, *, side_copies_deg: float = 0.0):
         """calibration: the throttle calibration's settings; None or not `enabled`: the
         configured throttle curve is kept. nest_view_turns: headings each nest view is learned
         at (`VIEW_QUARTER_TURNS`). walk_view_turns: 2 also learns each left or right view
-        turned 180 degrees, under the other side's label (`OTHER_SIDE`)."""
+        turned 180 degrees, under the other side's label (`OTHER_SIDE`). side_copies_deg: above
+        0, each view labelled from path integration is also learned turned so the nest is this
+        far to its left (left MBONs) and to its right (right MBONs), as Experiment 1's side
+        copies."""
         if nest_view_turns not in VIEW_QUARTER_TURNS:
             raise ValueError(f"nest_view_turns must be one of "
                              f"{', '.join(map(str, VIEW_QUARTER_TURNS))}; got "
@@ -89,6 +118,9 @@ class MushroomCore:
         self.memory = memory
         self.nest_view_turns = nest_view_turns
         self.walk_view_turns = walk_view_turns
+        if not 0.0 <= side_copies_deg <= 90.0:
+            raise ValueError(f"side_copies_deg must be 0..90; got {side_copies_deg!r}")
+        self.side_copies_rad = math.radians(side_copies_deg)
         self.counts = memory.counts
         self.mode = "idle"
         self.labeller = labeller
@@ -99,6 +131,13 @@ class MushroomCore:
         self.answers: StepAnswers[Answer] = StepAnswers()
         self.outputs = self._output_stage(memory.mb)
         self._lock = threading.Lock()
+
+    @classmethod
+    def from_settings(cls, memory: MemoryKeeper, settings: MushroomSettings) -> MushroomCore:
+        """The core a service (or a fleet's robot) runs with its `[mushroom]` settings."""
+        return cls(memory, Labeller(settings.staleness_s), settings.learn_every,
+                   settings.throttle_calibration, settings.nest_view_turns,
+                   settings.walk_view_turns, side_copies_deg=settings.side_copies_deg)
 
     # --- thumbnails -------------------------------------------------------------------------
     def wants_home_vector(self, step: int) -> bool:
@@ -134,7 +173,7 @@ class MushroomCore:
                 self._calibrate_on(unfamiliarity[NEST_MBON], vector)
                 label = self.labeller.label(thumbnail, vector) if self._learning_moment() else None
                 if label is not None:
-                    views, labels = self._with_copies(pn, label, thumbnail)
+                    views, labels = self._with_copies(pn, label, thumbnail, vector)
                     mb.learn_batch(np.stack(views), labels, streaming=True)
                     learned = label.name.lower()
                     self.memory.learned()
@@ -144,23 +183,32 @@ class MushroomCore:
             self.answers.remember(step, answer)
             return answer
 
-    def _with_copies(self, pn: np.ndarray, label: Label, thumbnail: Thumbnail
-                     ) -> tuple[list[np.ndarray], list[Label]]:
+    def _with_copies(self, pn: np.ndarray, label: Label, thumbnail: Thumbnail,
+                     vector: HomeVector | None) -> tuple[list[np.ndarray], list[Label]]:
         """The view and its copies turned in place, with their labels: a nest view's turns
         (`nest_view_turns`) stay nest views, a walk view's half turn (`walk_view_turns`) goes
-        to the other side. A mask that a turn would change gets no copies (counted, logged)."""
+        to the other side, and a view labelled from path integration gets its side copies
+        (`side_copies_deg`), turned by its nest bearing less and plus that angle. A mask that a
+        quarter turn would change gets no quarter-turned copies (counted, logged)."""
         nest = label == Label.NEST
+        views, labels = [pn], [label]
         turns = self.nest_view_turns if nest else self.walk_view_turns
-        if turns == 1:
-            return [pn], [label]
-        turned = turned_views(thumbnail.image, thumbnail.mask, turns)
-        if turned is None:
-            self.counts["unturned_views"] += 1
-            if self.counts["unturned_views"] == 1:
-                log.error("views are learned as seen only: the thumbnail's mask does not map "
-                          "onto itself when turned by quarter turns")
-            return [pn], [label]
-        return [pn, *turned], [label] + [label if nest else OTHER_SIDE[label]] * len(turned)
+        if turns > 1:
+            turned = turned_views(thumbnail.image, thumbnail.mask, turns)
+            if turned is None:
+                self.counts["unturned_views"] += 1
+                if self.counts["unturned_views"] == 1:
+                    log.error("views are learned as seen only: the thumbnail's mask does not "
+                              "map onto itself when turned by quarter turns")
+            else:
+                views += turned
+                labels += [label if nest else OTHER_SIDE[label]] * len(turned)
+        if not nest and self.side_copies_rad > 0.0 and self.labeller.source == "pi":
+            bearing, side = vector.nest_bearing, self.side_copies_rad
+            views += [rotated_view(thumbnail.image, thumbnail.mask, bearing - side),
+                      rotated_view(thumbnail.image, thumbnail.mask, bearing + side)]
+            labels += [Label.LEFT, Label.RIGHT]
+        return views, labels
 
     def _learning_moment(self) -> bool:
         """Whether this learn-mode view is learned at all: every nest-spin view is, the others

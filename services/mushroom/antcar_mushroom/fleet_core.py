@@ -23,7 +23,6 @@ import numpy as np
 from antcar.lockstep import ByStep
 from antcar.messages import HomeVector, Thumbnail
 from antcar_mushroom.core import Answer, MushroomCore
-from antcar_mushroom.labelling import Labeller
 from antcar_mushroom.labels import N_MBONS
 from antcar_mushroom.memory_keeper import MemoryKeeper
 from antcar_mushroom.model import MushroomBody
@@ -70,9 +69,7 @@ class FleetCore:
         settings = self.settings
         memory = MemoryKeeper(self.folder / f"{name}.acmb", settings.save_every,
                               settings.model.for_views, Counter())
-        core = MushroomCore(memory, Labeller(settings.staleness_s), settings.learn_every,
-                            settings.throttle_calibration, settings.nest_view_turns,
-                            settings.walk_view_turns)
+        core = MushroomCore.from_settings(memory, settings)
         self.counts["robots_seen"] += 1
         return Robot(core, ByStep(HOME_VECTORS_KEPT), self.clock())
 
@@ -137,7 +134,7 @@ def unfamiliarity_of_many(bodies: Sequence[MushroomBody], pns: np.ndarray) -> np
     for rows in groups.values():
         first = bodies[rows[0]]
         baselines = np.stack([bodies[row].pn_baseline for row in rows])
-        kc_active = first._kc_active_batch(pns[rows], baselines)  # (2, len(rows), k)
+        kc_active = first._kc_active_batch(pns[rows], baselines)  # (L, len(rows), k)
         for column, row in enumerate(rows):
             out[row] = bodies[row]._readout(np.ascontiguousarray(kc_active[:, column]))
     return out

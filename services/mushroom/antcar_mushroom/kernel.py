@@ -177,11 +177,11 @@ def _activate_pair(x, wiring_1, wiring_2, k, stride, indices, values, out):
 activate_pair = _kernel(_activate_pair)
 
 
-def _synapse_weights(kc_active, mbon_hemisphere, depression, gains, out):
-    """The weight (float32, `out` (5, k)) of each MBON's synapse from each active KC of its
-    hemisphere: gains[row, depression[row, kc]]."""
+def _synapse_weights(kc_active, mbon_layer, depression, gains, out):
+    """The weight (float32, `out` (5, k)) of each MBON's synapse from each active KC of the KC
+    layer it reads: gains[row, depression[row, kc]]."""
     for row in range(out.shape[0]):
-        active = kc_active[mbon_hemisphere[row]]
+        active = kc_active[mbon_layer[row]]
         for i in range(out.shape[1]):
             out[row, i] = gains[row, depression[row, active[i]]]
 

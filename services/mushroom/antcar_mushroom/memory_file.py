@@ -4,7 +4,7 @@ Layout (all integers little-endian)::
 
     offset  size  field
     0       4     magic b"ACMB"
-    4       1     format version (5; 3 when the PN code is unknown)
+    4       1     format version (6; 3 when the PN code is unknown)
     5       2     header length H (uint16)
     7       H     header: a msgpack array of the HEADER_FIELDS values, in that order
     7+H     W     synapse levels: the (5, n_kc) uint8 levels (MBON_NAMES order, row-major), b
@@ -23,12 +23,16 @@ sparsity, seed, pn_transform, nest_hemisphere, learning_rule, depression_rate,
 depression_levels, pn_adaptation, nest_learning_rule), ``views`` (views learned per label,
 [left, right, nest]), ``wiring_crc32``, from format 4 ``pn_code`` (`antcar.pn_code.PNCode` as
 [resolution, channel, normalisation, mask_outer, mask_inner]: what the PN vectors the memory
-learned meant) and from format 5 ``throttle_fit``: the throttle curve fitted from the learning
+learned meant), from format 5 ``throttle_fit``: the throttle curve fitted from the learning
 walk (`antcar_mushroom.throttle_calibration`) as [midpoint, width, far_views, near_views,
 far_low, near_high, reason], with midpoint and width nil when the fit found no curve, and nil
-before any fit. The fields, their checks and the versions are in antcar_mushroom.memory_header.
+before any fit, and from format 6 ``side_mask_outer`` (the part of the view the left/right
+MBONs read; `antcar_mushroom.model`). The fields, their checks and the versions are in
+antcar_mushroom.memory_header.
 
-Older files still load, and `older_format_note` says what they lack: a format 4 file has no
+Older files still load, and `older_format_note` says what they lack: a format 5 file was
+learned with one KC layer for all five MBONs (side_mask_outer 1.0, which the running config
+must then have too), a format 4 file has no
 fitted curve (the configured one holds until a learning walk fits one; it is saved as format 5),
 a format 3 file has no PN code either; a memory whose code is unknown is saved as format 3
 again, byte for byte, and takes the code of the first thumbnail the service reads.

@@ -18,10 +18,13 @@ from antcar_mushroom.kc import Sparsity
 from antcar_mushroom.labels import Label
 from antcar_mushroom.model import MBConfig
 
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
+WITHOUT_SIDE_MASK = 5  # the format before side_mask_outer; read, never written
 WITHOUT_THROTTLE_FIT = 4  # the format before the fitted throttle curve; read, never written
 WITHOUT_PN_CODE = 3  # the format before the PN code; read, and written for an unknown code
-VERSIONS = (WITHOUT_PN_CODE, WITHOUT_THROTTLE_FIT, FORMAT_VERSION)
+VERSIONS = (WITHOUT_PN_CODE, WITHOUT_THROTTLE_FIT, WITHOUT_SIDE_MASK, FORMAT_VERSION)
+# What a file from before side_mask_outer was learned with: one KC layer for all five MBONs.
+WHOLE_VIEW = 1.0
 
 
 class MemoryFileError(ValueError):
@@ -37,6 +40,9 @@ def older_format_note(data: bytes) -> str | None:
     """What a memory file of an older format (its bytes; only the version byte is read) lacks,
     for the log; None for the current format."""
     version = data[4] if len(data) > 4 else None
+    if version == WITHOUT_SIDE_MASK:
+        return (f"format {version} was learned with one KC layer for all five MBONs "
+                f"(side_mask_outer = {WHOLE_VIEW}); the next save writes format {FORMAT_VERSION}")
     if version == WITHOUT_THROTTLE_FIT:
         return (f"format {version} holds no fitted throttle curve: the configured one is used "
                 f"until a learning walk fits one (the next save writes format {FORMAT_VERSION})")
@@ -66,14 +72,15 @@ _HEADER_TYPES = {
     "depression_rate": (float, type(None)), "depression_levels": (int, type(None)),
     "pn_adaptation": str, "nest_learning_rule": (str, type(None)), "views": list,
     "wiring_crc32": int, "pn_code": list, "throttle_fit": (list, type(None)),
+    "side_mask_outer": float,
 }
 HEADER_FIELDS = tuple(_HEADER_TYPES)
 _PN_CODE_TYPES = tuple(type(value) for value in PNCode(1, "", "", 0.0, 0.0).to_list())
 
 
 def header_fields(version: int) -> tuple[str, ...]:
-    """The header's fields in a file of format `version` (format 4 has no throttle fit, format
-    3 no PN code either)."""
+    """The header's fields in a file of format `version` (format 5 has no side_mask_outer,
+    format 4 no throttle fit either, format 3 no PN code either)."""
     return HEADER_FIELDS[:len(HEADER_FIELDS) - (FORMAT_VERSION - version)]
 
 
@@ -89,7 +96,8 @@ def unpack_header(raw: bytes, source: str | Path, version: int = FORMAT_VERSION)
     if not isinstance(values, list) or len(values) != len(fields):
         raise MemoryFileError(source, f"header is not an array of the {len(fields)} fields "
                                       f"{', '.join(fields)} of format {version}")
-    header = {"pn_code": None, "throttle_fit": None, **dict(zip(fields, values, strict=True))}
+    header = {"pn_code": None, "throttle_fit": None, "side_mask_outer": WHOLE_VIEW,
+              **dict(zip(fields, values, strict=True))}
     sparsity = header["sparsity"]
     if isinstance(sparsity, float):
         header["sparsity"] = ["fraction", sparsity]

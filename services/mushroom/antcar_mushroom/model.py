@@ -19,6 +19,18 @@ view rotated towards its side). By default both hemispheres get the same view.
 The nest MBON reads ONE hemisphere's KCs (`nest_hemisphere`, default 1): it only modulates
 throttle, needs no left/right opponent pair, and one row keeps the weights a (5, n_kc) array.
 
+With `side_mask_outer` inside the PN code's mask, the left/right MBONs and the nest MBON read
+different parts of the view: the hemispheres' KCs sum only the PNs within that radius (the
+skyline, without the ground nearest the robot), and the nest MBON reads a third KC layer over
+every PN, wired as hemisphere `nest_hemisphere` would be over the whole view. Why: the two
+outputs need the world at two scales. Steering needs views that stay alike over metres, so
+that the memory's catchment reaches far; the ground 1-2 m away changes with a quarter of a
+metre of travel and drowns the skyline in the KC code (masking it out of every MBON cut
+Experiment 1's error and homed more Experiment 3 releases on the development seeds). Stopping
+needs the opposite: that same near ground is what tells the nest from a metre beside it, and
+with it masked out the nest MBON could no longer tell them apart (docs/exp1.md). The weights
+stay a (5, n_kc) array; only the KC codes the nest row reads change.
+
 Each MBON's synapses are a row of levels over its hemisphere's KCs (`depression`, uint8), all 0
 (intact, weight 1) before learning. Learning a view under a label applies the learning rule to
 the rows of `LABEL_MBONS[label]`: the paper's one-shot depression drops the active KCs'
@@ -99,6 +111,7 @@ class MBConfig:
     pn_adaptation: str = "none"
     pn_adaptation_warmup: int = 0  # views coded with the mean of them all (module docstring)
     nest_learning_rule: str | None = None  # None: the same rule as the other MBONs
+    side_mask_outer: float = 1.0  # left/right MBONs' PNs, fractions of R/2 (module docstring)
     kernel: str = "auto"  # KC layer code: auto | numpy | numba (antcar_mushroom.kernel)
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     throttle: ThrottleConfig = field(default_factory=ThrottleConfig)
@@ -137,6 +150,15 @@ class MBConfig:
         if self.nest_hemisphere not in (1, 2):
             raise ValueError(f"mushroom.nest_hemisphere must be 1 or 2; got "
                              f"{self.nest_hemisphere!r}")
+        if isinstance(self.side_mask_outer, bool) or \
+                not isinstance(self.side_mask_outer, (int, float)) or \
+                not 0.0 < self.side_mask_outer <= 1.0:
+            raise ValueError(f"mushroom.side_mask_outer must be a number in (0, 1] (a fraction of "
+                             f"the thumbnail's R/2); got {self.side_mask_outer!r}")
+        side = self.side_pns()
+        if side is not None and side.size < self.pn_per_kc:
+            raise ValueError(f"mushroom.side_mask_outer={self.side_mask_outer} keeps {side.size} "
+                             f"PNs, fewer than pn_per_kc={self.pn_per_kc}")
         self.sparsity.active_kcs(self.n_kc)  # raises when k does not fit the layer
         resolve_kernel(self.kernel)  # raises on an unknown kernel, or numba asked and missing
 
@@ -147,6 +169,18 @@ class MBConfig:
     def for_views(self, n_pn: int, pn_code: PNCode | None) -> MBConfig:
         """This config for views of `n_pn` PNs coded as `pn_code`."""
         return dataclasses.replace(self, n_pn=n_pn, pn_code=pn_code)
+
+    def side_pns(self) -> np.ndarray | None:
+        """The indices of the PNs the left/right MBONs' KCs read, or None when they read every
+        PN as the nest MBON does: `side_mask_outer` at or beyond the PN code's mask, or the code
+        unknown (a memory of format 3 keeps one layer, as it was learned)."""
+        code = self.pn_code
+        if code is None or self.side_mask_outer >= code.mask_outer:
+            return None
+        if code.pns_within(code.mask_outer).size != self.n_pn:
+            raise ValueError(f"the PN code {code} has {code.pns_within(code.mask_outer).size} "
+                             f"PNs, but the model has n_pn={self.n_pn}")
+        return code.pns_within(self.side_mask_outer)
 
     def make_learning_rule(self, nest: bool = False) -> LearningRule:
         """The rule of the left/right MBONs, or with `nest` of the nest MBON."""
@@ -174,6 +208,7 @@ class MBConfig:
             "pn_adaptation": self.pn_adaptation,
             "nest_learning_rule": self.nest_learning_rule,
             "pn_code": None if self.pn_code is None else self.pn_code.to_list(),
+            "side_mask_outer": float(self.side_mask_outer),
         }
 
 
@@ -182,8 +217,9 @@ class MushroomBody(VisualMemory):
     is not part of the memory: `outputs.OutputStage` turns its unfamiliarity into commands.
 
     config: all parameters. hemisphere_views: optional per-hemisphere view functions.
-    kc_layers: optional pre-built pair of layers with the `KCLayer` interface (the dense
-    reference uses this); by default they are built from the config.
+    kc_layers: optional pre-built layers with the `KCLayer` interface (the dense reference uses
+    this): the two hemispheres, and the nest MBON's own layer when the config gives the sides
+    part of the view (`MBConfig.side_pns`); by default they are built from the config.
     The single-view methods reuse internal buffers, so one instance serves one thread.
     """
 
@@ -195,21 +231,24 @@ class MushroomBody(VisualMemory):
         kc_layers: Sequence[KCLayer] | None = None,
     ) -> None:
         self.config = config = config or MBConfig()
+        self.side_pns = config.side_pns()
+        n_side_pn = config.n_pn if self.side_pns is None else self.side_pns.size
         if kc_layers is None:
-            kc_layers = [
-                KCLayer(config.n_pn, config.n_kc, config.pn_per_kc, (config.seed, hemisphere),
-                        config.sparsity, config.pn_transform, config.kernel)
-                for hemisphere in (1, 2)
-            ]
-        self.hemispheres = tuple(kc_layers)
-        for layer in self.hemispheres:
-            if (layer.n_pn, layer.n_kc, layer.k) != (config.n_pn, config.n_kc, config.k):
+            kc_layers = [self._layer(config, n_side_pn, hemisphere) for hemisphere in (1, 2)]
+            if self.side_pns is not None:
+                kc_layers.append(self._layer(config, config.n_pn, config.nest_hemisphere))
+        self.layers = tuple(kc_layers)
+        self.hemispheres = self.layers[:2]
+        expected = [n_side_pn, n_side_pn] + ([] if self.side_pns is None else [config.n_pn])
+        if len(self.layers) != len(expected):
+            raise ValueError(f"this mushroom body has {len(expected)} KC layers; got "
+                             f"{len(self.layers)}")
+        for layer, n_pn in zip(self.layers, expected, strict=True):
+            if (layer.n_pn, layer.n_kc, layer.k) != (n_pn, config.n_kc, config.k):
                 raise ValueError(
                     f"KC layer (n_pn={layer.n_pn}, n_kc={layer.n_kc}, k={layer.k}) does not match "
-                    f"the config (n_pn={config.n_pn}, n_kc={config.n_kc}, k={config.k})"
+                    f"the config (n_pn={n_pn}, n_kc={config.n_kc}, k={config.k})"
                 )
-        if len(self.hemispheres) != 2:
-            raise ValueError(f"a mushroom body has 2 hemispheres; got {len(self.hemispheres)}")
         self.hemisphere_views: tuple[Callable, Callable] = hemisphere_views or (identity, identity)
         self.n_pn = config.n_pn
         self.k = config.k
@@ -220,8 +259,9 @@ class MushroomBody(VisualMemory):
         self.levels = max(rule.levels for rule in self.rules)
         self._gains = np.stack([np.pad(rule.gains, (0, self.levels - rule.levels), mode="edge")
                                 for rule in self.rules])
-        # Hemisphere (0 or 1) whose KCs each MBON reads.
-        self.mbon_hemisphere = np.array([0, 0, 1, 1, config.nest_hemisphere - 1])
+        # The KC layer (a row of `kc_active`) each MBON reads.
+        nest_layer = config.nest_hemisphere - 1 if self.side_pns is None else 2
+        self.mbon_layer = np.array([0, 0, 1, 1, nest_layer])
         # Both hemispheres in one compiled call when they see the same view.
         self._compiled_pair = (hemisphere_views is None and isinstance(self.hemispheres[0], KCLayer)
                                and self.hemispheres[0].compiled_with(self.hemispheres[1]))
@@ -234,23 +274,38 @@ class MushroomBody(VisualMemory):
         # kept in its file so that a restarted service homes with it; None until a fit.
         self.throttle_fit: CalibrationResult | None = None
 
+    @staticmethod
+    def _layer(config: MBConfig, n_pn: int, hemisphere: int) -> KCLayer:
+        return KCLayer(n_pn, config.n_kc, config.pn_per_kc, (config.seed, hemisphere),
+                       config.sparsity, config.pn_transform, config.kernel)
+
     # --- coding ---------------------------------------------------------------------------
     def kc_active(self, pn: np.ndarray) -> np.ndarray:
-        """int32 (2, k): the active KCs of hemisphere 1 and 2 for one PN vector."""
+        """int32 (L, k): the active KCs of each KC layer (hemisphere 1 and 2, then the nest
+        MBON's own layer when it has one) for one PN vector."""
         pn = self._adapted(np.asarray(pn, dtype=np.float32), self.pn_baseline)
+        side = pn if self.side_pns is None else pn[self.side_pns]
         if self._compiled_pair:
-            return self.hemispheres[0].activate_pair(self.hemispheres[1], pn)
-        return np.stack([layer.activate(view(pn)) for layer, view
-                         in zip(self.hemispheres, self.hemisphere_views, strict=True)])
+            codes = self.hemispheres[0].activate_pair(self.hemispheres[1], side)
+        else:
+            codes = np.stack([layer.activate(view(side)) for layer, view
+                              in zip(self.hemispheres, self.hemisphere_views, strict=True)])
+        if self.side_pns is None:
+            return codes
+        return np.concatenate([codes, self.layers[2].activate(pn)[None]])
 
     def kc_active_batch(self, pns: np.ndarray) -> np.ndarray:
-        """int32 (2, B, k): `kc_active` for each of B PN vectors."""
+        """int32 (L, B, k): `kc_active` for each of B PN vectors."""
         return self._kc_active_batch(np.asarray(pns, dtype=np.float32), self.pn_baseline)
 
     def _kc_active_batch(self, pns: np.ndarray, baseline: np.ndarray) -> np.ndarray:
         pns = self._adapted(pns, baseline)
-        return np.stack([layer.activate_batch(view(pns)) for layer, view
-                         in zip(self.hemispheres, self.hemisphere_views, strict=True)])
+        side = pns if self.side_pns is None else pns[:, self.side_pns]
+        codes = [layer.activate_batch(view(side)) for layer, view
+                 in zip(self.hemispheres, self.hemisphere_views, strict=True)]
+        if self.side_pns is not None:
+            codes.append(self.layers[2].activate_batch(pns))
+        return np.stack(codes)
 
     def _adapted(self, pns: np.ndarray, baseline: np.ndarray) -> np.ndarray:
         """PN vectors less the adaptation baseline (one per row, or one for all)."""
@@ -274,14 +329,14 @@ class MushroomBody(VisualMemory):
         return baselines
 
     def _readout(self, kc_active: np.ndarray) -> np.ndarray:
-        """Unfamiliarity (..., 5) from kc_active (2, ..., k)."""
+        """Unfamiliarity (..., 5) from kc_active (L, ..., k)."""
         if self._compiled_pair and kc_active.ndim == 2:
             weights = np.empty((N_MBONS, self.k), dtype=np.float32)
-            compiled.synapse_weights(kc_active, self.mbon_hemisphere, self.depression,
+            compiled.synapse_weights(kc_active, self.mbon_layer, self.depression,
                                      self._gains, weights)
             # numpy's sum, as below: the same float32 rounding order
             return weights.sum(axis=-1, dtype=np.float32) / np.float32(self.k)
-        per_mbon = kc_active[self.mbon_hemisphere]  # (5, ..., k)
+        per_mbon = kc_active[self.mbon_layer]  # (5, ..., k)
         # Index the flattened levels (row offset + KC): one gather instead of 2-D indexing.
         offsets = (np.arange(N_MBONS) * self.depression.shape[1]).reshape(
             (N_MBONS,) + (1,) * (per_mbon.ndim - 1))
@@ -344,7 +399,7 @@ class MushroomBody(VisualMemory):
         for label in Label:
             chosen = labels == label
             for row in LABEL_MBONS[label]:
-                views = kc_active[self.mbon_hemisphere[row], chosen]
+                views = kc_active[self.mbon_layer[row], chosen]
                 self.rules[row].update(self.depression[row], views)
             self._n_views[label] += int(np.count_nonzero(chosen))
 
@@ -373,8 +428,8 @@ class MushroomBody(VisualMemory):
                 + (2 * self.n_pn if self.adapts else 0))
 
     def wiring_fingerprint(self) -> int:
-        """CRC32 over both hemispheres' wiring (see `KCLayer.fingerprint`)."""
-        fingerprints = np.array([layer.fingerprint() for layer in self.hemispheres], dtype="<u4")
+        """CRC32 over every KC layer's wiring (see `KCLayer.fingerprint`)."""
+        fingerprints = np.array([layer.fingerprint() for layer in self.layers], dtype="<u4")
         return zlib.crc32(fingerprints.tobytes())
 
     def restore(self, depression: np.ndarray, n_views: dict[Label, int],

@@ -50,8 +50,8 @@ class DenseKCLayer:
 
 
 def dense_mushroom_body(mb: MushroomBody) -> MushroomBody:
-    """A copy of `mb` (config, views, weights) whose hemispheres are `DenseKCLayer`s."""
+    """A copy of `mb` (config, views, weights) whose KC layers are `DenseKCLayer`s."""
     dense = MushroomBody(mb.config, hemisphere_views=mb.hemisphere_views,
-                         kc_layers=[DenseKCLayer(layer) for layer in mb.hemispheres])
+                         kc_layers=[DenseKCLayer(layer) for layer in mb.layers])
     dense.restore(mb.depression, mb.n_views, mb.pn_baseline)
     return dense

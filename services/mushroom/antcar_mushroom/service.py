@@ -63,7 +63,6 @@ from antcar.lockstep import ByStep
 from antcar.messages import Control, DriveCommand, HomeVector, MBState, Thumbnail
 from antcar_mushroom.core import Answer, MushroomCore
 from antcar_mushroom.hops import HopMarks
-from antcar_mushroom.labelling import Labeller
 from antcar_mushroom.memory_file import MemoryFileError
 from antcar_mushroom.memory_keeper import MemoryKeeper
 from antcar_mushroom.settings import MushroomSettings
@@ -81,9 +80,7 @@ class MushroomService:
         self.settings = settings
         memory = MemoryKeeper(settings.memory_file(), settings.save_every,
                               settings.model.for_views, Counter(), reset_memory)
-        self.core = MushroomCore(memory, Labeller(settings.staleness_s), settings.learn_every,
-                                 settings.throttle_calibration, settings.nest_view_turns,
-                                 settings.walk_view_turns)
+        self.core = MushroomCore.from_settings(memory, settings)
         self.home_vectors: ByStep[HomeVector] = ByStep(HOME_VECTORS_KEPT)
         self.hops = HopMarks()
         self._publish_marks = (0, 0)  # time.time_ns() before and after the newest answer's put

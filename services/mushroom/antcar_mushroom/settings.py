@@ -46,6 +46,8 @@ class MushroomSettings:
       headings in all (`antcar_mushroom.core.VIEW_QUARTER_TURNS`).
     walk_view_turns: each left or right view is learned as seen (1), or also turned 180
       degrees in place (2) under the other side's label.
+    side_copies_deg: above 0, each view labelled from path integration is also learned turned
+      so the nest is this far to its left (left MBONs) and to its right (right MBONs).
     throttle_calibration: fit the throttle curve from the learning walk when homing starts.
     fleet: the service for many robots (`FleetSettings`).
     model: the mushroom body (`MBConfig`), whose keys are in the `[mushroom]` table itself.
@@ -58,6 +60,7 @@ class MushroomSettings:
     learn_every: float = setting(1.0, lo=1.0)
     nest_view_turns: int = setting(1, choices=(1, 2, 4))
     walk_view_turns: int = setting(1, choices=(1, 2))
+    side_copies_deg: float = setting(0.0, lo=0.0, hi=90.0)
     throttle_calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     fleet: FleetSettings = field(default_factory=FleetSettings)
     model: MBConfig = same_table(MBConfig)
