@@ -34,10 +34,10 @@ def protocol_config(protocol) -> dict:
     return with_values(load(), protocol.config)
 
 
-def drive_walks(protocol) -> list[dict]:
+def drive_walks(protocol, **values) -> list[dict]:
     """Each walk of `protocol` driven through the bicycle model: its poses (x, y, yaw), its
-    operator label and whether its views are nest views."""
-    config = protocol_config(protocol)
+    operator label and whether its views are nest views; `values` override its config."""
+    config = with_values(protocol_config(protocol), values)
     params = drive_settings(config)[1].bicycle_params()
     dt = sim_settings(config).dt
     rng = np.random.default_rng(0)
@@ -112,6 +112,18 @@ def test_exp4_starts_with_one_turn_at_the_nest_giving_the_paper_360_nest_views()
     assert abs(turned[-1] - turned[0]) == pytest.approx(2 * math.pi, abs=0.05)
     assert radii(spin["poses"]).max() < 1.1
     assert abs(learned(exp4.PROTOCOL, walks)[0] - 360) <= 5
+
+
+@pytest.mark.parametrize("direction", ["ccw", "cw"])
+def test_a_spin_started_beside_the_nest_circles_round_it(direction):
+    spin = drive_walks(exp4.PROTOCOL, **{"teleop.spin_start": "beside",
+                                          "teleop.spin_direction": direction})[0]
+    turning_radius = drive_settings(load())[1].bicycle_params().min_turn_radius_m
+    assert turning_radius == pytest.approx(0.54, abs=0.01)
+    np.testing.assert_allclose(radii(spin["poses"]), turning_radius, atol=0.01)
+    bearings = np.unwrap(np.arctan2(spin["poses"][:, 1] - NEST[1], spin["poses"][:, 0] - NEST[0]))
+    assert abs(bearings[-1] - bearings[0]) == pytest.approx(2 * math.pi, abs=0.05)
+    assert np.sign(bearings[-1] - bearings[0]) == (1 if direction == "ccw" else -1)
 
 
 @pytest.mark.parametrize("protocol, count, reach_m", [

@@ -34,7 +34,7 @@ class LearningWalk:
 
     steps None: one lap for an orbit, `length_m` metres for a spiral, until it has turned for
     the spin (a random walk needs a number). Orbits and spirals start on their (inner) circle,
-    the random walk and the spin at the nest.
+    the random walk at the nest, the spin at or beside it (`[teleop] spin_start`).
     """
 
     kind: str
@@ -141,7 +141,14 @@ def learning_script(walk: LearningWalk, index: int, config: dict, nest: tuple[fl
         script = RandomWalk(nest, t.random_radius_m, seed * 1000 + index, dt, t.random_throttle,
                             params, t.random_turn_sigma, t.random_turn_decay, t.heading_gain)
         return script, (nx, ny, yaw), walk.steps
-    return NestSpin(t.spin_direction, t.spin_throttle, t.spin_turns), (nx, ny, yaw), walk.steps
+    spin = NestSpin(t.spin_direction, t.spin_throttle, t.spin_turns)
+    if t.spin_start == "nest":
+        return spin, (nx, ny, yaw), walk.steps
+    # Full lock turns the car about a point one turning radius to its left (ccw) or right (cw):
+    # start that far from the nest on the other side, and the circle is centred on the nest.
+    away = yaw - spin.sign * math.pi / 2
+    radius = params.min_turn_radius_m
+    return spin, (nx + radius * math.cos(away), ny + radius * math.sin(away), yaw), walk.steps
 
 
 def _tangent(direction: str) -> float:

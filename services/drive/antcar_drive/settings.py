@@ -127,6 +127,10 @@ class TeleopSettings:
         protocol's.
     random_turn_sigma: spread of the random walk's curvature changes (1/m per sqrt(s));
         random_turn_decay: how fast its curvature relaxes back to straight (1/s).
+    spin_start: where the nest spin (a full-lock circle) starts: "nest", at the nest, so the
+        circle passes through it and its views lie 0 to 2 turning radii from it; "beside", one
+        turning radius beside the nest facing along the circle round it, so the circle is
+        centred on the nest. The simulated protocols place the car; on the robot, place it so.
     step_timeout_s: a lockstep walk fails if the step's Pose/MBState does not arrive in time.
     gamepad_rate_hz: how often the gamepad sends drive commands while the deadman is held.
     """
@@ -144,6 +148,7 @@ class TeleopSettings:
     spin_throttle: float = setting(0.3, lo=0.0, hi=1.0)
     spin_direction: str = setting("ccw", choices=("ccw", "cw"))
     spin_turns: float = setting(1.0, lo=0.1, hi=10.0)
+    spin_start: str = setting("nest", choices=("nest", "beside"))
     step_timeout_s: float = setting(10.0, lo=0.1, hi=600.0)
     gamepad_rate_hz: float = setting(20.0, lo=1.0, hi=200.0)
 
