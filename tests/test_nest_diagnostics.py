@@ -54,6 +54,19 @@ def test_spin_starts_at_the_nest_and_drives_along_its_heading_on_one_circle(sign
         spin_poses(nest, start, radius, 0, 10)
 
 
+@pytest.mark.parametrize("sign", [1, -1])
+def test_a_spin_started_beside_the_nest_is_the_same_circle_centred_on_it(sign):
+    nest, radius, start = (3.0, -2.0), 0.54, 0.7
+    beside = spin_poses(nest, start, radius, sign, 360, "beside")
+    np.testing.assert_allclose(np.hypot(*(beside[:, :2] - np.array(nest)).T), radius)
+    through = spin_poses(nest, start, radius, sign, 360)
+    np.testing.assert_allclose(beside[:, 2], through[:, 2])  # the same headings, shifted
+    shift = beside[:, :2] - through[:, :2]
+    np.testing.assert_allclose(shift, np.broadcast_to(shift[0], shift.shape), atol=1e-12)
+    with pytest.raises(ValueError, match="start must be"):
+        spin_poses(nest, start, radius, sign, 10, "centre")
+
+
 def test_random_free_poses_are_clear_and_within_the_radius():
     rng = np.random.default_rng(1)
     nest = (10.0, 5.0)

@@ -128,7 +128,7 @@ def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
         start_yaw = math.radians(spin_heading_deg)
     radius = drive_settings(config)[1].bicycle_params().min_turn_radius_m
     sign = 1 if teleop.spin_direction == "ccw" else -1
-    spin = spin_poses(nest, start_yaw, radius, sign, exp4.PAPER_SPIN_VIEWS)
+    spin = spin_poses(nest, start_yaw, radius, sign, exp4.PAPER_SPIN_VIEWS, teleop.spin_start)
     rng = np.random.default_rng([seed, 1])
     walk = random_free_poses(nest, walk_radius, walk_views, is_clear, rng)
     labels = rng.choice([int(Label.LEFT), int(Label.RIGHT)], walk_views)

@@ -13,17 +13,21 @@ ClearTest = Callable[[np.ndarray], np.ndarray]
 
 
 def spin_poses(nest: tuple[float, float], start_yaw: float, radius: float, sign: int,
-               n_views: int) -> np.ndarray:
+               n_views: int, start: str = "nest") -> np.ndarray:
     """(n_views, 3) poses (x, y, yaw) one turn of a full-lock circle of `radius` apart, from
-    the nest at `start_yaw`: the car drives forward turning left (`sign` +1, counter-clockwise)
-    or right (-1), so the circle's centre is `radius` to that side of the start, and the pose
-    at heading yaw lies at centre + sign * radius * (sin yaw, -cos yaw)."""
+    `start_yaw`: the car drives forward turning left (`sign` +1, counter-clockwise) or right
+    (-1), so the circle's centre is `radius` to that side of the start, and the pose at heading
+    yaw lies at centre + sign * radius * (sin yaw, -cos yaw). `start` as `[teleop]
+    spin_start`: "nest" starts at the nest, "beside" so that the circle is centred on it."""
     if sign not in (1, -1):
         raise ValueError(f"sign must be +1 (left) or -1 (right); got {sign!r}")
+    if start not in ("nest", "beside"):
+        raise ValueError(f"start must be 'nest' or 'beside'; got {start!r}")
     turned = np.arange(n_views) * (2 * math.pi / n_views)
     yaw = start_yaw + sign * turned
-    centre = np.asarray(nest, float) + sign * radius * np.array(
-        [-math.sin(start_yaw), math.cos(start_yaw)])
+    centre = np.asarray(nest, float)
+    if start == "nest":
+        centre = centre + sign * radius * np.array([-math.sin(start_yaw), math.cos(start_yaw)])
     x = centre[0] + sign * radius * np.sin(yaw)
     y = centre[1] - sign * radius * np.cos(yaw)
     return np.column_stack([x, y, np.arctan2(np.sin(yaw), np.cos(yaw))])
