@@ -63,7 +63,7 @@ class SteeringConfig:
     derivative_gain: float = 0.0
     balance_sides: bool = False
     search_turn: float = 0.0
-    search_margin: float = 0.05
+    search_margin: float = 0.03
     search_smoothing: float = 0.05
     search_spiral_views: float = 30.0
 
