@@ -48,6 +48,14 @@ def with_fit(mb: MushroomBody, far: float = 0.4, seed: int = 3) -> MushroomBody:
     return mb
 
 
+def older_fixture(name: str, version: int) -> tuple[bytes, MushroomBody]:
+    """A fixture file written by the code of an older format (tests/fixtures/make_v*.py): its
+    bytes, checked to be of `version`, and the memory decoded from them."""
+    data = (FIXTURES / name).read_bytes()
+    assert data[4] == version
+    return data, mf.decode(data, name)
+
+
 def with_header(data: bytes, **changes) -> bytes:
     """The file with header fields changed and a valid CRC (damage the CRC cannot see)."""
     version, (header_len,) = data[4], struct.unpack_from("<H", data, 5)
@@ -337,9 +345,7 @@ def test_a_format_4_file_loads_without_a_fit_and_says_so(tmp_path):
     """The fixture was written by the format-4 code (before the throttle fit was stored), with
     tests/fixtures/make_v4_memory.py."""
     name = "memory-v4-partial-mean.acmb"
-    data = (FIXTURES / name).read_bytes()
-    assert data[4] == WITHOUT_THROTTLE_FIT
-    mb = mf.decode(data, name)
+    data, mb = older_fixture(name, WITHOUT_THROTTLE_FIT)
     assert mb.throttle_fit is None and mb.config.pn_code is not None
     assert sum(mb.n_views.values()) == 40
     note = mf.older_format_note(data)
@@ -389,9 +395,7 @@ def test_a_format_5_file_loads_as_one_layer_and_a_split_config_refuses_it(tmp_pa
     """The fixture was written by the format-5 code (before side_mask_outer was stored), with
     tests/fixtures/make_v5_memory.py."""
     name = "memory-v5-partial-mean.acmb"
-    data = (FIXTURES / name).read_bytes()
-    assert data[4] == WITHOUT_SIDE_MASK
-    mb = mf.decode(data, name)
+    data, mb = older_fixture(name, WITHOUT_SIDE_MASK)
     assert mb.config.side_mask_outer == 1.0 and len(mb.layers) == 2
     assert mb.throttle_fit is not None and sum(mb.n_views.values()) == 40
     note = mf.older_format_note(data)
