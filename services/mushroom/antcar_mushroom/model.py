@@ -29,7 +29,9 @@ metre of travel and drowns the skyline in the KC code (masking it out of every M
 Experiment 1's error and homed more Experiment 3 releases on the development seeds). Stopping
 needs the opposite: that same near ground is what tells the nest from a metre beside it, and
 with it masked out the nest MBON could no longer tell them apart (docs/exp1.md). The weights
-stay a (5, n_kc) array; only the KC codes the nest row reads change.
+stay a (5, n_kc) array; only the KC codes the nest row reads change. With 0.85 it gained in
+Experiment 1 but not in the closed loop on the development seeds, so the default is 1.0, one
+layer for all five as the paper (docs/exp1.md, "The ground for the nest MBON only").
 
 Each MBON's synapses are a row of levels over its hemisphere's KCs (`depression`, uint8), all 0
 (intact, weight 1) before learning. Learning a view under a label applies the learning rule to
@@ -177,9 +179,10 @@ class MBConfig:
         code = self.pn_code
         if code is None or self.side_mask_outer >= code.mask_outer:
             return None
-        if code.pns_within(code.mask_outer).size != self.n_pn:
-            raise ValueError(f"the PN code {code} has {code.pns_within(code.mask_outer).size} "
-                             f"PNs, but the model has n_pn={self.n_pn}")
+        coded = code.pns_within(code.mask_outer).size
+        if coded != self.n_pn:
+            raise ValueError(f"the PN code {code} has {coded} PNs, but the model has "
+                             f"n_pn={self.n_pn}")
         return code.pns_within(self.side_mask_outer)
 
     def make_learning_rule(self, nest: bool = False) -> LearningRule:
