@@ -29,6 +29,11 @@ class PNCode:
         return [int(self.resolution), self.channel, self.normalisation, float(self.mask_outer),
                 float(self.mask_inner)]
 
+    @property
+    def n_pn(self) -> int:
+        """How many PNs the code has: the pixels its mask keeps."""
+        return int(disk_mask(self.resolution, self.mask_outer, self.mask_inner).sum())
+
     def pns_within(self, outer: float) -> np.ndarray:
         """int (m,): the indices of the PNs whose pixels lie within `outer` (a fraction of R/2,
         as `mask_outer`), in PN order."""

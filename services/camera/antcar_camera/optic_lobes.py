@@ -118,7 +118,7 @@ class OpticLobeConfig:
     @property
     def n_pn(self) -> int:
         """Number of projection neurons (pixels kept by the mask)."""
-        return int(disk_mask(self.resolution, self.mask_outer, self.mask_inner).sum())
+        return self.pn_code().n_pn
 
     def pn_code(self) -> PNCode:
         return PNCode(self.resolution, self.channel, self.normalisation, self.mask_outer,

@@ -33,7 +33,8 @@ antcar_mushroom.memory_header.
 Older files still load, and `older_format_note` says what they lack: a format 5 file was
 learned with one KC layer for all five MBONs (side_mask_outer 1.0, which the running config
 must then have too), a format 4 file has no
-fitted curve (the configured one holds until a learning walk fits one; it is saved as format 5),
+fitted curve (the configured one holds until a learning walk fits one; it is saved in the
+current format),
 a format 3 file has no PN code either; a memory whose code is unknown is saved as format 3
 again, byte for byte, and takes the code of the first thumbnail the service reads.
 

@@ -179,9 +179,8 @@ class MBConfig:
         code = self.pn_code
         if code is None or self.side_mask_outer >= code.mask_outer:
             return None
-        coded = code.pns_within(code.mask_outer).size
-        if coded != self.n_pn:
-            raise ValueError(f"the PN code {code} has {coded} PNs, but the model has "
+        if code.n_pn != self.n_pn:
+            raise ValueError(f"the PN code {code} has {code.n_pn} PNs, but the model has "
                              f"n_pn={self.n_pn}")
         return code.pns_within(self.side_mask_outer)
 
