@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from antcar.messages import Header, Pose
-from antcar_camera.sim.world import get_world
-from antcar_lab.closed_loop.protocol import release_points
+from antcar_camera.sim.world import World, get_world
+from antcar_lab.closed_loop.protocol import choose_nest, release_points
 from antcar_lab.homing_metrics import (
     HomingRules,
     homing_end,
@@ -124,3 +124,48 @@ def test_release_points_lie_beyond_the_success_circle_on_open_ground():
     assert release_points(world, nest, 7, 1.0, 6.6, seed=5) == points  # seeded
     with pytest.raises(ValueError, match="success radius"):
         release_points(world, nest, 3, 1.0, 0.8, seed=0)
+
+
+def posts(centres: np.ndarray, size: float = 0.2) -> World:
+    """Small triangular posts at `centres` (N, 2), in bounds 0-40 m."""
+    corners = np.array([[0.0, 0.0, 0.0], [size, 0.0, 0.0], [0.0, size, 1.0]])
+    triangles = np.array([corners + [x, y, 0.0] for x, y in centres])
+    return World(triangles, np.full((len(triangles), 3), 0.5), (0.0, 0.0, 40.0, 40.0), "posts")
+
+
+def test_a_world_without_room_for_the_walks_gets_its_most_open_spot(caplog):
+    """Posts every 3 m leave no spot 8 m from an object (and bounds 40 m wide leave none 19 m
+    from the edge); with one post missing, the most open spot is next to the gap."""
+    grid = np.stack(np.meshgrid(np.arange(1.0, 40.0, 3.0), np.arange(1.0, 40.0, 3.0)),
+                    -1).reshape(-1, 2)
+    gap = np.array([19.0, 19.0])
+    world = posts(grid[np.linalg.norm(grid - gap, axis=1) > 0.1])
+    with pytest.raises(ValueError, match="spots with clearance"):
+        world.open_spots(1, 0, clearance_m=8.0, margin_m=10.0)
+    with caplog.at_level("WARNING"):
+        nest = choose_nest(world, walk_radius=8.0, reach=18.0, seed=0)
+    assert "most open spot" in caplog.text
+    assert math.dist(nest, gap) < 1.0  # the posts round the gap are 3 m from its centre
+    assert world.clearance(np.array([nest]))[0] > 2.2  # a spot between four posts: 2.1 m at most
+    assert choose_nest(world, walk_radius=8.0, reach=18.0, seed=0) == nest  # seeded
+    open_world = posts(grid[:1])
+    assert choose_nest(open_world, 8.0, 10.0, 1) == tuple(
+        open_world.open_spots(1, 1, clearance_m=8.0, margin_m=11.0)[0])  # as before when room
+
+
+def test_a_release_ring_with_no_clear_bearing_takes_its_most_open_point(caplog):
+    """A ring of posts 5 m round the nest, 1° apart except one gap: no 5° turn lands 0.5 m
+    from every post, so the release is the point of the 72 tried farthest from them."""
+    nest = (20.0, 20.0)
+    angles = np.radians(np.arange(0.0, 360.0, 1.0))
+    ring = np.column_stack([20 + 5 * np.cos(angles), 20 + 5 * np.sin(angles)])
+    world = posts(ring, size=0.05)
+    with caplog.at_level("WARNING"):
+        points = release_points(world, nest, 1, 1.0, 5.0, seed=0)
+    assert "most open" in caplog.text
+    x, y, _ = points[0]
+    assert math.hypot(x - 20, y - 20) == pytest.approx(5.0)
+    bearings = math.atan2(y - 20, x - 20) + np.radians(np.arange(0.0, 360.0, 5.0))
+    tried = world.clearance(np.column_stack([20 + 5 * np.cos(bearings),
+                                             20 + 5 * np.sin(bearings)]))
+    assert 0.0 < tried[0] < 0.5 and tried[0] == pytest.approx(tried.max())

@@ -7,11 +7,12 @@ docs/closed_loop.md):
   to the protocol's `reach_m` (the closest one a step outside the 1 m circle), at
   bearings a golden angle apart from a seeded start, each facing a seeded uniformly random
   heading; a point closer than `RELEASE_CLEARANCE_M` to a world object is turned further round
-  the nest until it is clear.
+  the nest until it is clear (where no bearing is, the most open one is taken, with a warning).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -26,6 +27,8 @@ from antcar_lab.stack import SERVICES
 WALK_KINDS = ("orbit-ccw", "orbit-cw", "spiral-ccw", "spiral-cw", "random", "spin")
 RELEASE_CLEARANCE_M = 0.5  # a release point this close to a world object is moved round
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -78,17 +81,27 @@ def constant_throttle(throttle: float = 0.5) -> dict[str, float]:
 # --- release points and the nest ------------------------------------------------------------
 def choose_nest(world, walk_radius: float, reach: float, seed: int) -> tuple[float, float]:
     """The world's own nest if its file has one, else a seeded open spot with room for the walk
-    (clearance of one walk radius) and the releases (`reach` metres from the bounds)."""
+    (clearance of one walk radius) and the releases (`reach` metres from the bounds). A world
+    with no such spot (a user's dense or small world) gets the most open spot found, with a
+    warning that says how open it is: its walks then pass through objects, which the simulated
+    car drives through."""
     if world.nest is not None:
         return world.nest
-    spot = world.open_spots(1, seed, clearance_m=walk_radius, margin_m=reach + 1.0)[0]
+    try:
+        spot = world.open_spots(1, seed, clearance_m=walk_radius, margin_m=reach + 1.0)[0]
+    except ValueError as exc:
+        spot, clearance = world.most_open_spot(seed, margin_m=reach + 1.0)
+        log.warning("%s; the nest is the most open spot found, (%.2f, %.2f), %.2f m from the "
+                    "nearest object (the walks reach %.1f m; --nest X,Y chooses another)",
+                    exc, spot[0], spot[1], clearance, walk_radius)
     return float(spot[0]), float(spot[1])
 
 
 def release_points(world, nest: tuple[float, float], count: int, inner: float,
                    max_distance: float, seed: int) -> list[tuple[float, float, float]]:
     """`count` release poses (x, y, yaw) around `nest`, at distances evenly spaced beyond
-    `inner` (the success radius) out to `max_distance` (see the module docstring)."""
+    `inner` (the success radius) out to `max_distance` (see the module docstring); where no
+    bearing at a distance is clear, the most open of them."""
     if not max_distance > inner:
         raise ValueError(f"release points up to {max_distance} m would start within the "
                          f"success radius {inner} m")
@@ -98,15 +111,20 @@ def release_points(world, nest: tuple[float, float], count: int, inner: float,
     points = []
     for i, distance in enumerate(distances):
         bearing = start + i * GOLDEN_ANGLE
+        tried = []
         for _ in range(72):  # 5° turns round the nest until the point is clear
             x = nest[0] + distance * math.cos(bearing)
             y = nest[1] + distance * math.sin(bearing)
-            if world.clearance(np.array([[x, y]]))[0] >= RELEASE_CLEARANCE_M:
+            clearance = float(world.clearance(np.array([[x, y]]))[0])
+            if clearance >= RELEASE_CLEARANCE_M:
                 break
+            tried.append((clearance, x, y))
             bearing += math.radians(5.0)
         else:
-            raise ValueError(f"no open ground {distance:.2f} m from the nest {nest} for a "
-                             "release point")
+            clearance, x, y = max(tried)
+            log.warning("no point %.2f m from the nest %s is %.1f m from every object: the "
+                        "release is the most open, %.2f m", distance, nest,
+                        RELEASE_CLEARANCE_M, clearance)
         points.append((float(x), float(y), float(rng.uniform(-math.pi, math.pi))))
     return points
 

@@ -127,6 +127,21 @@ class World:
                              f"clearance {clearance_m} m found in {drawn} draws")
         return np.array(found[:n])
 
+    def most_open_spot(self, seed: int, margin_m: float, draws: int = 2048
+                       ) -> tuple[np.ndarray, float]:
+        """The spot (2,) with the most clearance of ``draws`` seeded uniform draws in the bounds
+        shrunk by ``margin_m`` (by less where that would leave no area: at most a quarter of the
+        shorter side), and its clearance (m): for a world where no spot has the clearance
+        asked of `open_spots`."""
+        x_min, y_min, x_max, y_max = self.bounds
+        margin_m = min(margin_m, 0.25 * min(x_max - x_min, y_max - y_min))
+        rng = np.random.default_rng(seed)
+        points = np.column_stack([rng.uniform(x_min + margin_m, x_max - margin_m, draws),
+                                  rng.uniform(y_min + margin_m, y_max - margin_m, draws)])
+        clearance = self.clearance(points)
+        best = int(np.argmax(clearance))
+        return points[best], float(clearance[best])
+
 
 def _xy_bounds(triangles: np.ndarray) -> tuple[float, float, float, float]:
     xy = triangles[:, :, :2].reshape(-1, 2)
