@@ -20,9 +20,11 @@ from antcar.config import load, with_values
 from antcar.messages import Header, Pose
 from antcar.sim_settings import sim_settings
 from antcar_camera.sim.world import get_world
+from antcar_camera.sim_source import load_world
 from antcar_drive.bicycle import BicycleModel, BicycleState
 from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_lab import demo, exp2, exp3, exp4
+from antcar_lab.closed_loop.harness import experiment_config
 from antcar_lab.closed_loop.protocol import choose_nest, learning_script, release_points
 from antcar_mushroom.labelling import ViewSpacing
 from antcar_mushroom.settings import MushroomSettings
@@ -164,3 +166,23 @@ def test_the_demo_walks_at_exp2s_scale_and_its_quick_variant_stays_short():
     assert demo.PROTOCOL.releases == 4 and demo.PROTOCOL.reach_m <= exp2.PROTOCOL.reach_m
     assert [len(w["poses"]) for w in drive_walks(demo.QUICK)] == [252, 252]
     assert demo.QUICK.releases == 4 and demo.QUICK.reach_m == 4.0
+
+
+def test_a_world_files_nest_is_an_open_spot_of_that_world(tmp_path):
+    """`antcar exp3 --world-file F`: the nest is chosen in F's world, not taken from `[sim]
+    nest_x, nest_y` (5, 5), which lies outside this world's bounds (100-160 m)."""
+    posts = [(100, 100), (160, 100), (100, 160), (160, 160), (128, 131)]
+    lines = [f"v {x + dx} {y + dy} {z}" for x, y in posts
+             for dx, dy, z in ((0, 0, 0), (0.3, 0, 0), (0, 0.3, 2))]
+    lines += [f"f {3 * i + 1} {3 * i + 2} {3 * i + 3}" for i in range(len(posts))]
+    world_file = tmp_path / "posts.obj"
+    world_file.write_text("\n".join(lines) + "\n")
+    parser = argparse.ArgumentParser()
+    exp3.add_arguments(parser)
+    args = parser.parse_args(["--world-file", str(world_file), "--seed", "4"])
+    config = experiment_config(exp3.PROTOCOL, args)
+    world = load_world(sim_settings(config))
+    radius = getattr(teleop_settings(config)[0], exp3.PROTOCOL.radius_setting)
+    nest = choose_nest(world, radius, exp3.PROTOCOL.reach_m, args.seed)
+    assert all(119.0 <= c <= 141.0 for c in nest)  # reach + 1 m inside the bounds
+    assert world.clearance(np.array([nest]))[0] >= radius

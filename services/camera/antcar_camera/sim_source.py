@@ -29,12 +29,14 @@ log = logging.getLogger("antcar_camera.sim")
 
 
 def load_world(sim: SimSettings):
-    """The world the `[sim]` table names."""
+    """The world the `[sim]` table names. A world file's world carries no nest: `[sim]
+    nest_x, nest_y` (5, 5 unless set) are where the services start, not a property of the
+    file, and taking them as its nest put every `antcar exp2|3|4 --world-file` run's nest at
+    (5, 5), in a corner of the file's world or outside it (`--nest` chooses one)."""
     from antcar_camera.sim.world import get_world, world_from_file
 
     if sim.world_file:
-        scale = 1.0 if sim.world_scale is None else sim.world_scale
-        return world_from_file(sim.world_file, scale, (sim.nest_x, sim.nest_y))
+        return world_from_file(sim.world_file, 1.0 if sim.world_scale is None else sim.world_scale)
     return get_world(sim.world, sim.seed, sim.world_scale)
 
 
