@@ -169,3 +169,23 @@ def test_a_release_ring_with_no_clear_bearing_takes_its_most_open_point(caplog):
     tried = world.clearance(np.column_stack([20 + 5 * np.cos(bearings),
                                              20 + 5 * np.sin(bearings)]))
     assert 0.0 < tried[0] < 0.5 and tried[0] == pytest.approx(tried.max())
+
+
+def test_a_modelled_ground_is_no_obstacle():
+    """A file's ground plane (two triangles at z = 0 over the whole world) leaves the posts as
+    the only obstacles; a flat piece as small as leaf litter, and a wide one that rises, stay
+    obstacles."""
+    plane = np.array([[[0, 0, 0], [40, 0, 0], [40, 40, 0]], [[0, 0, 0], [40, 40, 0], [0, 40, 0]]])
+    litter = np.array([[[30, 30, 0], [30.3, 30, 0], [30, 30.3, 0]]])
+    ramp = np.array([[[5, 30, 0], [9, 30, 0], [5, 34, 0.5]]])
+    post = posts(np.array([[20.0, 20.0]])).triangles
+    triangles = np.concatenate([plane, litter, ramp, post]).astype(float)
+    world = World(triangles, np.full((len(triangles), 3), 0.5), (0.0, 0.0, 40.0, 40.0))
+    # 5 m north of the post, whose top corner is at (20, 20.2)
+    np.testing.assert_allclose(world.clearance(np.array([[20.0, 25.0]])), [4.8], atol=1e-5)
+    assert world.clearance(np.array([[30.1, 30.1], [6.0, 31.0]])).tolist() == [0.0, 0.0]
+    assert len(world.obstacles()) == len(triangles) - 2
+    nest = choose_nest(world, walk_radius=8.0, reach=2.0, seed=0)
+    assert world.clearance(np.array([nest]))[0] >= 8.0
+    bare = World(plane.astype(float), np.full((2, 3), 0.5), (0.0, 0.0, 40.0, 40.0))
+    assert bare.clearance(np.array([[1.0, 1.0]])).tolist() == [math.inf]

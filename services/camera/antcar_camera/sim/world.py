@@ -25,6 +25,11 @@ from .shading import GroundModel, SkyModel
 # The tussocks of Seville are built for an ant's eye 1 cm up; the robot's lens is 0.3 m up.
 SEVILLE_SCALE = 30.0
 DEFAULT_GREY = 0.5
+# A triangle this close to the ground at every corner, and this wide (its farthest corner from
+# its centroid), is ground a car drives over. Small flat pieces (leaf litter) stay obstacles,
+# as they were when the suite's nests were chosen.
+GROUND_SURFACE_M = 0.02
+GROUND_SURFACE_REACH_M = 1.0
 
 
 class WorldFileError(ValueError):
@@ -63,11 +68,26 @@ class World:
         """Mean colour of the ground plane."""
         return self.ground.rgb
 
+    def obstacles(self) -> np.ndarray:
+        """The triangles (M, 3, 3) a car cannot drive over: all but ground surfaces, triangles
+        within `GROUND_SURFACE_M` of the ground at every corner and wider than
+        `GROUND_SURFACE_REACH_M` (a file's ground plane or a path; without this every spot of a
+        world that models its ground lies inside an obstacle's footprint)."""
+        triangles = self.triangles
+        flat = np.abs(triangles[:, :, 2]).max(axis=1) <= GROUND_SURFACE_M
+        footprints = triangles[:, :, :2]
+        reach = np.linalg.norm(footprints - footprints.mean(axis=1, keepdims=True),
+                               axis=-1).max(axis=1)
+        return triangles[~(flat & (reach > GROUND_SURFACE_REACH_M))]
+
     def clearance(self, points: np.ndarray) -> np.ndarray:
-        """Horizontal distance (m) from each (x, y) point (N, 2) to the nearest triangle footprint
-        (its projection on the ground; 0 inside one)."""
+        """Horizontal distance (m) from each (x, y) point (N, 2) to the nearest obstacle's
+        footprint (its projection on the ground; 0 inside one; `obstacles`). Infinite in a
+        world with none."""
         points = np.asarray(points, float).reshape(-1, 2)
-        all_footprints = self.triangles[:, :, :2].astype(float)
+        all_footprints = self.obstacles()[:, :, :2].astype(float)
+        if not len(all_footprints):
+            return np.full(len(points), np.inf)
         centroids = all_footprints.mean(axis=1)
         reach = np.linalg.norm(all_footprints - centroids[:, None], axis=-1).max(axis=1)
         nearest = np.full(len(points), np.inf)
