@@ -189,3 +189,29 @@ def test_world_validates_its_arrays():
         World(np.zeros((4, 3, 3)), np.zeros((3, 3)), (0, 0, 1, 1))
     with pytest.raises(ValueError, match="bounds"):
         World(np.zeros((4, 3, 3)), np.zeros((4, 3)), (1, 0, 0, 1))
+
+
+def test_a_y_up_obj_stands_up_with_world_up_and_is_flagged_without(tmp_path, caplog,
+                                                                      seville_mat):
+    """Two 2 m posts exported y-up (Blender's default): `[sim] world_up = "y"` stands it on the
+    ground; read z-up it lies half below the ground, and the log says which setting to change."""
+    from antcar.config import load, with_values
+    from antcar.sim_settings import sim_settings
+    from antcar_camera.sim_source import load_world
+
+    post = tmp_path / "post.obj"
+    post.write_text("v 0 0 0.3\nv 0.2 0 -0.3\nv 0 2 0\nv 5 0 -5\nv 5.2 0 -5\nv 5 2 -5\n"
+                    "f 1 2 3\nf 4 5 6\n")
+    config = with_values(load(), {"sim.world_file": str(post), "sim.world_up": "y"})
+    with caplog.at_level("WARNING"):
+        world = load_world(sim_settings(config))
+    assert caplog.text == ""
+    assert world.triangles[:, :, 2].min() >= 0.0 and world.triangles[:, :, 2].max() == 2.0
+    with caplog.at_level("WARNING"):
+        lying = load_world(sim_settings(with_values(config, {"sim.world_up": "z"})))
+    assert lying.triangles[:, :, 2].min() < 0.0
+    assert "below the ground" in caplog.text and "--world-up y" in caplog.text
+    with pytest.raises(WorldFileError, match="z-up"):
+        world_from_file(seville_mat, up="y")
+    with pytest.raises(ValueError, match="world_up"):
+        sim_settings(with_values(config, {"sim.world_up": "x"}))

@@ -73,6 +73,9 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                             "config: seville)")
     world.add_argument("--world-file", metavar="PATH", help="a .mat (Seville layout) or .obj")
     parser.add_argument("--scale", type=float, help="world scale factor (Seville default 30)")
+    parser.add_argument("--world-up", choices=("z", "y"),
+                        help="the --world-file's up axis: y for an .obj exported from Blender "
+                             "(default z)")
     parser.add_argument("--nest", metavar="X,Y", help="use this one nest (world metres) "
                         "instead of n_nests spots drawn by seed")
     parser.add_argument("--nests", type=int, metavar="N", help="number of nests (default 5)")
@@ -114,6 +117,8 @@ def config_from_args(args: argparse.Namespace) -> Exp1Config:
         changes["world_file"] = str(Path(args.world_file).resolve())
     if args.scale is not None:
         changes["scale"] = args.scale
+    if args.world_up is not None:
+        changes["world_up"] = args.world_up
     if args.nest:
         try:
             x, y = (float(v) for v in args.nest.split(","))

@@ -38,9 +38,10 @@ PAPER_TABLE = {
 }
 # Parameters that change the views (the rest only change the memory and the scoring): units of
 # work that share them share one rendering.
-VIEW_FIELDS = ("world", "world_file", "scale", "world_seed", "optic_lobes", "render_size",
-               "supersample", "grid_half_m", "grid_spacing_m", "inner_half_m", "test_stride",
-               "robot_clearance_m", "n_headings", "walk", "augment_deg", "side_copies_deg")
+VIEW_FIELDS = ("world", "world_file", "scale", "world_up", "world_seed", "optic_lobes",
+               "render_size", "supersample", "grid_half_m", "grid_spacing_m", "inner_half_m",
+               "test_stride", "robot_clearance_m", "n_headings", "walk", "augment_deg",
+               "side_copies_deg")
 # The model's and the optic lobes' keys an experiment may change (the wiring seed is the
 # experiment's `seed`, per nest; n_pn and the PN code follow from the optic lobes; Experiment 1
 # neither steers nor drives).
@@ -62,6 +63,7 @@ class Exp1Config:
     world: str = "seville"
     world_file: str | None = None
     scale: float | None = None
+    world_up: str = "z"
     world_seed: int = 0
     nest: tuple[float, float] | None = None
     n_nests: int = 5
@@ -100,6 +102,7 @@ class Exp1Config:
             "test_stride": self.test_stride >= 1,
             "n_headings": self.n_headings >= 3,
             "novelty": 0 <= self.novelty < 1,
+            "world_up": self.world_up in ("z", "y"),
         }
         for name, ok in checks.items():
             if not ok:

@@ -15,18 +15,18 @@ from antcar_lab.learning_walks import label_views, learning_walk, nest_bearing
 
 @lru_cache(maxsize=2)
 def load_world(world: str, world_file: str | None, scale: float | None, world_seed: int,
-               nest: tuple[float, float] | None = None):
+               nest: tuple[float, float] | None = None, up: str = "z"):
     """The world (cached per process: workers of one run share it)."""
     from antcar_camera.sim.world import get_world, world_from_file
 
     if world_file:
-        return world_from_file(world_file, 1.0 if scale is None else scale, nest)
+        return world_from_file(world_file, 1.0 if scale is None else scale, nest, up)
     return get_world(world, world_seed, scale)
 
 
 def config_world(config: Exp1Config):
     return load_world(config.world, config.world_file, config.scale, config.world_seed,
-                      config.nest)
+                      config.nest, config.world_up)
 
 
 def draw_nests(world, config: Exp1Config) -> np.ndarray:

@@ -19,6 +19,8 @@ class SimSettings:
         `world_file` (a .mat or .obj) is set.
     world_scale: the world's scale factor; None = the world's own (Seville x30, others x1;
         a world file x1).
+    world_up: a world file's up axis: "z", or "y" for an .obj exported from Blender (read as
+        x, -z, y).
     seed: seeds the procedural worlds and the simulated receiver's noise.
     dt: simulated seconds per control step.
     lockstep: advance one step only after the step's command arrived (docs/topics.md);
@@ -29,6 +31,7 @@ class SimSettings:
     world: str = "seville"
     world_file: str = ""
     world_scale: float | None = setting(None, above=0.0)
+    world_up: str = setting("z", choices=("z", "y"))
     seed: int = setting(0, lo=0)
     dt: float = setting(0.125, lo=0.001, hi=10.0)
     lockstep: bool = True

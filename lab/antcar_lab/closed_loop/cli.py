@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
                            else "the config file's [sim] world") + ")")
     parser.add_argument("--world-file", help="a world file (.mat or .obj) instead of --world")
     parser.add_argument("--world-scale", type=float, help="scale of the world (default: its own)")
+    parser.add_argument("--world-up", choices=("z", "y"),
+                        help="the --world-file's up axis: y for an .obj exported from Blender "
+                             "(default: the config's [sim] world_up, z)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seeds the world, the nest spot, the releases and the walks")
     parser.add_argument("--out", type=Path, default=Path("out") / protocol.name,

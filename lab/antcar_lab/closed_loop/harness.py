@@ -179,6 +179,8 @@ def experiment_config(protocol: Protocol, args: argparse.Namespace) -> Config:
         chosen["sim.world_file"] = str(Path(args.world_file).resolve())
     if args.world_scale is not None:
         chosen["sim.world_scale"] = args.world_scale
+    if args.world_up is not None:
+        chosen["sim.world_up"] = args.world_up
     if args.realtime:
         chosen["sim.lockstep"] = False
     return apply_overrides(with_values(load(args.config), chosen), args.overrides)

@@ -36,7 +36,8 @@ def load_world(sim: SimSettings):
     from antcar_camera.sim.world import get_world, world_from_file
 
     if sim.world_file:
-        return world_from_file(sim.world_file, 1.0 if sim.world_scale is None else sim.world_scale)
+        return world_from_file(sim.world_file, 1.0 if sim.world_scale is None else sim.world_scale,
+                               up=sim.world_up)
     return get_world(sim.world, sim.seed, sim.world_scale)
 
 

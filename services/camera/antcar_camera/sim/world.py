@@ -13,6 +13,7 @@ seeded procedural presets (`procedural`). `get_world` picks a family of the worl
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +23,8 @@ from antcar.paths import kit_file
 
 from .shading import GroundModel, SkyModel
 
+log = logging.getLogger(__name__)
+
 # The tussocks of Seville are built for an ant's eye 1 cm up; the robot's lens is 0.3 m up.
 SEVILLE_SCALE = 30.0
 DEFAULT_GREY = 0.5
@@ -29,6 +32,7 @@ DEFAULT_GREY = 0.5
 # its centroid), is ground a car drives over. Small flat pieces (leaf litter) stay obstacles,
 # as they were when the suite's nests were chosen.
 GROUND_SURFACE_M = 0.02
+BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (load_obj's warning)
 GROUND_SURFACE_REACH_M = 1.0
 
 
@@ -282,18 +286,30 @@ def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
     triangles = np.asarray(vertices, float)[np.asarray(faces)] * scale
     if up == "y":
         triangles = np.stack([triangles[..., 0], -triangles[..., 2], triangles[..., 1]], axis=-1)
+    below = float(np.mean(triangles[..., 2] < -BELOW_GROUND_M))
+    if below > 0.25:  # a z-up world stands on the ground; read with the wrong axis it lies on it
+        other = "y" if up == "z" else "z"
+        log.warning("%s: %.0f %% of its vertices lie below the ground (z < 0) when read %s-up; "
+                    "if the file is %s-up, pass --world-up %s ([sim] world_up)",
+                    path, 100 * below, up, other, other)
     world_args.setdefault("name", path.stem)
     return _checked_world(path, triangles, np.asarray(face_colours, float), world_args)
 
 
 def world_from_file(path: str | Path, scale: float = 1.0,
-                    nest: tuple[float, float] | None = None) -> World:
-    """Load a `.mat` or `.obj` world; ``nest`` (x, y) in scaled metres is kept with it."""
+                    nest: tuple[float, float] | None = None, up: str = "z") -> World:
+    """Load a `.mat` or `.obj` world; ``nest`` (x, y) in scaled metres is kept with it; ``up``
+    is an .obj's up axis (`load_obj`; a .mat is z-up)."""
     path = Path(path)
-    loaders = {".mat": load_mat, ".obj": load_obj}
-    if path.suffix.lower() not in loaders:
+    suffix = path.suffix.lower()
+    if suffix not in (".mat", ".obj"):
         raise WorldFileError(f"{path}: unknown world format {path.suffix!r}; use .mat or .obj")
-    world = loaders[path.suffix.lower()](path, scale)
+    if suffix == ".mat":
+        if up != "z":
+            raise WorldFileError(f"{path}: a .mat world is z-up (X, Y, Z); up={up!r} is for .obj")
+        world = load_mat(path, scale)
+    else:
+        world = load_obj(path, scale, up=up)
     if nest is not None:
         x_min, y_min, x_max, y_max = world.bounds
         if not (x_min <= nest[0] <= x_max and y_min <= nest[1] <= y_max):
