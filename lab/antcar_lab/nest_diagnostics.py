@@ -98,8 +98,8 @@ def run_config(args: argparse.Namespace):
     if args.seed < 0:
         raise ValueError(f"--seed {args.seed} must be a non-negative integer")
     return experiment_config(exp4.PROTOCOL, argparse.Namespace(
-        world=args.world, world_file=None, world_scale=None, seed=args.seed, realtime=False,
-        config=args.config, overrides=args.overrides))
+        world=args.world, world_file=None, world_scale=None, world_up=None, seed=args.seed,
+        realtime=False, config=args.config, overrides=args.overrides))
 
 
 def render_views(config, seed: int, walk_views: int, bearing_step_deg: float,
