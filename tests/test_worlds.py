@@ -215,3 +215,34 @@ def test_a_y_up_obj_stands_up_with_world_up_and_is_flagged_without(tmp_path, cap
         world_from_file(seville_mat, up="y")
     with pytest.raises(ValueError, match="world_up"):
         sim_settings(with_values(config, {"sim.world_up": "x"}))
+
+
+def test_clearance_is_the_distance_to_the_nearest_footprint():
+    """Against every triangle measured, for points inside footprints, next to narrow ones and
+    far from all, among many small triangles and a few very wide ones (the k-d tree's split)."""
+    rng = np.random.default_rng(3)
+    corners = rng.uniform(0.0, 40.0, (3000, 1, 2)) + rng.normal(0.0, 0.3, (3000, 3, 2))
+    wide = rng.uniform(0.0, 40.0, (3, 3, 2))
+    footprints = np.concatenate([corners, wide])
+    heights = rng.uniform(0.1, 2.0, (len(footprints), 3, 1))
+    world = World(np.concatenate([footprints, heights], axis=-1),
+                  np.full((len(footprints), 3), 0.5), (0.0, 0.0, 40.0, 40.0))
+    points = np.concatenate([rng.uniform(-5.0, 45.0, (300, 2)), corners[:20].mean(axis=1)])
+    a, b, c = (footprints[None, :, i].astype(np.float32).astype(float) for i in range(3))
+    p = points[:, None]
+
+    def side(o, q):
+        return np.sign((q[..., 0] - o[..., 0]) * (p[..., 1] - o[..., 1])
+                       - (q[..., 1] - o[..., 1]) * (p[..., 0] - o[..., 0]))
+
+    signs = np.stack([side(a, b), side(b, c), side(c, a)])
+    inside = (signs >= 0).all(axis=0) | (signs <= 0).all(axis=0)
+
+    def to_segment(s, e):
+        t = np.clip(((p - s) * (e - s)).sum(-1) / ((e - s) ** 2).sum(-1), 0.0, 1.0)
+        return np.hypot(*np.moveaxis(p - s - t[..., None] * (e - s), -1, 0))
+
+    edges = np.minimum(np.minimum(to_segment(a, b), to_segment(b, c)), to_segment(c, a))
+    expected = np.where(inside, 0.0, edges).min(axis=1)
+    assert (expected[-20:] == 0).all() and (expected > 1.0).any()
+    np.testing.assert_allclose(world.clearance(points), expected, atol=1e-9)

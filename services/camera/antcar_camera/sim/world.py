@@ -13,6 +13,7 @@ seeded procedural presets (`procedural`). `get_world` picks a family of the worl
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ DEFAULT_GREY = 0.5
 # its centroid), is ground a car drives over. Small flat pieces (leaf litter) stay obstacles,
 # as they were when the suite's nests were chosen.
 GROUND_SURFACE_M = 0.02
-BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (load_obj's warning)
+BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a warning)
 GROUND_SURFACE_REACH_M = 1.0
 
 
@@ -89,31 +90,51 @@ class World:
         footprint (its projection on the ground; 0 inside one; `obstacles`). Infinite in a
         world with none."""
         points = np.asarray(points, float).reshape(-1, 2)
-        all_footprints = self.obstacles()[:, :, :2].astype(float)
-        if not len(all_footprints):
+        index = self._footprint_index
+        if index is None:
             return np.full(len(points), np.inf)
-        centroids = all_footprints.mean(axis=1)
-        reach = np.linalg.norm(all_footprints - centroids[:, None], axis=-1).max(axis=1)
-        nearest = np.full(len(points), np.inf)
-        # Chunked over points to bound memory at (chunk x T) per array.
-        for start in range(0, len(points), 64):
-            p = points[start : start + 64, None, :]
-            # Exact distances only to triangles that can be nearest: a centroid lies in its
-            # footprint, so the nearest centroid bounds the answer from above, and no part of a
-            # triangle is nearer than its centroid's distance less its reach.
-            to_centroid = np.linalg.norm(p - centroids[None], axis=-1)
-            bound = to_centroid.min(axis=1, keepdims=True)
-            footprints = all_footprints[(to_centroid - reach[None] <= bound).any(axis=0)]
-            best = np.full(p.shape[:2], np.inf)
-            for i in range(3):
-                a, b = footprints[None, :, i], footprints[None, :, (i + 1) % 3]
-                ab = b - a
-                length2 = np.maximum((ab**2).sum(-1), 1e-18)
-                t = np.clip(((p - a) * ab).sum(-1) / length2, 0.0, 1.0)
-                best = np.minimum(best, np.linalg.norm(p - a - t[..., None] * ab, axis=-1))
-            best[self._inside_footprint(p, footprints)] = 0.0
-            nearest[start : start + 64] = best.min(axis=1)
+        footprints, centroids, reach, tree, wide = index
+        # A centroid lies in its footprint, so the nearest centroid bounds the answer from
+        # above, and no part of a triangle is nearer than its centroid's distance less its
+        # reach: only the triangles that pass that test are measured exactly. The k-d tree
+        # finds them among the narrow ones; the few wide ones are always measured.
+        bound = tree.query(points)[0] + 1e-9
+        narrow_reach = reach[~wide].max(initial=0.0)
+        wide = np.flatnonzero(wide)
+        nearest = np.empty(len(points))
+        for i, (p, near) in enumerate(zip(points, tree.query_ball_point(
+                points, bound + narrow_reach), strict=True)):
+            near = np.concatenate([np.asarray(near, dtype=np.intp), wide])
+            near = near[np.linalg.norm(p - centroids[near], axis=-1) - reach[near] <= bound[i]]
+            nearest[i] = self._distance_to(p, footprints[near])
         return nearest
+
+    @functools.cached_property
+    def _footprint_index(self):
+        """(footprints (M, 3, 2), centroids, reach, a k-d tree of the narrow triangles'
+        centroids, which triangles are wide) of `obstacles`, or None when there is none."""
+        from scipy.spatial import cKDTree  # the [sim] extra, as every loader's world needs
+
+        footprints = self.obstacles()[:, :, :2].astype(float)
+        if not len(footprints):
+            return None
+        centroids = footprints.mean(axis=1)
+        reach = np.linalg.norm(footprints - centroids[:, None], axis=-1).max(axis=1)
+        wide = reach > max(np.quantile(reach, 0.999), 1e-9)
+        return footprints, centroids, reach, cKDTree(centroids), wide
+
+    def _distance_to(self, p: np.ndarray, footprints: np.ndarray) -> float:
+        """The distance from p (2,) to the nearest of footprints (K, 3, 2); 0 inside one."""
+        if self._inside_footprint(p[None, None], footprints).any():
+            return 0.0
+        best = np.inf
+        for i in range(3):
+            a, b = footprints[:, i], footprints[:, (i + 1) % 3]
+            ab = b - a
+            length2 = np.maximum((ab**2).sum(-1), 1e-18)
+            t = np.clip(((p - a) * ab).sum(-1) / length2, 0.0, 1.0)
+            best = min(best, float(np.linalg.norm(p - a - t[..., None] * ab, axis=-1).min()))
+        return best
 
     @staticmethod
     def _inside_footprint(p: np.ndarray, footprints: np.ndarray) -> np.ndarray:
@@ -286,12 +307,6 @@ def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
     triangles = np.asarray(vertices, float)[np.asarray(faces)] * scale
     if up == "y":
         triangles = np.stack([triangles[..., 0], -triangles[..., 2], triangles[..., 1]], axis=-1)
-    below = float(np.mean(triangles[..., 2] < -BELOW_GROUND_M))
-    if below > 0.25:  # a z-up world stands on the ground; read with the wrong axis it lies on it
-        other = "y" if up == "z" else "z"
-        log.warning("%s: %.0f %% of its vertices lie below the ground (z < 0) when read %s-up; "
-                    "if the file is %s-up, pass --world-up %s ([sim] world_up)",
-                    path, 100 * below, up, other, other)
     world_args.setdefault("name", path.stem)
     return _checked_world(path, triangles, np.asarray(face_colours, float), world_args)
 
@@ -310,6 +325,12 @@ def world_from_file(path: str | Path, scale: float = 1.0,
         world = load_mat(path, scale)
     else:
         world = load_obj(path, scale, up=up)
+        below = float(np.mean(world.triangles[..., 2] < -BELOW_GROUND_M))
+        if below > 0.25:  # a world stands on the ground; read with the wrong axis, it lies on it
+            other = "y" if up == "z" else "z"
+            log.warning("%s: %.0f %% of its vertices lie below the ground (z < 0) when read "
+                        "%s-up; if the file is %s-up, pass --world-up %s ([sim] world_up)",
+                        path, 100 * below, up, other, other)
     if nest is not None:
         x_min, y_min, x_max, y_max = world.bounds
         if not (x_min <= nest[0] <= x_max and y_min <= nest[1] <= y_max):
