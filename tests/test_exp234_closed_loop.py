@@ -77,7 +77,9 @@ def test_results_json_has_the_documented_fields(experiment):
         assert set(run["metrics"]) >= {"start_m", "closest_m", "final_m", "duration_s",
                                        "path_length_m", "reached", "time_to_nest_s", "search"}
         assert set(run["track"]) >= {"t", "x", "y", "speed", "steering", "throttle",
-                                     "nest_unfamiliarity"}
+                                     "nest_unfamiliarity", "side_unfamiliarity"}
+        side = [u for u in run["track"]["side_unfamiliarity"] if u is not None]
+        assert side and all(0.0 <= u <= 1.0 for u in side)
     assert set(results["plots"]) == {"learning_walk.png", "homing.png", "homing_polar.png"}
     assert all((out / name).stat().st_size > 1000 for name in results["plots"])
     assert (out / "summary.txt").read_text().startswith("exp2:")

@@ -10,12 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from antcar.messages import Header, Pose
+from antcar.messages import Header, MBState, Pose
 from antcar_camera.sim.world import World, get_world
 from antcar_lab.closed_loop.protocol import choose_nest, release_points
 from antcar_lab.homing_metrics import (
     HomingRules,
     homing_end,
+    mb_outputs,
     run_metrics,
     search_phase,
     stop_index,
@@ -189,3 +190,14 @@ def test_a_modelled_ground_is_no_obstacle():
     assert world.clearance(np.array([nest]))[0] >= 8.0
     bare = World(plane.astype(float), np.full((2, 3), 0.5), (0.0, 0.0, 40.0, 40.0))
     assert bare.clearance(np.array([[1.0, 1.0]])).tolist() == [math.inf]
+
+
+def test_each_pose_records_the_side_mbons_mean_and_the_nest_mbon():
+    """MBON_NAMES order: the four side MBONs, then the nest MBON."""
+    state = MBState(Header(0, 3, "t"), unfamiliarity=np.array([0.1, 0.2, 0.3, 0.6, 0.9],
+                                                                np.float32),
+                    steering=0.25, throttle=0.5, mode="home", step=3)
+    outputs = mb_outputs([state, None])
+    assert outputs["side_unfamiliarity"] == [0.3, None]
+    assert outputs["nest_unfamiliarity"] == [0.9, None]
+    assert outputs["steering"] == [0.25, None] and outputs["throttle"] == [0.5, None]

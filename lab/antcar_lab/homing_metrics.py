@@ -62,6 +62,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from antcar.messages import MBState, Pose
+from antcar_mushroom.outputs import NEST_MBON, SIDE_MBONS
 
 ESTIMATE_RULES = ("area", "slope")
 
@@ -345,13 +346,16 @@ def run_metrics(track: Sequence[Pose], nest: tuple[float, float], rules: HomingR
 
 
 def mb_outputs(states: Sequence[MBState | None]) -> dict[str, list]:
-    """Per pose: the mushroom's steering, throttle and nest-MBON unfamiliarity (None where
-    no answer was recorded)."""
+    """Per pose: the mushroom's steering, throttle, nest-MBON unfamiliarity and the side
+    MBONs' mean unfamiliarity (what `outputs.LostSearch` reads, before its smoothing); None
+    where no answer was recorded."""
     def column(get) -> list:
         return [None if s is None else round(float(get(s)), 4) for s in states]
 
+    side = list(SIDE_MBONS)
     return {"steering": column(lambda s: s.steering), "throttle": column(lambda s: s.throttle),
-            "nest_unfamiliarity": column(lambda s: s.unfamiliarity[-1])}
+            "nest_unfamiliarity": column(lambda s: s.unfamiliarity[NEST_MBON]),
+            "side_unfamiliarity": column(lambda s: np.mean(np.asarray(s.unfamiliarity)[side]))}
 
 
 def summarise(runs: list[dict], rules: HomingRules) -> dict:
