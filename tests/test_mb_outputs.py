@@ -91,6 +91,23 @@ def test_lost_search_turns_only_while_the_sides_read_clearly_above_their_best():
     assert search(_sides(0.60)) is None
 
 
+def test_a_car_that_found_familiar_ground_may_stray_by_a_share_of_its_fall():
+    """Released at 0.60, best 0.40: with fall_share 0.5 the car is lost above 0.40 + 0.05 +
+    0.5 * 0.20 = 0.55, not above 0.45; a car that never got better is lost as before."""
+    strays = [0.52, 0.54, 0.56]
+    share = LostSearch(turn=0.5, margin=0.05, smoothing=1.0, spiral_views=1e9, fall_share=0.5)
+    plain = LostSearch(turn=0.5, margin=0.05, smoothing=1.0, spiral_views=1e9)
+    for search in (share, plain):
+        assert [search(_sides(u)) for u in (0.60, 0.50, 0.40)] == [None] * 3
+    assert [share(_sides(u)) is not None for u in strays] == [False, False, True]
+    assert [plain(_sides(u)) is not None for u in strays] == [True, True, True]
+    for search in (share, plain):
+        search.reset()  # released already lost: no fall, the margin alone
+        assert [search(_sides(u)) is not None for u in (0.60, 0.64, 0.66)] == [False, False, True]
+    with pytest.raises(ValueError, match="search_fall_share"):
+        SteeringConfig(search_fall_share=1.5)
+
+
 def test_lost_search_spirals_out_and_starts_again_after_the_car_is_back():
     search = LostSearch(turn=-0.4, margin=0.05, smoothing=1.0, spiral_views=10)
     search(_sides(0.50))

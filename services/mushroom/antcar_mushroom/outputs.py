@@ -56,7 +56,8 @@ class SteeringConfig:
     (damps oscillation; per control step, the loop runs at a fixed rate). balance_sides: scale
     the side MBONs by `side_balance` of the memory homing starts with (the paper does not say;
     config/antcar.toml gives the evidence). search_turn, search_margin, search_smoothing,
-    search_spiral_views: `LostSearch`'s first turn (0: off), when it starts, and its spiral."""
+    search_spiral_views, search_fall_share: `LostSearch`'s first turn (0: off), when it starts,
+    and its spiral."""
 
     gain: float = 4.0  # config/antcar.toml [mushroom.steering] says why
     smoothing: float = 1.0
@@ -66,6 +67,7 @@ class SteeringConfig:
     search_margin: float = 0.03
     search_smoothing: float = 0.05
     search_spiral_views: float = 30.0
+    search_fall_share: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("smoothing", "search_smoothing"):
@@ -84,6 +86,9 @@ class SteeringConfig:
         if not 0.0 <= self.search_margin < 1.0:
             raise ValueError(f"steering.search_margin must be in [0, 1); got "
                              f"{self.search_margin!r}")
+        if not 0.0 <= self.search_fall_share <= 1.0:
+            raise ValueError(f"steering.search_fall_share must be in [0, 1]; got "
+                             f"{self.search_fall_share!r}")
 
 
 class LostSearch:
@@ -100,15 +105,26 @@ class LostSearch:
     the car got lost: at a steady speed an outward spiral with about evenly spaced loops
     (radius about proportional to 1 / turn, so its square grows linearly with the path), which
     sweeps back over the familiar ground round where the car got lost. There the memory steers
-    again."""
+    again.
 
-    def __init__(self, turn: float, margin: float, smoothing: float, spiral_views: float):
+    `fall_share` lets a car that has found familiar ground stray a little before it counts as
+    lost: the reading may rise above the lowest by the margin plus that share of how far it
+    fell from the first view's (0: the lowest alone is the reference; 1: lost only when worse
+    than where homing started). A car that reached the nest reads lowest there, and with the
+    margin alone it counted as lost 3-5 m out, where the memory still steers it back: on the
+    development seeds the spiral took 22 % of Experiment 2's and 47 % of Experiment 3's search
+    phases, at 5.3 and 4.9 m from the nest against 2.2 and 2.9 m for the rest of them. A car
+    released already lost has fallen by nothing, so for it nothing changes."""
+
+    def __init__(self, turn: float, margin: float, smoothing: float, spiral_views: float,
+                 fall_share: float = 0.0):
         self.turn, self.margin, self.smoothing = turn, margin, smoothing
-        self.spiral_views = spiral_views
+        self.spiral_views, self.fall_share = spiral_views, fall_share
         self.reset()
 
     def reset(self) -> None:
         self._level: float | None = None
+        self._first = math.nan
         self._lowest = math.inf
         self.views_lost = 0
 
@@ -116,9 +132,13 @@ class LostSearch:
         """Whether the car is lost, after one more view's unfamiliarities (5, `MBON_NAMES`)."""
         side = float(np.mean(unfamiliarity[:NEST_MBON]))  # SIDE_MBONS, as a view: they come first
         w = self.smoothing
-        self._level = side if self._level is None else w * side + (1.0 - w) * self._level
+        if self._level is None:
+            self._level = self._first = side
+        else:
+            self._level = w * side + (1.0 - w) * self._level
         self._lowest = min(self._lowest, self._level)
-        return self._level > self._lowest + self.margin
+        fallen = self._first - self._lowest
+        return self._level > self._lowest + self.margin + self.fall_share * fallen
 
     def __call__(self, unfamiliarity: np.ndarray) -> float | None:
         """The search's steering for this view, or None when the car is not lost."""
@@ -139,15 +159,16 @@ class Steering:
                  search_turn: float = SteeringConfig.search_turn,
                  search_margin: float = SteeringConfig.search_margin,
                  search_smoothing: float = SteeringConfig.search_smoothing,
-                 search_spiral_views: float = SteeringConfig.search_spiral_views):
+                 search_spiral_views: float = SteeringConfig.search_spiral_views,
+                 search_fall_share: float = SteeringConfig.search_fall_share):
         self.config = SteeringConfig(gain, smoothing, derivative_gain, balance_sides,
                                      search_turn, search_margin, search_smoothing,
-                                     search_spiral_views)
+                                     search_spiral_views, search_fall_share)
         self._smoothed: float | None = None
         self.factors = np.ones(5, np.float32)  # side_balance's, set by `balance`
         self._balanced = np.empty(5, np.float32)  # the scaled values, without a new array a step
         self.search = (LostSearch(search_turn, search_margin, search_smoothing,
-                                  search_spiral_views) if search_turn else None)
+                                  search_spiral_views, search_fall_share) if search_turn else None)
 
     @classmethod
     def from_config(cls, config: SteeringConfig) -> Steering:
