@@ -114,7 +114,9 @@ class LostSearch:
     margin alone it counted as lost 3-5 m out, where the memory still steers it back: on the
     development seeds the spiral took 22 % of Experiment 2's and 47 % of Experiment 3's search
     phases, at 5.3 and 4.9 m from the nest against 2.2 and 2.9 m for the rest of them. A car
-    released already lost has fallen by nothing, so for it nothing changes."""
+    released already lost has fallen by nothing, so for it nothing changes. Tried there at 0.5:
+    the spiral's share halved, but the cars strayed farther without it (Experiment 3 reached 37
+    of 56 against 46, search 4.21 against 3.85 m), so the default is 0 (docs/closed_loop.md)."""
 
     def __init__(self, turn: float, margin: float, smoothing: float, spiral_views: float,
                  fall_share: float = 0.0):
