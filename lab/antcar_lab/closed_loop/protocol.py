@@ -80,11 +80,11 @@ def constant_throttle(throttle: float = 0.5) -> dict[str, float]:
 
 # --- release points and the nest ------------------------------------------------------------
 def choose_nest(world, walk_radius: float, reach: float, seed: int) -> tuple[float, float]:
-    """The world's own nest if its file has one, else a seeded open spot with room for the walk
-    (clearance of one walk radius) and the releases (`reach` metres from the bounds). A world
-    with no such spot (a user's dense or small world) gets the most open spot found, with a
-    warning that says how open it is: its walks then pass through objects, which the simulated
-    car drives through."""
+    """The world's own nest if it carries one (`world_from_file`'s `nest`), else a seeded open
+    spot with room for the walk (clearance of one walk radius) and the releases (`reach` metres
+    from the bounds). A world with no such spot (a user's dense or small world) gets the most
+    open spot found, with a warning that says how open it is: its walks then pass through
+    objects, which the simulated car drives through."""
     if world.nest is not None:
         return world.nest
     try:
@@ -122,8 +122,8 @@ def release_points(world, nest: tuple[float, float], count: int, inner: float,
             bearing += math.radians(5.0)
         else:
             clearance, x, y = max(tried)
-            log.warning("no point %.2f m from the nest %s is %.1f m from every object: the "
-                        "release is the most open, %.2f m", distance, nest,
+            log.warning("no release point %.2f m from the nest %s clears every object by "
+                        "%.1f m: taking the most open one, %.2f m clear", distance, nest,
                         RELEASE_CLEARANCE_M, clearance)
         points.append((float(x), float(y), float(rng.uniform(-math.pi, math.pi))))
     return points

@@ -33,8 +33,8 @@ DEFAULT_GREY = 0.5
 # its centroid), is ground a car drives over. Small flat pieces (leaf litter) stay obstacles,
 # as they were when the suite's nests were chosen.
 GROUND_SURFACE_M = 0.02
-BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a warning)
 GROUND_SURFACE_REACH_M = 1.0
+BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a warning)
 
 
 class WorldFileError(ValueError):
@@ -96,8 +96,9 @@ class World:
         footprints, centroids, reach, tree, wide = index
         # A centroid lies in its footprint, so the nearest centroid bounds the answer from
         # above, and no part of a triangle is nearer than its centroid's distance less its
-        # reach: only the triangles that pass that test are measured exactly. The k-d tree
-        # finds them among the narrow ones; the few wide ones are always measured.
+        # reach: only the triangles that pass that test are measured exactly. A ball of the
+        # bound plus the narrow triangles' largest reach holds every narrow one that can pass;
+        # the few wide ones, which would make that ball as wide as the world, always are.
         bound = tree.query(points)[0] + 1e-9
         narrow_reach = reach[~wide].max(initial=0.0)
         wide = np.flatnonzero(wide)
@@ -111,8 +112,9 @@ class World:
 
     @functools.cached_property
     def _footprint_index(self):
-        """(footprints (M, 3, 2), centroids, reach, a k-d tree of the narrow triangles'
-        centroids, which triangles are wide) of `obstacles`, or None when there is none."""
+        """(footprints (M, 3, 2), centroids, reach, a k-d tree of the centroids, which
+        triangles are wide: the 0.1 % that reach farthest) of `obstacles`, or None when there
+        is none."""
         from scipy.spatial import cKDTree  # the [sim] extra, as every loader's world needs
 
         footprints = self.obstacles()[:, :, :2].astype(float)
@@ -123,9 +125,10 @@ class World:
         wide = reach > max(np.quantile(reach, 0.999), 1e-9)
         return footprints, centroids, reach, cKDTree(centroids), wide
 
-    def _distance_to(self, p: np.ndarray, footprints: np.ndarray) -> float:
+    @staticmethod
+    def _distance_to(p: np.ndarray, footprints: np.ndarray) -> float:
         """The distance from p (2,) to the nearest of footprints (K, 3, 2); 0 inside one."""
-        if self._inside_footprint(p[None, None], footprints).any():
+        if World._inside_footprint(p[None, None], footprints).any():
             return 0.0
         best = np.inf
         for i in range(3):
