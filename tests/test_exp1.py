@@ -183,3 +183,23 @@ def test_side_copies_put_the_nest_on_their_side(box_world):
     assert set(views.walk_labels[n + away :].tolist()) == {Label.RIGHT}
     # A copy is a turned view of the same place, not the original PN vector.
     assert not np.allclose(views.walk_pns[n], views.walk_pns[outside[0]], atol=0.1)
+
+
+def test_a_world_with_no_room_for_the_grid_says_what_would_make_room(box_world):
+    """The box world (boxes 4-14 m out round a clear centre) has no spot 6 m from every box
+    with a 9.6 m margin: the error names the options that give the nests room."""
+    crowded = Exp1Config(world_file=str(box_world), nest_clearance_m=6.0, grid_half_m=9.1)
+    with pytest.raises(ValueError, match=r"--nest X,Y.*--nests N.*nest_clearance_m=M \(now 6.0"):
+        draw_nests(config_world(crowded), crowded)
+
+
+def test_exp1_commands_refuse_a_missing_or_crowded_world_in_one_line(box_world, tmp_path,
+                                                                     capsys):
+    for command in ("exp1", "diagnose", "exp1-table"):
+        assert main([command, "--world-file", str(tmp_path / "none.obj"), "--quick",
+                     "--out", str(tmp_path / command)]) == 2
+        assert f"antcar {command}: world file not found" in capsys.readouterr().err
+    assert main(["exp1", "--world-file", str(box_world), "--set", "nest_clearance_m=6.0",
+                 "--set", "grid_half_m=9.1", "--out", str(tmp_path / "crowded")]) == 2
+    assert "--nests N" in capsys.readouterr().err
+    assert not (tmp_path / "crowded").exists()  # refused before any work

@@ -143,11 +143,23 @@ def config_from_args(args: argparse.Namespace) -> Exp1Config:
     return config.replace(**changes)
 
 
-def run(args: argparse.Namespace) -> int:
+def checked_config(args: argparse.Namespace, command: str,
+                   adjust=lambda config: config) -> Exp1Config | None:
+    """The command's config (`adjust`ed), with its world loaded and its nests drawn, so that a
+    bad option, a bad world file or a world with no room for the nests is one line naming the
+    problem, before any work; None once that line is printed."""
     try:
-        config = config_from_args(args)
-    except (ConfigError, ValueError) as error:
-        print(f"antcar exp1: {error}", file=sys.stderr)
+        config = adjust(config_from_args(args))
+        draw_nests(config_world(config), config)
+    except (ConfigError, ValueError, OSError) as error:
+        print(f"antcar {command}: {error}", file=sys.stderr)
+        return None
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    config = checked_config(args, "exp1")
+    if config is None:
         return 2
     out = Path(args.out)
     results = run_experiment(config, out, jobs=args.jobs, show_progress=not args.no_progress)

@@ -29,8 +29,7 @@ import sys
 import time
 from pathlib import Path
 
-from antcar.config import ConfigError
-from antcar_lab.exp1 import add_common_arguments, config_from_args, write_json
+from antcar_lab.exp1 import add_common_arguments, checked_config, write_json
 from antcar_lab.exp1_config import PAPER_TABLE, Exp1Config
 from antcar_lab.exp1_evaluation import nest_tasks, run_tasks, summarize
 from antcar_lab.exp1_views import config_world, draw_nests, view_config
@@ -150,10 +149,9 @@ def run_grid_of_cells(base: Exp1Config, variants: list[tuple[str, dict]],
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        base = config_from_args(args).replace(test_stride=args.stride)
-    except (ConfigError, ValueError) as error:
-        print(f"antcar exp1-table: {error}", file=sys.stderr)
+    base = checked_config(args, "exp1-table",
+                          lambda config: config.replace(test_stride=args.stride))
+    if base is None:
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -37,8 +37,14 @@ def draw_nests(world, config: Exp1Config) -> np.ndarray:
     if world.nest is not None and config.world_file:
         return np.array([world.nest], dtype=float)
     margin = config.grid_half_m + 0.5
-    return world.open_spots(config.n_nests, seed=config.seed,
-                            clearance_m=config.nest_clearance_m, margin_m=margin)
+    try:
+        return world.open_spots(config.n_nests, seed=config.seed,
+                                clearance_m=config.nest_clearance_m, margin_m=margin)
+    except ValueError as exc:  # a dense or small world: say what would make room
+        raise ValueError(f"{exc}: give one nest with --nest X,Y, fewer with --nests N, or ask "
+                         f"for less room with --set nest_clearance_m=M (now "
+                         f"{config.nest_clearance_m} m) or grid_half_m=M (now "
+                         f"{config.grid_half_m} m)") from exc
 
 
 def grid_offsets(config: Exp1Config) -> tuple[np.ndarray, int]:

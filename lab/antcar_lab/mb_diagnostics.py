@@ -43,7 +43,6 @@ from pathlib import Path
 
 import numpy as np
 
-from antcar.config import ConfigError
 from antcar_lab import exp1, exp1_evaluation, mb_diagnostics_figures
 from antcar_lab.exp1_config import MODELS, Exp1Config
 from antcar_lab.exp1_evaluation import evaluate, learning_set, make_memory
@@ -169,10 +168,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        config = exp1.config_from_args(args).replace(protocol="walk", model="mb")
-    except (ConfigError, ValueError) as error:
-        print(f"antcar diagnose: {error}", file=sys.stderr)
+    config = exp1.checked_config(args, "diagnose",
+                                 lambda config: config.replace(protocol="walk", model="mb"))
+    if config is None:
         return 2
     out = Path(args.out)
     document = run_diagnostics(config, out, args.jobs, not args.no_progress)
