@@ -72,9 +72,27 @@ def test_mat_colp_grey_columns_grey_vector_and_rgb(tmp_path):
         np.testing.assert_allclose(world.colors, expected[name], err_msg=name)
         np.testing.assert_allclose(world.triangles[1, 2], [2.0, 3.0, 1.0])  # metres, scale 1
     bad = tmp_path / "bad.mat"
-    scipy.io.savemat(bad, {"X": x, "Y": y, "Z": z, "colp": np.zeros((3, 2))})
+    scipy.io.savemat(bad, {"X": x, "Y": y, "Z": z, "colp": np.zeros((4, 2))})
     with pytest.raises(WorldFileError, match=r"bad\.mat.*colp"):
         load_mat(bad)
+    scipy.io.savemat(bad, {"X": x, "Y": y, "Z": z, "colp": np.full((2, 3), 300.0)})
+    with pytest.raises(WorldFileError, match=r"bad\.mat.*colp.*\[0, 255\]"):
+        load_mat(bad)
+
+
+def test_mat_in_matlab_patch_layout_and_8_bit_colours(tmp_path):
+    """X, Y, Z and colp with one column per triangle (what MATLAB's `patch` takes), and colours
+    in 0-255, give the same world as the rows-and-fractions file."""
+    x = np.array([[0.0, 1.0, 0.0], [2.0, 3.0, 2.0]])
+    y = np.array([[0.0, 0.0, 1.0], [2.0, 2.0, 3.0]])
+    z = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 1.0]])
+    rgb = np.array([[0.9, 0.1, 0.2], [0.1, 0.8, 0.3]])
+    rows, columns = tmp_path / "rows.mat", tmp_path / "columns.mat"
+    scipy.io.savemat(rows, {"X": x, "Y": y, "Z": z, "colp": rgb})
+    scipy.io.savemat(columns, {"X": x.T, "Y": y.T, "Z": z.T, "colp": (rgb * 255).T})
+    expected, world = load_mat(rows), load_mat(columns)
+    np.testing.assert_array_equal(world.triangles, expected.triangles)
+    np.testing.assert_allclose(world.colors, expected.colors, rtol=1e-6)
 
 
 def test_a_world_without_ground_triangles_stands_on_the_ground_plane(tmp_path):

@@ -199,11 +199,12 @@ def _xy_bounds(triangles: np.ndarray) -> tuple[float, float, float, float]:
 
 def load_mat(path: str | Path, scale: float = 1.0, **world_args) -> World:
     """A world from a MATLAB file with X, Y, Z (T x 3, one row per triangle, one column per
-    vertex; metres, so scale 1 by default) and optional colours ``colp``: T x 3 is RGB per
-    triangle (Seville's repeats one grey level in all three columns, which is the same thing),
-    T or T x 1 a grey level. As in the original MATLAB code, heights are taken as abs(Z) (a few
-    tussocks dip below the ground). There are no ground triangles: the ground is the plane z = 0.
-    Bounds = the xy extent."""
+    vertex; metres, so scale 1 by default; 3 x T, MATLAB `patch`'s layout, is read too) and
+    optional colours ``colp``: T x 3 (or 3 x T) is RGB per triangle (Seville's repeats one grey
+    level in all three columns, which is the same thing), T or T x 1 a grey level; in [0, 1],
+    or in [0, 255], which is scaled down. As in the original MATLAB code, heights are taken as
+    abs(Z) (a few tussocks dip below the ground). There are no ground triangles: the ground is
+    the plane z = 0. Bounds = the xy extent."""
     import scipy.io  # the [sim] extra; only this loader needs it
 
     path = Path(path)
@@ -217,6 +218,8 @@ def load_mat(path: str | Path, scale: float = 1.0, **world_args) -> World:
     if missing:
         raise WorldFileError(f"{path}: missing variable(s) {', '.join(missing)}; need X, Y, Z")
     x, y, z = (np.asarray(data[key], float) for key in ("X", "Y", "Z"))
+    if x.shape == y.shape == z.shape and x.ndim == 2 and x.shape[0] == 3 != x.shape[1]:
+        x, y, z = x.T, y.T, z.T  # MATLAB patch: one column per triangle
     if not (x.shape == y.shape == z.shape and x.ndim == 2 and x.shape[1] == 3):
         raise WorldFileError(f"{path}: X, Y, Z must all be T x 3; got {x.shape}, {y.shape}, "
                              f"{z.shape}")
@@ -231,12 +234,23 @@ def _mat_colors(path: Path, colp, n: int) -> np.ndarray:
     if colp is None:
         return np.full((n, 3), DEFAULT_GREY)
     colp = np.asarray(colp, float)
+    if colp.shape == (3, n) and n != 3:
+        colp = colp.T
     if colp.shape == (n, 3):
-        return colp
-    if colp.size == n:
-        return np.repeat(colp.reshape(n, 1), 3, axis=1)
-    raise WorldFileError(f"{path}: colp has shape {colp.shape} for {n} triangles; need "
-                         f"{n} x 3 (RGB) or {n} (grey)")
+        colors = colp
+    elif colp.size == n:
+        colors = np.repeat(colp.reshape(n, 1), 3, axis=1)
+    else:
+        raise WorldFileError(f"{path}: colp has shape {colp.shape} for {n} triangles; need "
+                             f"{n} x 3 (RGB) or {n} (grey)")
+    if not np.isfinite(colors).all() or colors.min() < 0 or colors.max() > 255:
+        raise WorldFileError(f"{path}: colp must be colours in [0, 1] or [0, 255]; got values "
+                             f"from {np.nanmin(colors)} to {np.nanmax(colors)}")
+    if colors.max() > 1:  # 8-bit colours
+        log.info("%s: colp reaches %g, read as 8-bit colours (divided by 255)", path,
+                 colors.max())
+        colors = colors / 255.0
+    return colors
 
 
 def _checked_world(path: Path, triangles: np.ndarray, colors: np.ndarray, world_args) -> World:
