@@ -34,8 +34,6 @@ def draw_nests(world, config: Exp1Config) -> np.ndarray:
     far enough inside the bounds for the whole test grid."""
     if config.nest is not None:
         return np.array([config.nest], dtype=float)
-    if world.nest is not None and config.world_file:
-        return np.array([world.nest], dtype=float)
     margin = config.grid_half_m + 0.5
     try:
         return world.open_spots(config.n_nests, seed=config.seed,

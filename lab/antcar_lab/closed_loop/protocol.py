@@ -80,13 +80,10 @@ def constant_throttle(throttle: float = 0.5) -> dict[str, float]:
 
 # --- release points and the nest ------------------------------------------------------------
 def choose_nest(world, walk_radius: float, reach: float, seed: int) -> tuple[float, float]:
-    """The world's own nest if it carries one (`world_from_file`'s `nest`), else a seeded open
-    spot with room for the walk (clearance of one walk radius) and the releases (`reach` metres
-    from the bounds). A world with no such spot (a user's dense or small world) gets the most
-    open spot found, with a warning that says how open it is: its walks then pass through
-    objects, which the simulated car drives through."""
-    if world.nest is not None:
-        return world.nest
+    """A seeded open spot with room for the walk (clearance of one walk radius) and the
+    releases (`reach` metres from the bounds). A world with no such spot (a user's dense or
+    small world) gets the most open spot found, with a warning that says how open it is: its
+    walks then pass through objects, which the simulated car drives through."""
     try:
         spot = world.open_spots(1, seed, clearance_m=walk_radius, margin_m=reach + 1.0)[0]
     except ValueError as exc:

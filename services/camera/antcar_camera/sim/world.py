@@ -17,6 +17,7 @@ import functools
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,6 +36,19 @@ DEFAULT_GREY = 0.5
 GROUND_SURFACE_M = 0.02
 GROUND_SURFACE_REACH_M = 1.0
 BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a warning)
+
+
+class _FootprintIndex(NamedTuple):
+    """Which triangles are obstacles (T,), and of those: footprints (M, 3, 2), centroids,
+    reach (each footprint's farthest corner from its centroid), a k-d tree of the centroids
+    (None without obstacles) and which are wide (the 0.1 % that reach farthest)."""
+
+    obstacle: np.ndarray
+    footprints: np.ndarray
+    centroids: np.ndarray
+    reach: np.ndarray
+    tree: object
+    wide: np.ndarray
 
 
 class WorldFileError(ValueError):
@@ -78,22 +92,16 @@ class World:
         within `GROUND_SURFACE_M` of the ground at every corner and wider than
         `GROUND_SURFACE_REACH_M` (a file's ground plane or a path; without this every spot of a
         world that models its ground lies inside an obstacle's footprint)."""
-        triangles = self.triangles
-        flat = np.abs(triangles[:, :, 2]).max(axis=1) <= GROUND_SURFACE_M
-        footprints = triangles[:, :, :2]
-        reach = np.linalg.norm(footprints - footprints.mean(axis=1, keepdims=True),
-                               axis=-1).max(axis=1)
-        return triangles[~(flat & (reach > GROUND_SURFACE_REACH_M))]
+        return self.triangles[self._footprint_index.obstacle]
 
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """Horizontal distance (m) from each (x, y) point (N, 2) to the nearest obstacle's
         footprint (its projection on the ground; 0 inside one; `obstacles`). Infinite in a
         world with none."""
         points = np.asarray(points, float).reshape(-1, 2)
-        index = self._footprint_index
-        if index is None:
+        _, footprints, centroids, reach, tree, wide = self._footprint_index
+        if tree is None:
             return np.full(len(points), np.inf)
-        footprints, centroids, reach, tree, wide = index
         # A centroid lies in its footprint, so the nearest centroid bounds the answer from
         # above, and no part of a triangle is nearer than its centroid's distance less its
         # reach: only the triangles that pass that test are measured exactly. A ball of the
@@ -111,19 +119,20 @@ class World:
         return nearest
 
     @functools.cached_property
-    def _footprint_index(self):
-        """(footprints (M, 3, 2), centroids, reach, a k-d tree of the centroids, which
-        triangles are wide: the 0.1 % that reach farthest) of `obstacles`, or None when there
-        is none."""
+    def _footprint_index(self) -> _FootprintIndex:
+        """The obstacles' footprints, measured once per world (`_FootprintIndex`)."""
         from scipy.spatial import cKDTree  # the [sim] extra, as every loader's world needs
 
-        footprints = self.obstacles()[:, :, :2].astype(float)
-        if not len(footprints):
-            return None
+        footprints = self.triangles[:, :, :2].astype(float)
         centroids = footprints.mean(axis=1)
         reach = np.linalg.norm(footprints - centroids[:, None], axis=-1).max(axis=1)
+        flat = np.abs(self.triangles[:, :, 2]).max(axis=1) <= GROUND_SURFACE_M
+        obstacle = ~(flat & (reach > GROUND_SURFACE_REACH_M))
+        footprints, centroids, reach = footprints[obstacle], centroids[obstacle], reach[obstacle]
+        if not len(footprints):
+            return _FootprintIndex(obstacle, footprints, centroids, reach, None, reach > 0)
         wide = reach > max(np.quantile(reach, 0.999), 1e-9)
-        return footprints, centroids, reach, cKDTree(centroids), wide
+        return _FootprintIndex(obstacle, footprints, centroids, reach, cKDTree(centroids), wide)
 
     @staticmethod
     def _distance_to(p: np.ndarray, footprints: np.ndarray) -> float:
@@ -166,8 +175,7 @@ class World:
         found: list[np.ndarray] = []
         drawn = 0
         while len(found) < n and drawn < max_tries:
-            batch = np.column_stack([rng.uniform(x_min + margin_m, x_max - margin_m, 256),
-                                     rng.uniform(y_min + margin_m, y_max - margin_m, 256)])
+            batch = self._uniform_points(rng, 256, margin_m)
             drawn += len(batch)
             found.extend(batch[self.clearance(batch) >= clearance_m])
         if len(found) < n:
@@ -183,12 +191,17 @@ class World:
         asked of `open_spots`."""
         x_min, y_min, x_max, y_max = self.bounds
         margin_m = min(margin_m, 0.25 * min(x_max - x_min, y_max - y_min))
-        rng = np.random.default_rng(seed)
-        points = np.column_stack([rng.uniform(x_min + margin_m, x_max - margin_m, draws),
-                                  rng.uniform(y_min + margin_m, y_max - margin_m, draws)])
+        points = self._uniform_points(np.random.default_rng(seed), draws, margin_m)
         clearance = self.clearance(points)
         best = int(np.argmax(clearance))
         return points[best], float(clearance[best])
+
+    def _uniform_points(self, rng: np.random.Generator, count: int, margin_m: float
+                        ) -> np.ndarray:
+        """`count` points (count, 2) drawn uniformly in the bounds shrunk by `margin_m`."""
+        x_min, y_min, x_max, y_max = self.bounds
+        return np.column_stack([rng.uniform(x_min + margin_m, x_max - margin_m, count),
+                                rng.uniform(y_min + margin_m, y_max - margin_m, count)])
 
 
 def _xy_bounds(triangles: np.ndarray) -> tuple[float, float, float, float]:
