@@ -49,6 +49,11 @@ here and in docs/closed_loop.md, and configurable through `HomingRules`):
   start of that standstill. A run that never stops ends after its time budget and reports its
   final distance with `stopped: false`.
 
+- **Contact** (simulation): the first pose where the car's body touched the world
+  (`closed_loop.contact`). With `[sim] contact = "end"` (default) the run ends there, as an
+  experimenter stops a robot that runs into a bush: a run that had not reached the nest by then
+  has failed, and one that had ends its search phase there. The summary counts such runs.
+
 Time is simulated time from the Pose stamps (lockstep: `step * dt`), so the rules mean the same
 with `--realtime`, where the stamps are wall time.
 """
@@ -292,22 +297,28 @@ def stop_index(t: np.ndarray, speed: np.ndarray, rules: HomingRules) -> tuple[in
     return None
 
 
-def homing_end(track: Sequence[Pose], nest: tuple[float, float], rules: HomingRules
-               ) -> int | None:
-    """The index of the pose that ends the run, or None while it goes on."""
+def homing_end(track: Sequence[Pose], nest: tuple[float, float], rules: HomingRules,
+               contact: int | None = None) -> int | None:
+    """The index of the pose that ends the run, or None while it goes on. `contact`: the
+    index of a pose where the car ran into the world, which ends the run there."""
     if not track:
         return None
     a = track_arrays(track, nest)
     t, distance = a["t"], a["distance"]
+    end = None
     stop = stop_index(t, a["speed"], rules)
-    if stop is not None:
-        return stop[1]
     inside = np.flatnonzero(distance <= rules.success_m)
-    if inside.size:
+    if stop is not None:
+        end = stop[1]
+    elif inside.size:
         over = np.flatnonzero(t >= t[inside[0]] + rules.search_s)
-        return int(over[0]) if over.size else None
-    over = np.flatnonzero(t >= rules.reach_timeout_s)
-    return int(over[0]) if over.size else None
+        end = int(over[0]) if over.size else None
+    else:
+        over = np.flatnonzero(t >= rules.reach_timeout_s)
+        end = int(over[0]) if over.size else None
+    if contact is None:
+        return end
+    return contact if end is None else min(contact, end)
 
 
 def search_phase(distance: np.ndarray, success_m: float) -> np.ndarray:
@@ -316,8 +327,10 @@ def search_phase(distance: np.ndarray, success_m: float) -> np.ndarray:
     return distance[inside[0]:] if inside.size else distance[:0]
 
 
-def run_metrics(track: Sequence[Pose], nest: tuple[float, float], rules: HomingRules) -> dict:
-    """What one homing run measured (see the module docstring for the definitions)."""
+def run_metrics(track: Sequence[Pose], nest: tuple[float, float], rules: HomingRules,
+                contact: int | None = None) -> dict:
+    """What one homing run measured (see the module docstring for the definitions);
+    `contact`: the index of the first pose where the car touched the world, if it did."""
     a = track_arrays(track, nest)
     t, distance = a["t"], a["distance"]
     steps = np.hypot(np.diff(a["x"]), np.diff(a["y"]))
@@ -331,6 +344,9 @@ def run_metrics(track: Sequence[Pose], nest: tuple[float, float], rules: HomingR
         "time_to_nest_s": float(t[inside[0]]) if reached else None,
         "path_to_nest_m": float(path[inside[0]]) if reached else None,
         "search": None,
+        "contact": None if contact is None else {
+            "t_s": float(t[contact]), "x": float(a["x"][contact]), "y": float(a["y"][contact]),
+            "distance_m": float(distance[contact])},
     }
     if reached:
         search = search_phase(distance, rules.success_m)
@@ -369,6 +385,7 @@ def summarise(runs: list[dict], rules: HomingRules) -> dict:
             "n_poses": int(pooled.size)},
         "search_distance_per_run_m": [r["metrics"]["search"]["mean_m"] for r in reached],
         "time_to_nest_s": [r["metrics"]["time_to_nest_s"] for r in reached],
+        "contacts": sum(r["metrics"].get("contact") is not None for r in runs),
     }
     if rules.stop_speed_mps is not None:
         summary["stop_distances_m"] = [r["metrics"]["stop"]["distance_m"] for r in runs]

@@ -95,6 +95,10 @@ def plot_homing_tracks(ax, runs: list[dict], nest, success_m: float,
         ax.plot(release["x"], release["y"], marker="x", color=color, markersize=9, mew=2,
                 zorder=3)
         outside += bool(np.any(np.maximum(abs(x - nest[0]), abs(y - nest[1])) > frame))
+        contact = run["metrics"].get("contact")
+        if contact is not None:
+            ax.plot(contact["x"], contact["y"], marker="*", color="black", markersize=10,
+                    zorder=4)
     _nest_and_circle(ax, nest, success_m)
     ax.set_xlim(nest[0] - frame, nest[0] + frame)
     ax.set_ylim(nest[1] - frame, nest[1] + frame)
@@ -105,6 +109,9 @@ def plot_homing_tracks(ax, runs: list[dict], nest, success_m: float,
     title = f"homing: {reached}/{len(runs)} within {success_m:g} m"
     if outside:
         title += f" ({outside} leave the frame)"
+    contacts = sum(r["metrics"].get("contact") is not None for r in runs)
+    if contacts:
+        title += f"; {contacts} ran into the world (*)"
     ax.set_title(title)
 
 

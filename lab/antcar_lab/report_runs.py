@@ -106,7 +106,8 @@ def run_closed_loop(experiment: str, name: str, seed: int, folder: Path,
     s, paper = results["summary"], results["paper"]
     entry = {"releases": s["releases"], "successes": s["successes"],
              "search_distance_m": s["search_distance_m"], "paper": paper,
-             "plots": results["plots"], "scale": results["setup"]["scale"]}
+             "plots": results["plots"], "scale": results["setup"]["scale"],
+             "contacts": s["contacts"]}
     targets = []
     if "successes" in paper:
         targets.append(check(f"every release reaches the nest (paper {paper['successes']})",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from antcar.config import read_settings, setting
+from antcar.config import ConfigError, read_settings, setting
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,13 @@ class SimSettings:
     lockstep: advance one step only after the step's command arrived (docs/topics.md);
         otherwise the simulation runs on wall time.
     nest_x, nest_y: the nest in world metres, where the drive starts.
+    contact: what the lab's closed loop does when the car's body runs into the world: "end"
+        the homing run there, as an experimenter stops a robot that hits a bush (a run that
+        had not reached the nest has failed), or "ignore" it and drive through, as every run
+        did before contacts were checked; either way the first contact is recorded.
+    car_radius_m, car_underbody_m, car_height_m: the car's body for that check, a disc of this
+        radius spanning these heights above the ground (`World.body_clearance`): it drives
+        under a tree's crown and over leaf litter lower than its underbody.
     """
 
     world: str = "seville"
@@ -37,6 +44,15 @@ class SimSettings:
     lockstep: bool = True
     nest_x: float = 5.0
     nest_y: float = 5.0
+    contact: str = setting("end", choices=("end", "ignore"))
+    car_radius_m: float = setting(0.15, above=0.0)
+    car_underbody_m: float = setting(0.03, lo=0.0)
+    car_height_m: float = setting(0.3, above=0.0)
+
+    def __post_init__(self) -> None:
+        if self.car_height_m <= self.car_underbody_m:
+            raise ConfigError(f"sim.car_height_m={self.car_height_m} must be above "
+                              f"sim.car_underbody_m={self.car_underbody_m}")
 
 
 def sim_settings(config: dict) -> SimSettings:

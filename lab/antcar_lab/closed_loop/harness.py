@@ -26,6 +26,7 @@ from antcar.messages import Pose
 from antcar.sim_settings import sim_settings
 from antcar_drive.settings import teleop_settings
 from antcar_drive.teleop import TeleopLink, WalkTimeout
+from antcar_lab.closed_loop.contact import Contacts
 from antcar_lab.closed_loop.protocol import (
     LearningWalk,
     Protocol,
@@ -65,11 +66,12 @@ class ClosedLoop:
     """Runs a protocol's learning walks and homing runs over an open bus."""
 
     def __init__(self, bus: Bus, config: dict, nest: tuple[float, float], seed: int,
-                 stop: threading.Event | None = None):
+                 contacts: Contacts, stop: threading.Event | None = None):
         clock = sim_settings(config)
         self.teleop, _ = teleop_settings(config)
         self.dt, self.lockstep = clock.dt, clock.lockstep
         self.config, self.nest, self.seed = config, nest, seed
+        self.contacts = contacts
         self.bus = bus
         self.link = TeleopLink(bus, self.lockstep, self.dt, self.teleop.step_timeout_s)
         self.recorder = Recorder(bus, self.lockstep)
@@ -122,8 +124,15 @@ class ClosedLoop:
             self.link.mushroom("learn_nest", "stop")
         self.link.mushroom("set_mode", "idle")
         log.info("learning walk %d (%s): %d steps", index, walk.kind, result.steps)
-        return {"kind": walk.kind, "steps": result.steps,
-                "path": [[p.x, p.y] for p in result.poses]}
+        path = np.array([[p.x, p.y] for p in result.poses]).reshape(-1, 2)
+        contact = self.contacts.first(path[:, 0], path[:, 1])
+        if contact is not None:
+            # A scripted walk drives on: the views it learns there are from inside the
+            # obstacle, which only a nest with room for the walk avoids.
+            log.warning("learning walk %d runs into the world at (%.2f, %.2f): a nest with "
+                        "more room (--nest) keeps the walk clear", index, *path[contact])
+        return {"kind": walk.kind, "steps": result.steps, "path": path.tolist(),
+                "contact": None if contact is None else path[contact].tolist()}
 
     def _settle(self, step: int) -> None:
         if self.lockstep and not self._wait(lambda: self.recorder.answered(step),
@@ -140,16 +149,22 @@ class ClosedLoop:
         return self.link.place(*pose)
 
     # --- homing --------------------------------------------------------------------------
-    def home(self, release: tuple[float, float, float], rules: HomingRules) -> list[Pose]:
-        """One homing run from `release`; returns its poses, ended by `rules`."""
+    def home(self, release: tuple[float, float, float], rules: HomingRules
+             ) -> tuple[list[Pose], int | None]:
+        """One homing run from `release`: its poses, ended by `rules` (and by a contact with
+        the world, with `[sim] contact = "end"`), and the index of its first contact."""
         self.link.mushroom("set_mode", "idle")  # hold the car while it is placed
         self.recorder.forget()
         placed = self._place(release)
         self.link.mushroom("set_mode", "home")
         ended: list[int] = []
+        watch = self.contacts.watch()
 
         def done() -> bool:
-            end = homing_end(self.recorder.track_since(placed), self.nest, rules)
+            track = self.recorder.track_since(placed)
+            contact = watch.update([p.x for p in track], [p.y for p in track])
+            end = homing_end(track, self.nest, rules,
+                             contact if self.contacts.ends_runs else None)
             if end is not None:
                 ended.append(end)
             return end is not None or time.monotonic() - self.recorder.last_step_wall > STALL_S
@@ -163,7 +178,13 @@ class ClosedLoop:
                     f"{service_status(self.bus, 'mushroom')}")
             track = self.recorder.track_since(placed)[:ended[0] + 1]
             self._settle(track[-1].step)  # the answer to the last view is recorded too
-            return track
+            contact = watch.index if watch.index is not None and watch.index < len(track) \
+                else None
+            if contact is not None:
+                log.warning("homing from (%.1f, %.1f) ran into the world at (%.2f, %.2f)%s",
+                            release[0], release[1], track[contact].x, track[contact].y,
+                            ": the run ends there" if self.contacts.ends_runs else "")
+            return track, contact
         finally:
             self.link.mushroom("set_mode", "idle")
 
@@ -224,7 +245,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
 
     stop = stop or threading.Event()
     make_loop = functools.partial(ClosedLoop, config=config, nest=nest, seed=args.seed,
-                                  stop=stop)
+                                  contacts=Contacts(world, sim_settings(config)), stop=stop)
     if args.attach:
         results = _run_on_bus(protocol, BusConfig.from_env(), releases, make_loop)
     else:
@@ -273,10 +294,10 @@ def _run_on_bus(protocol: Protocol, bus_config: BusConfig,
         views = loop.recorder.learned_views()
         runs, home_started, home_steps = [], time.monotonic(), 0
         for i, release in enumerate(releases):
-            track = loop.home(release, protocol.homing)
+            track, contact = loop.home(release, protocol.homing)
             answers = mb_outputs(loop.recorder.states_of(track))
             home_steps += len(track)
-            metrics = run_metrics(track, nest, protocol.homing)
+            metrics = run_metrics(track, nest, protocol.homing, contact)
             a = track_arrays(track, nest)
             log.info("release %d/%d at %.1f m: %s, closest %.2f m", i + 1, len(releases),
                      metrics["start_m"], "reached" if metrics["reached"] else "not reached",
@@ -327,6 +348,8 @@ def summary_text(results: dict) -> str:
         if "stop_distances_m" in paper:
             line += "   paper: " + ", ".join(f"{d:g}" for d in paper["stop_distances_m"]) + " m"
         lines.append(line)
+    if s.get("contacts"):
+        lines.append(f"  ran into the world (sim): {s['contacts']}/{s['releases']} runs")
     t = results["timing"]
     lines.append(f"  wall time {results['wall_s']:.0f} s (homing {t['homing_steps']} steps at "
                  f"{t['homing_steps_per_s']:.0f} steps/s); results in {results.get('out', '')}")

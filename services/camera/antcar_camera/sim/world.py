@@ -17,7 +17,6 @@ import functools
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
@@ -38,17 +37,106 @@ GROUND_SURFACE_REACH_M = 1.0
 BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a warning)
 
 
-class _FootprintIndex(NamedTuple):
-    """Which triangles are obstacles (T,), and of those: footprints (M, 3, 2), centroids,
-    reach (each footprint's farthest corner from its centroid), a k-d tree of the centroids
-    (None without obstacles) and which are wide (the 0.1 % that reach farthest)."""
+class _Footprints:
+    """Ground footprints (M, 3, 2) of triangles, indexed for the distance from points to the
+    nearest: a k-d tree of their centroids, each one's reach (its farthest corner from its
+    centroid), and which are wide (the 0.1 % that reach farthest)."""
 
-    obstacle: np.ndarray
-    footprints: np.ndarray
-    centroids: np.ndarray
-    reach: np.ndarray
-    tree: object
-    wide: np.ndarray
+    def __init__(self, footprints: np.ndarray):
+        from scipy.spatial import cKDTree  # the [sim] extra, as every loader's world needs
+
+        self.footprints = np.asarray(footprints, float).reshape(-1, 3, 2)
+        self.centroids = self.footprints.mean(axis=1)
+        self.reach = np.linalg.norm(self.footprints - self.centroids[:, None],
+                                    axis=-1).max(axis=1, initial=0.0)
+        self.tree = cKDTree(self.centroids) if len(self.footprints) else None
+        self.wide = self.reach > max(np.quantile(self.reach, 0.999), 1e-9) if len(
+            self.footprints) else self.reach > 0
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """Horizontal distance from each (x, y) point (N, 2) to the nearest footprint (0 inside
+        one; infinite when there are none)."""
+        points = np.asarray(points, float).reshape(-1, 2)
+        if self.tree is None:
+            return np.full(len(points), np.inf)
+        # A centroid lies in its footprint, so the nearest centroid bounds the answer from
+        # above, and no part of a triangle is nearer than its centroid's distance less its
+        # reach: only the triangles that pass that test are measured exactly. A ball of the
+        # bound plus the narrow triangles' largest reach holds every narrow one that can pass;
+        # the few wide ones, which would make that ball as wide as the world, always are.
+        bound = self.tree.query(points)[0] + 1e-9
+        narrow_reach = self.reach[~self.wide].max(initial=0.0)
+        wide = np.flatnonzero(self.wide)
+        nearest = np.empty(len(points))
+        for i, (p, near) in enumerate(zip(points, self.tree.query_ball_point(
+                points, bound + narrow_reach), strict=True)):
+            near = np.concatenate([np.asarray(near, dtype=np.intp), wide])
+            near = near[np.linalg.norm(p - self.centroids[near], axis=-1)
+                        - self.reach[near] <= bound[i]]
+            nearest[i] = _distance_to(p, self.footprints[near])
+        return nearest
+
+
+def _distance_to(p: np.ndarray, footprints: np.ndarray) -> float:
+    """The distance from p (2,) to the nearest of footprints (K, 3, 2); 0 inside one."""
+    if _inside_footprint(p[None, None], footprints).any():
+        return 0.0
+    best = np.inf
+    for i in range(3):
+        a, b = footprints[:, i], footprints[:, (i + 1) % 3]
+        ab = b - a
+        length2 = np.maximum((ab**2).sum(-1), 1e-18)
+        t = np.clip(((p - a) * ab).sum(-1) / length2, 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(p - a - t[..., None] * ab, axis=-1).min()))
+    return best
+
+
+def _inside_footprint(p: np.ndarray, footprints: np.ndarray) -> np.ndarray:
+    a, b, c = (footprints[None, :, i] for i in range(3))
+
+    def cross(o, q, r):
+        return (q[..., 0] - o[..., 0]) * (r[..., 1] - o[..., 1]) - (
+            q[..., 1] - o[..., 1]) * (r[..., 0] - o[..., 0])
+
+    d1, d2, d3 = cross(a, b, p), cross(b, c, p), cross(c, a, p)
+    # A footprint of no area (a vertical triangle's) holds no point: on its line every cross
+    # product is 0. Its edges still give the distance, 0 on the segment itself.
+    flat = cross(a, b, c) == 0
+    return ~flat & (((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0)))
+
+
+def slab_footprints(triangles: np.ndarray, low_m: float, high_m: float) -> np.ndarray:
+    """The ground footprints (K, 3, 2) of the parts of `triangles` (T, 3, 3) between heights
+    `low_m` and `high_m`: what a body occupying that height band runs into.
+
+    A triangle's part within the slab is a convex polygon whose corners are its own corners
+    inside the slab and the points where its edges cross the slab's two planes; projected on
+    the ground it stays convex, so its corners taken in angle order round their mean and joined
+    as a fan cover it. Triangles wholly inside the slab are kept as they are.
+    """
+    triangles = np.asarray(triangles, float).reshape(-1, 3, 3)
+    z = triangles[:, :, 2]
+    touching = (z.max(axis=1) >= low_m) & (z.min(axis=1) <= high_m)
+    inside = touching & (z.min(axis=1) >= low_m) & (z.max(axis=1) <= high_m)
+    cut = triangles[touching & ~inside]
+    corners, valid = [cut], [(cut[:, :, 2] >= low_m) & (cut[:, :, 2] <= high_m)]
+    a, b = cut, np.roll(cut, -1, axis=1)
+    for plane in (low_m, high_m):
+        dz = b[:, :, 2] - a[:, :, 2]
+        t = np.where(dz != 0, (plane - a[:, :, 2]) / np.where(dz != 0, dz, 1.0), -1.0)
+        corners.append(a + t[..., None] * (b - a))
+        valid.append((t >= 0) & (t <= 1))
+    corners = np.concatenate(corners, axis=1)[:, :, :2]  # (C, 9, 2)
+    valid = np.concatenate(valid, axis=1)
+    count = valid.sum(axis=1)
+    middle = (corners * valid[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
+    angle = np.where(valid, np.arctan2(*(corners - middle[:, None]).transpose(2, 0, 1)[::-1]),
+                     np.inf)
+    order = np.argsort(angle, axis=1)
+    corners = np.take_along_axis(corners, order[..., None], axis=1)
+    fans = [np.stack([corners[:, 0], corners[:, k], corners[:, k + 1]], axis=1)[count >= k + 2]
+            for k in range(1, 8)]
+    return np.concatenate([triangles[inside][:, :, :2], *fans])
 
 
 class WorldFileError(ValueError):
@@ -64,6 +152,7 @@ class World:
     ground: GroundModel = field(default_factory=GroundModel)
     sky: SkyModel = field(default_factory=SkyModel)
     nest: tuple[float, float] | None = None
+    _slabs: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.triangles = np.ascontiguousarray(self.triangles, dtype=np.float32)
@@ -92,72 +181,36 @@ class World:
         within `GROUND_SURFACE_M` of the ground at every corner and wider than
         `GROUND_SURFACE_REACH_M` (a file's ground plane or a path; without this every spot of a
         world that models its ground lies inside an obstacle's footprint)."""
-        return self.triangles[self._footprint_index.obstacle]
+        return self.triangles[self._obstacle]
 
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """Horizontal distance (m) from each (x, y) point (N, 2) to the nearest obstacle's
         footprint (its projection on the ground; 0 inside one; `obstacles`). Infinite in a
-        world with none."""
-        points = np.asarray(points, float).reshape(-1, 2)
-        _, footprints, centroids, reach, tree, wide = self._footprint_index
-        if tree is None:
-            return np.full(len(points), np.inf)
-        # A centroid lies in its footprint, so the nearest centroid bounds the answer from
-        # above, and no part of a triangle is nearer than its centroid's distance less its
-        # reach: only the triangles that pass that test are measured exactly. A ball of the
-        # bound plus the narrow triangles' largest reach holds every narrow one that can pass;
-        # the few wide ones, which would make that ball as wide as the world, always are.
-        bound = tree.query(points)[0] + 1e-9
-        narrow_reach = reach[~wide].max(initial=0.0)
-        wide = np.flatnonzero(wide)
-        nearest = np.empty(len(points))
-        for i, (p, near) in enumerate(zip(points, tree.query_ball_point(
-                points, bound + narrow_reach), strict=True)):
-            near = np.concatenate([np.asarray(near, dtype=np.intp), wide])
-            near = near[np.linalg.norm(p - centroids[near], axis=-1) - reach[near] <= bound[i]]
-            nearest[i] = self._distance_to(p, footprints[near])
-        return nearest
+        world with none. Nests and release points are placed by it."""
+        return self._obstacle_footprints.distances(points)
+
+    def body_clearance(self, points: np.ndarray, low_m: float, high_m: float) -> np.ndarray:
+        """As `clearance`, but only to the parts of triangles between heights `low_m` and
+        `high_m` (`slab_footprints`): what a car body spanning that band runs into. A tree's
+        crown above the car, or leaf litter below its chassis, is not in its way."""
+        key = (float(low_m), float(high_m))
+        if key not in self._slabs:
+            self._slabs[key] = _Footprints(slab_footprints(self.triangles, *key))
+        return self._slabs[key].distances(points)
 
     @functools.cached_property
-    def _footprint_index(self) -> _FootprintIndex:
-        """The obstacles' footprints, measured once per world (`_FootprintIndex`)."""
-        from scipy.spatial import cKDTree  # the [sim] extra, as every loader's world needs
-
+    def _obstacle(self) -> np.ndarray:
+        """Which triangles (T,) are obstacles (`obstacles`)."""
         footprints = self.triangles[:, :, :2].astype(float)
-        centroids = footprints.mean(axis=1)
-        reach = np.linalg.norm(footprints - centroids[:, None], axis=-1).max(axis=1)
+        reach = np.linalg.norm(footprints - footprints.mean(axis=1)[:, None],
+                               axis=-1).max(axis=1)
         flat = np.abs(self.triangles[:, :, 2]).max(axis=1) <= GROUND_SURFACE_M
-        obstacle = ~(flat & (reach > GROUND_SURFACE_REACH_M))
-        footprints, centroids, reach = footprints[obstacle], centroids[obstacle], reach[obstacle]
-        if not len(footprints):
-            return _FootprintIndex(obstacle, footprints, centroids, reach, None, reach > 0)
-        wide = reach > max(np.quantile(reach, 0.999), 1e-9)
-        return _FootprintIndex(obstacle, footprints, centroids, reach, cKDTree(centroids), wide)
+        return ~(flat & (reach > GROUND_SURFACE_REACH_M))
 
-    @staticmethod
-    def _distance_to(p: np.ndarray, footprints: np.ndarray) -> float:
-        """The distance from p (2,) to the nearest of footprints (K, 3, 2); 0 inside one."""
-        if World._inside_footprint(p[None, None], footprints).any():
-            return 0.0
-        best = np.inf
-        for i in range(3):
-            a, b = footprints[:, i], footprints[:, (i + 1) % 3]
-            ab = b - a
-            length2 = np.maximum((ab**2).sum(-1), 1e-18)
-            t = np.clip(((p - a) * ab).sum(-1) / length2, 0.0, 1.0)
-            best = min(best, float(np.linalg.norm(p - a - t[..., None] * ab, axis=-1).min()))
-        return best
-
-    @staticmethod
-    def _inside_footprint(p: np.ndarray, footprints: np.ndarray) -> np.ndarray:
-        a, b, c = (footprints[None, :, i] for i in range(3))
-
-        def cross(o, q, r):
-            return (q[..., 0] - o[..., 0]) * (r[..., 1] - o[..., 1]) - (
-                q[..., 1] - o[..., 1]) * (r[..., 0] - o[..., 0])
-
-        d1, d2, d3 = cross(a, b, p), cross(b, c, p), cross(c, a, p)
-        return ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
+    @functools.cached_property
+    def _obstacle_footprints(self) -> _Footprints:
+        """The obstacles' footprints, measured once per world."""
+        return _Footprints(self.triangles[self._obstacle][:, :, :2])
 
     def open_spots(self, n: int, seed: int, clearance_m: float = 1.0, margin_m: float = 2.0,
                    max_tries: int = 20000) -> np.ndarray:

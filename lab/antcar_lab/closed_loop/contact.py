@@ -1,0 +1,67 @@
+"""Where the simulated car runs into its world (`[sim] contact`, `car_*`).
+
+The drive's simulator moves the car by its kinematics alone, through anything in its way. A real
+car stops against a bush or a trunk, and an experimenter ends that trial. So the closed loop
+checks the car's body, a disc of `car_radius_m` spanning `car_underbody_m` to `car_height_m`
+above the ground, against the parts of the world's triangles in that height band
+(`World.body_clearance`), along the whole path: between two poses it is sampled every half
+radius, so a thin wall cannot slip between them. With `contact = "end"` a homing run ends at
+the first pose at or past a contact; with "ignore" it drives on. Either way the contact is
+recorded in the run's metrics (`homing_metrics.run_metrics`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from antcar.sim_settings import SimSettings
+
+
+class Contacts:
+    """The contact check of one world and car body."""
+
+    def __init__(self, world, sim: SimSettings):
+        self.world = world
+        self.radius = sim.car_radius_m
+        self.band = (sim.car_underbody_m, sim.car_height_m)
+        self.ends_runs = sim.contact == "end"
+
+    def first(self, x: np.ndarray, y: np.ndarray, since: int = 0) -> int | None:
+        """The index of the first pose at or past a contact on the path (x, y) from pose
+        `since` on, or None when the body touches nothing there."""
+        x, y = np.asarray(x, float)[since:], np.asarray(y, float)[since:]
+        if not len(x):
+            return None
+        step = self.radius / 2
+        lengths = np.hypot(np.diff(x), np.diff(y))
+        pieces = np.maximum(np.ceil(lengths / step), 1).astype(int)
+        # Pose 0 itself, then each segment's points up to and including its end pose.
+        owner = np.concatenate([[0], np.repeat(np.arange(1, len(x)), pieces)])
+        share = np.concatenate([[0.0], *(np.arange(1, n + 1) / n for n in pieces)])
+        start = np.maximum(owner - 1, 0)
+        points = np.column_stack([x[start] + share * (x[owner] - x[start]),
+                                  y[start] + share * (y[owner] - y[start])])
+        touching = np.flatnonzero(self.world.body_clearance(points, *self.band) < self.radius)
+        return since + int(owner[touching[0]]) if touching.size else None
+
+    def watch(self) -> ContactWatch:
+        """A watch over one growing path (a homing run in progress)."""
+        return ContactWatch(self)
+
+
+class ContactWatch:
+    """The first contact of a path that grows: each `update` checks only the poses added since
+    the last one (and the segment that joins them to it)."""
+
+    def __init__(self, contacts: Contacts):
+        self.contacts = contacts
+        self.checked = 0
+        self.index: int | None = None
+
+    def update(self, x, y) -> int | None:
+        """The index of the first contact on the path so far, or None."""
+        if self.index is None and len(x) > self.checked:
+            self.index = self.contacts.first(x, y, since=max(self.checked - 1, 0))
+            self.checked = len(x)
+        return self.index
+
