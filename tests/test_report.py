@@ -218,3 +218,7 @@ def test_pooled_counts_every_seeds_releases_and_exp4_stops():
     assert f"reached ≤ 1 m {share(3, 6)}" in text
     assert f"stopped ≤ 1.04 m {share(2, 6)}" in text and f"never stopped {share(2, 6)}" in text
     assert "stopped" not in pooled("exp3", runs[:2]).replace("reached", "")
+    # A report made before contacts were checked has no count, so it gives no share.
+    assert "ran into the world" not in text
+    runs[0]["contacts"], runs[1]["contacts"] = 1, 0
+    assert f"ran into the world (simulation) {share(1, 6)}" in pooled("exp4", runs)

@@ -231,7 +231,7 @@ def pooled(experiment: str, entries: list[dict]) -> str:
                   f"{share(sum(s and d <= farthest for d, s in stops), releases)}",
                   f"never stopped {share(sum(not s for _, s in stops), releases)}"]
     if all("contacts" in e for e in ok):  # reports made before contacts were checked lack it
-        parts.append(f"ran into the world and ended there (simulation) "
+        parts.append(f"ran into the world (simulation) "
                      f"{share(sum(e['contacts'] for e in ok), releases)}")
     return (f"Every seed's releases together ({len(ok)} seeds, 95 % Wilson intervals): "
             + "; ".join(parts) + ".")

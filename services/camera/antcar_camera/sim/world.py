@@ -130,8 +130,8 @@ def slab_footprints(triangles: np.ndarray, low_m: float, high_m: float) -> np.nd
     valid = np.concatenate(valid, axis=1)
     count = valid.sum(axis=1)
     middle = (corners * valid[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
-    angle = np.where(valid, np.arctan2(*(corners - middle[:, None]).transpose(2, 0, 1)[::-1]),
-                     np.inf)
+    offset = corners - middle[:, None]
+    angle = np.where(valid, np.arctan2(offset[..., 1], offset[..., 0]), np.inf)
     order = np.argsort(angle, axis=1)
     corners = np.take_along_axis(corners, order[..., None], axis=1)
     fans = [np.stack([corners[:, 0], corners[:, k], corners[:, k + 1]], axis=1)[count >= k + 2]
