@@ -60,6 +60,22 @@ def test_homing_frame_holds_every_release_and_counts_the_tracks_that_leave():
     for r in data["runs"]:
         assert x0 < r["release"]["x"] < x1 and y0 < r["release"]["y"] < y1
     assert "1 leave the frame" in ax.get_title()  # the 6 m run drives out to 18 m
+    assert "ran into the world" not in ax.get_title()
+    plt.close(fig)
+
+
+def test_a_contact_is_marked_where_it_was_and_counted_in_the_title():
+    data = results(None)
+    hit = data["runs"][2]
+    hit["metrics"]["contact"] = {"t_s": 2.0, "x": hit["track"]["x"][16], "y": hit["track"]["y"][16],
+                                 "distance_m": 7.0}
+    fig, ax = plt.subplots()
+    plots.plot_homing_tracks(ax, data["runs"], NEST, 1.0)
+    marks = [line for line in ax.get_lines() if line.get_marker() == "s"]
+    assert len(marks) == 1
+    assert (marks[0].get_xdata()[0], marks[0].get_ydata()[0]) == (hit["track"]["x"][16],
+                                                                  hit["track"]["y"][16])
+    assert "1 ran into the world" in ax.get_title()
     plt.close(fig)
 
 

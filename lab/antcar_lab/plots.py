@@ -97,7 +97,7 @@ def plot_homing_tracks(ax, runs: list[dict], nest, success_m: float,
         outside += bool(np.any(np.maximum(abs(x - nest[0]), abs(y - nest[1])) > frame))
         contact = run["metrics"].get("contact")
         if contact is not None:
-            ax.plot(contact["x"], contact["y"], marker="*", color="black", markersize=10,
+            ax.plot(contact["x"], contact["y"], marker="s", color="black", markersize=7,
                     zorder=4)
     _nest_and_circle(ax, nest, success_m)
     ax.set_xlim(nest[0] - frame, nest[0] + frame)
@@ -111,7 +111,7 @@ def plot_homing_tracks(ax, runs: list[dict], nest, success_m: float,
         title += f" ({outside} leave the frame)"
     contacts = sum(r["metrics"].get("contact") is not None for r in runs)
     if contacts:
-        title += f"; {contacts} ran into the world (*)"
+        title += f"\n{contacts} ran into the world (■)"
     ax.set_title(title)
 
 
