@@ -50,8 +50,8 @@ class _Footprints:
         self.reach = np.linalg.norm(self.footprints - self.centroids[:, None],
                                     axis=-1).max(axis=1, initial=0.0)
         self.tree = cKDTree(self.centroids) if len(self.footprints) else None
-        self.wide = self.reach > max(np.quantile(self.reach, 0.999), 1e-9) if len(
-            self.footprints) else self.reach > 0
+        cutoff = np.quantile(self.reach, 0.999) if len(self.reach) else 0.0
+        self.wide = self.reach > max(cutoff, 1e-9)
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         """Horizontal distance from each (x, y) point (N, 2) to the nearest footprint (0 inside
