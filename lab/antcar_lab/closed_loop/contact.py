@@ -64,4 +64,3 @@ class ContactWatch:
             self.index = self.contacts.first(x, y, since=max(self.checked - 1, 0))
             self.checked = len(x)
         return self.index
-
