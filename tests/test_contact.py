@@ -125,3 +125,20 @@ def test_a_contact_ends_the_run_and_is_in_its_metrics():
 def test_a_body_taller_than_its_underbody_is_checked():
     with pytest.raises(ConfigError, match="car_height_m.*car_underbody_m"):
         SimSettings(car_underbody_m=0.3, car_height_m=0.2)
+
+
+def test_the_summary_says_which_run_ran_into_the_world():
+    from antcar_lab.closed_loop.harness import summary_text
+
+    contact = {"t_s": 9.0, "x": 1.0, "y": 2.0, "distance_m": 5.0}
+    results = {"experiment": "exp4", "title": "stops", "paper": {}, "wall_s": 1.0,
+               "learning": {"view_counts": {}}, "timing": {"homing_steps": 8,
+                                                            "homing_steps_per_s": 4.0},
+               "summary": {"releases": 3, "successes": 1, "search_distance_m": None,
+                           "stop_distances_m": [0.5, 5.0, 7.0], "stopped": [True, False, False],
+                           "contacts": 1},
+               "runs": [{"metrics": {"contact": None}}, {"metrics": {"contact": contact}},
+                        {"metrics": {"contact": None}}]}
+    text = summary_text(results)
+    assert "stop distances: 0.50, 5.00 (ran into the world), 7.00 (no stop) m" in text
+    assert "ran into the world (sim): 1/3 runs" in text

@@ -342,8 +342,10 @@ def summary_text(results: dict) -> str:
             line += "   paper: {:.1f} ± {:.1f} m".format(*paper["search_distance_m"])
         lines.append(line)
     if "stop_distances_m" in s:
-        stops = ", ".join(f"{d:.2f}{'' if ok else ' (no stop)'}"
-                          for d, ok in zip(s["stop_distances_m"], s["stopped"], strict=True))
+        hit = [r["metrics"].get("contact") is not None for r in results["runs"]]
+        stops = ", ".join(
+            f"{d:.2f}{' (ran into the world)' if contact else '' if ok else ' (no stop)'}"
+            for d, ok, contact in zip(s["stop_distances_m"], s["stopped"], hit, strict=True))
         line = f"  stop distances: {stops} m"
         if "stop_distances_m" in paper:
             line += "   paper: " + ", ".join(f"{d:g}" for d in paper["stop_distances_m"]) + " m"
