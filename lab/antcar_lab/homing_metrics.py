@@ -305,7 +305,6 @@ def homing_end(track: Sequence[Pose], nest: tuple[float, float], rules: HomingRu
         return None
     a = track_arrays(track, nest)
     t, distance = a["t"], a["distance"]
-    end = None
     stop = stop_index(t, a["speed"], rules)
     inside = np.flatnonzero(distance <= rules.success_m)
     if stop is not None:

@@ -46,9 +46,7 @@ class _Footprints:
         from scipy.spatial import cKDTree  # the [sim] extra, as every loader's world needs
 
         self.footprints = np.asarray(footprints, float).reshape(-1, 3, 2)
-        self.centroids = self.footprints.mean(axis=1)
-        self.reach = np.linalg.norm(self.footprints - self.centroids[:, None],
-                                    axis=-1).max(axis=1, initial=0.0)
+        self.centroids, self.reach = _centroids_and_reach(self.footprints)
         self.tree = cKDTree(self.centroids) if len(self.footprints) else None
         cutoff = np.quantile(self.reach, 0.999) if len(self.reach) else 0.0
         self.wide = self.reach > max(cutoff, 1e-9)
@@ -75,6 +73,14 @@ class _Footprints:
                         - self.reach[near] <= bound[i]]
             nearest[i] = _distance_to(p, self.footprints[near])
         return nearest
+
+
+def _centroids_and_reach(footprints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each footprint's (K, 3, 2) centroid (K, 2) and reach (K,): its farthest corner's
+    distance from the centroid."""
+    centroids = footprints.mean(axis=1)
+    return centroids, np.linalg.norm(footprints - centroids[:, None], axis=-1).max(
+        axis=1, initial=0.0)
 
 
 def _distance_to(p: np.ndarray, footprints: np.ndarray) -> float:
@@ -201,9 +207,7 @@ class World:
     @functools.cached_property
     def _obstacle(self) -> np.ndarray:
         """Which triangles (T,) are obstacles (`obstacles`)."""
-        footprints = self.triangles[:, :, :2].astype(float)
-        reach = np.linalg.norm(footprints - footprints.mean(axis=1)[:, None],
-                               axis=-1).max(axis=1)
+        _, reach = _centroids_and_reach(self.triangles[:, :, :2].astype(float))
         flat = np.abs(self.triangles[:, :, 2]).max(axis=1) <= GROUND_SURFACE_M
         return ~(flat & (reach > GROUND_SURFACE_REACH_M))
 
