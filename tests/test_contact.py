@@ -1,6 +1,6 @@
 """Contacts of the simulated car's body with its world: the parts of triangles within the body's
 height band (`slab_footprints`, `World.body_clearance`), the check along a path
-(`closed_loop.contact`), and what a contact does to a homing run's end and metrics."""
+(`antcar_camera.sim.contact`), and what a contact does to a homing run's end and metrics."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from test_exp234_metrics import NEST, straight
 
 from antcar.config import ConfigError
 from antcar.sim_settings import SimSettings
+from antcar_camera.sim.contact import Bumper, Contacts
 from antcar_camera.sim.world import World, slab_footprints
-from antcar_lab.closed_loop.contact import Contacts
 from antcar_lab.homing_metrics import HomingRules, homing_end, run_metrics, summarise
 
 BAND = (0.03, 0.3)
@@ -100,6 +100,19 @@ def test_a_watch_over_a_growing_path_finds_the_contact_of_the_whole_path():
         found = watch.update(x[:end], y[:end])
         assert found == (contacts.first(x[:end], y[:end]))
     assert watch.update(x, y) == contacts.first(x, y) == int(np.argmax(x >= 5.5 - 0.15))
+
+
+def test_the_bumper_reports_each_new_touching_pose_and_counts_each_run_into_the_world():
+    """The simulated camera's sensor, pose by pose along a drive to a wall at x = 5.5 and back
+    out: the poses within a body radius of it are reported, a pose checked again (a lockstep
+    re-publication, same stamp) is not, and driving in twice counts twice."""
+    bumper = Bumper(Contacts(world_of(wall(5.5, -3, 5.5, 3, 1.0)), CAR))
+    x = [*np.arange(4.0, 5.45, 0.1), *np.arange(5.4, 4.9, -0.1), *np.arange(5.0, 5.45, 0.1)]
+    reported = [bumper.check(px, 0.0, stamp) for stamp, px in enumerate(x)]
+    assert reported == [5.5 - px < CAR.car_radius_m for px in x]
+    assert any(reported) and bumper.count == 2
+    assert bumper.touching and not bumper.check(x[-1], 0.0, len(x) - 1)  # the same pose again
+    assert bumper.check(x[-1], 0.0, len(x))  # a new step, still there
 
 
 def test_a_contact_ends_the_run_and_is_in_its_metrics():

@@ -6,12 +6,13 @@ Expected motions come from an independent `BicycleModel` driven with the same co
 from __future__ import annotations
 
 import random
+import time
 
 import pytest
 
 from antcar.config import ConfigError
 from antcar.lockstep import FREE_RUNNING, SimClock
-from antcar.messages import Control, DriveCommand, Header
+from antcar.messages import Control, DriveCommand, Header, Pose
 from antcar_drive.arbiter import CommandArbiter
 from antcar_drive.bicycle import BicycleModel, BicycleParams, BicycleState
 from antcar_drive.core import DriveCore
@@ -99,6 +100,83 @@ def test_estop_applies_neutral_but_lets_lockstep_steps_advance():
     assert core.decision.reason == "estop" and core.sim.state.speed == 0.0
 
 
+def touched(core: DriveCore, step: int) -> Pose:
+    """The camera's report that the pose of lockstep `step` touches the world."""
+    return Pose(Header(core.clock.stamp_ns(step), 0, "test"), x=1.0, y=2.0, yaw=0.0, speed=0.0,
+                steering_angle=0.0, step=step)
+
+
+def drive_step(core: DriveCore, source: str, throttle: float = 1.0) -> None:
+    """One lockstep step on a `source` command (an autonomous one after a teleop step waits a
+    re-publish period for teleop)."""
+    step = core.step
+    core.offer(source, command(source, 0.0, throttle, step=step), 0.0)
+    now = 0.0
+    while core.lockstep_tick(now).applied_step != step:
+        now += REPUBLISH_S
+        assert now < 3 * REPUBLISH_S, "the step was not applied"
+
+
+def test_a_contact_refuses_autonomous_commands_until_the_car_is_placed():
+    core = make_core()
+    core.lockstep_start(now=0.0)
+    drive_step(core, "autonomous")
+    assert core.decision.reason == "autonomous"
+    assert core.contact(touched(core, core.step))
+    assert core.decision.reason == "contact" and core.contact_at == (1.0, 2.0)
+    held = core.sim.state
+    for _ in range(3):  # the steps go on, the car stays
+        drive_step(core, "autonomous")
+        assert core.decision.reason == "contact"
+    assert (core.sim.state.x, core.sim.state.y) == (held.x, held.y)
+    core.request_place(control("set_pose", "0 0 0"))
+    core.lockstep_tick(now=0.0)
+    assert core.contact_at is None
+    # A report about a pose from before the placement crossed it on the bus: ignored.
+    assert not core.contact(touched(core, core.step - 1))
+    drive_step(core, "autonomous")
+    assert core.decision.reason == "autonomous" and core.sim.state.x > 0.0
+
+
+def test_teleop_drives_a_car_held_by_a_contact_and_frees_it():
+    core = make_core()
+    core.lockstep_start(now=0.0)
+    core.contact(touched(core, core.step))
+    drive_step(core, "teleop", throttle=-0.5)  # the operator backs it out
+    assert core.decision.reason == "teleop" and core.sim.state.x < 0.0
+    assert core.contact_at is None
+    assert not core.contact(touched(core, core.step - 1))  # the pose teleop drove away from
+    drive_step(core, "autonomous")
+    assert core.decision.reason == "autonomous"
+    assert core.contact(touched(core, core.step))  # touching again
+    drive_step(core, "autonomous")
+    assert core.decision.reason == "contact"
+
+
+def test_the_real_drive_drops_a_contact_report():
+    core = DriveCore(Hardware(), CommandArbiter(WATCHDOG_S, 0.45, 1.0),
+                     SimClock(0.125, lockstep=False), 0.02, REPUBLISH_S, MAX_AGE_S,
+                     Lateness(CLOCK_WINDOW_S))
+    assert not core.contact(touched(core, 0))
+    assert core.dropped["contact"] == 1 and core.contact_at is None
+
+
+def test_realtime_a_contact_stops_the_autonomous_car_at_once():
+    core = make_core(lockstep=False, period_s=0.1)
+    core.tick(now=10.0)
+    core.offer("autonomous", command("autonomous", 0.0, 1.0), 10.0)
+    core.tick(now=10.0)
+    core.tick(now=10.1)
+    assert core.sim.state.speed > 0.0
+    report = touched(core, 0)
+    report.header.stamp_ns = time.time_ns()
+    assert core.contact(report)
+    assert core.decision.reason == "contact" and core.sim.throttle == 0.0
+    core.offer("autonomous", command("autonomous", 0.0, 1.0), 10.15)
+    core.tick(now=10.2)
+    assert core.decision.reason == "contact"
+
+
 def test_realtime_publishes_each_period_and_goes_neutral_when_commands_go_stale():
     core = make_core(lockstep=False)
     first = core.tick(now=10.0)
@@ -115,13 +193,14 @@ def test_realtime_publishes_each_period_and_goes_neutral_when_commands_go_stale(
     assert core.tick(now=11.0).publish_pose
 
 
-def test_lockstep_needs_the_simulated_motors():
-    class Hardware(Motors):
-        def start(self): ...
-        def apply(self, steering, throttle): ...
-        def neutral(self): ...
-        def close(self): ...
+class Hardware(Motors):
+    def start(self): ...
+    def apply(self, steering, throttle): ...
+    def neutral(self): ...
+    def close(self): ...
 
+
+def test_lockstep_needs_the_simulated_motors():
     arbiter = CommandArbiter(WATCHDOG_S, 0.45, 1.0)
     with pytest.raises(ValueError, match="lockstep"):
         DriveCore(Hardware(), arbiter, SimClock(0.125, lockstep=True), 0.02, REPUBLISH_S,

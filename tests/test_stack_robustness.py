@@ -38,7 +38,7 @@ SUBSCRIBERS = {
     "thumbnail": ("mushroom",), "home_vector": ("mushroom",),
     "mushroom_control": ("mushroom",), "pi_control": ("pi",), "pose": ("camera", "pi"),
     "autonomous_cmd": ("drive",), "teleop_cmd": ("drive",), "estop": ("drive",),
-    "drive_control": ("drive",),
+    "drive_control": ("drive",), "contact": ("drive",),
 }
 
 

@@ -50,7 +50,7 @@ here and in docs/closed_loop.md, and configurable through `HomingRules`):
   final distance with `stopped: false`.
 
 - **Contact** (simulation): the first pose where the car's body touched the world
-  (`closed_loop.contact`). With `[sim] contact = "end"` (default) the run ends there, as an
+  (`antcar_camera.sim.contact`). With `[sim] contact = "end"` (default) the run ends there, as an
   experimenter stops a robot that runs into a bush: a run that had not reached the nest by then
   has failed, and one that had ends its search phase there. The summary counts such runs.
 

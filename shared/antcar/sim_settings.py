@@ -26,10 +26,12 @@ class SimSettings:
     lockstep: advance one step only after the step's command arrived (docs/topics.md);
         otherwise the simulation runs on wall time.
     nest_x, nest_y: the nest in world metres, where the drive starts.
-    contact: what the lab's closed loop does when the car's body runs into the world: "end"
-        the homing run there, as an experimenter stops a robot that hits a bush (a run that
-        had not reached the nest has failed), or "ignore" it and drive through, as every run
-        did before contacts were checked; either way the first contact is recorded.
+    contact: what happens when the car's body runs into the world: "end" the lab's homing run
+        there, as an experimenter stops a robot that hits a bush (a run that had not reached
+        the nest has failed), and in the simulated stack have the camera report it and the
+        drive hold the car until it is placed or teleop drives it; or "ignore" it and drive
+        through, as every run did before contacts were checked. Either way the lab records
+        the first contact.
     car_radius_m, car_underbody_m, car_height_m: the car's body for that check, a disc of this
         radius spanning these heights above the ground (`World.body_clearance`): it drives
         under a tree's crown and over leaf litter lower than its underbody.

@@ -6,6 +6,7 @@ from __future__ import annotations
 TOPICS = {
     "thumbnail": ("camera", "thumbnail"),
     "frame": ("camera", "frame"),  # raw frames, when [camera.raw] enables them
+    "contact": ("camera", "contact"),  # sim: poses where the car's body touches the world
     "fix": ("pi", "fix"),
     "home_vector": ("pi", "home_vector"),
     "pi_control": ("pi", "control"),

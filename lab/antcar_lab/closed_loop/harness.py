@@ -24,9 +24,9 @@ from antcar.config import Config, apply_overrides, load, with_values
 from antcar.files import check_writable, write_atomically
 from antcar.messages import Pose
 from antcar.sim_settings import sim_settings
+from antcar_camera.sim.contact import Contacts
 from antcar_drive.settings import teleop_settings
 from antcar_drive.teleop import TeleopLink, WalkTimeout
-from antcar_lab.closed_loop.contact import Contacts
 from antcar_lab.closed_loop.protocol import (
     LearningWalk,
     Protocol,

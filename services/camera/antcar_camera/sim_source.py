@@ -11,10 +11,15 @@ default 1) if set, else the named `world` (a family of the world suite, `sim.sui
 city, field, woodland, forest) with `seed` and `world_scale` (default: the world's own).
 Loading and the renderer's first (compiling) call take seconds, so both happen in `start()`,
 before the first pose is answered.
+
+With `[sim] contact = "end"` it is also the car's bumper (antcar_camera.sim.contact.Bumper):
+every new pose where the car's body touches the world is published again on `contact`, for
+the drive to stop the car there.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 
@@ -50,8 +55,12 @@ class SimSource:
         self._poses = None
         self._frames: StepAnswers = StepAnswers()  # the image rendered for the newest step
         self._counts = {"rendered": 0, "repeated": 0, "render_ms": None}
+        self._bus: Bus | None = None
+        self._bumper = None
+        self._contact = None
 
     def start(self, bus: Bus) -> None:
+        from antcar_camera.sim.contact import Bumper, Contacts
         from antcar_camera.sim.render import FisheyeRenderer
 
         t0 = time.monotonic()
@@ -63,12 +72,18 @@ class SimSource:
         self.renderer.render(self.sim.nest_x, self.sim.nest_y, 0.0)
         log.info("world %s ready in %.1f s", getattr(world, "name", "?"), time.monotonic() - t0)
         self._poses = bus.latest("pose", Pose)
+        if self.sim.contact == "end":
+            self._bus = bus
+            self._bumper = Bumper(Contacts(world, self.sim))
+            self._bumper.contacts.touches(self.sim.nest_x, self.sim.nest_y)  # builds its index
+            self._contact = bus.publisher("contact", command=True)
 
     def read(self, timeout: float) -> Frame | None:
         pose = self._poses.recv(timeout)
         if pose is None:
             return None
         t_capture = time.monotonic()
+        self._report_contact(pose)
         place = (pose.x, pose.y, pose.yaw)
         image = self._frames.repeat(pose.step, place)
         if image is not None:
@@ -80,8 +95,24 @@ class SimSource:
             self._counts["render_ms"] = round((time.monotonic() - t_capture) * 1e3, 3)
         return Frame(image, t_capture, pose.header.stamp_ns, pose.step)
 
+    def _report_contact(self, pose: Pose) -> None:
+        if self._bumper is None:
+            return
+        first = not self._bumper.touching
+        if not self._bumper.check(pose.x, pose.y, pose.header.stamp_ns):
+            return
+        if first:
+            log.warning("the car ran into the world at (%.2f, %.2f): the drive holds it there "
+                        "until it is placed or teleop drives it ([sim] contact)", pose.x, pose.y)
+        header = self._bus.header("contact", "world", pose.header.stamp_ns)
+        self._contact.put(dataclasses.replace(pose, header=header))
+
     def close(self) -> None:
         self._poses = None
+        self._contact = None
 
     def counters(self) -> dict:
-        return dict(self._counts)
+        counts = dict(self._counts)
+        if self._bumper is not None:
+            counts["contacts"] = self._bumper.count
+        return counts

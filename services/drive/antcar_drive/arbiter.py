@@ -32,7 +32,7 @@ class Decision:
     steering: float
     throttle: float
     source: str  # the command's source; "" when neutral
-    reason: str  # teleop | autonomous | watchdog | estop
+    reason: str  # teleop | autonomous | watchdog | estop | contact
 
     @property
     def is_neutral(self) -> bool:
@@ -41,6 +41,7 @@ class Decision:
 
 WATCHDOG = Decision(0.0, 0.0, "", "watchdog")
 ESTOP = Decision(0.0, 0.0, "", "estop")
+CONTACT = Decision(0.0, 0.0, "", "contact")  # the simulated car ran into its world
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,13 @@ autonomous answer waits up to one re-publish period for teleop's, so the choice 
 on which message came first. An engaged e-stop still lets the steps advance, with neutral
 applied, so the rest of the simulated stack keeps running.
 
+Contact (sim only): the simulated camera reports each pose where the car's body touches the
+world (`contact`, antcar_camera.sim.contact). From then on autonomous commands are refused
+(neutral, reason "contact"), as an experimenter stops a robot that runs into a bush, until the
+car is placed or a teleop command is applied: an operator may drive it clear, and scripted
+learning walks drive on as the lab's protocols do. A report about a pose from before the last
+placement or teleop command (it crossed them on the bus) is ignored.
+
 Realtime: a command that arrives more than `max_age_s` late (`Lateness`: judged from its stamp
 without trusting the sender's clock) is refused and counted in `stale`, whatever its source; an
 accepted one is timed from when it was sent (its arrival less its lateness), so no command is
@@ -23,12 +30,13 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections import Counter
 from dataclasses import dataclass
 
 from antcar.lockstep import FREE_RUNNING, SimClock
-from antcar.messages import Control, DriveCommand
-from antcar_drive.arbiter import ESTOP, WATCHDOG, CommandArbiter, Decision
+from antcar.messages import Control, DriveCommand, Pose
+from antcar_drive.arbiter import CONTACT, ESTOP, WATCHDOG, CommandArbiter, Decision
 from antcar_drive.lateness import Lateness
 from antcar_drive.motors import Motors, SimMotors
 
@@ -76,6 +84,8 @@ class DriveCore:
         self._next_publish = 0.0  # realtime: the next periodic publication
         self._republish_at = 0.0  # lockstep: when the waiting Pose is published again
         self._teleop_given_up = False
+        self.contact_at: tuple[float, float] | None = None  # where the held car first touched
+        self._contact_from_ns = 0  # reports about poses stamped before this are stale
 
     # --- inputs (bus callback threads); each returns whether the input was taken ---------
     def offer(self, topic_source: str, command: DriveCommand, now: float) -> bool:
@@ -124,6 +134,28 @@ class DriveCore:
             self._pending_place = pose
         return True
 
+    def contact(self, pose: Pose) -> bool:
+        """A report that the simulated car's body touches the world at `pose`."""
+        if self.sim is None:
+            return self._drop("contact", "a contact report is only for the simulated drive")
+        with self._actuate:
+            if pose.header.stamp_ns < self._contact_from_ns:
+                return False
+            if self.contact_at is None:
+                log.warning("ran into the world at (%.2f, %.2f): autonomous commands refused "
+                            "until the car is placed or teleop drives it", pose.x, pose.y)
+                self.contact_at = (pose.x, pose.y)
+            if self.decision.source == "autonomous":
+                self.motors.neutral()
+                self.decision = CONTACT
+        return True
+
+    def _clear_contact(self) -> None:
+        """The car was placed or teleop moves it: a report must be about a later pose."""
+        self.contact_at = None
+        self._contact_from_ns = (self.clock.stamp_ns(self.step + 1) if self.clock.lockstep
+                                 else time.time_ns())
+
     def _refuse_stale(self, source: str, late: float) -> bool:
         self.stale[source] += 1
         run = self._late_run[source] = self._late_run.get(source, 0) + 1
@@ -165,6 +197,10 @@ class DriveCore:
             previous = self.decision
             if self.arbiter.estopped and not decision.is_neutral:
                 decision = ESTOP
+            elif decision.source == "autonomous" and self.contact_at is not None:
+                decision = CONTACT
+            elif decision.source == "teleop" and self.sim is not None:
+                self._clear_contact()
             if decision.is_neutral:
                 if not previous.is_neutral:
                     self.motors.neutral()
@@ -224,6 +260,7 @@ class DriveCore:
         with self._actuate:
             self.sim.place(*pose)
             self.decision = WATCHDOG
+            self._clear_contact()
         log.info("placed at x=%.3f y=%.3f yaw=%.3f", *pose)
         return True
 

@@ -1,7 +1,8 @@
 """The drive service: commands in, motors out, the simulated clock in lockstep.
 
 Subscribes `teleop_cmd` and `autonomous_cmd` (DriveCommand), `estop` (Control estop
-engage/release) and `drive_control` (Control set_pose, sim only). Publishes the applied
+engage/release), `drive_control` (Control set_pose, sim only) and `contact` (Pose, from the
+simulated camera: the car ran into its world, sim only). Publishes the applied
 command on `applied_cmd` every control step and whenever the decision changes (neutral is
 0, 0), and in sim the ground-truth `Pose`. The choice of command is `CommandArbiter`'s, the
 rules of both loops `DriveCore`'s (antcar_drive.core); this module is the bus around them.
@@ -60,6 +61,8 @@ class DriveService:
                           lambda m, s=source: self._woken(self.core.offer(s, m, time.monotonic())))
         bus.subscribe("estop", Control, lambda m: self._woken(self.core.estop(m)))
         bus.subscribe("drive_control", Control, lambda m: self._woken(self.core.request_place(m)))
+        if self.core.sim:
+            bus.subscribe("contact", Pose, lambda m: self._woken(self.core.contact(m)))
 
     def run(self, stop: threading.Event) -> None:
         # The loops sleep on _wake; a stop must end that sleep at once.
@@ -89,6 +92,8 @@ class DriveService:
         if core.sim:
             s = core.sim.state
             status["pose"] = {"x": s.x, "y": s.y, "yaw": s.yaw, "speed": s.speed}
+            status["contact"] = (None if core.contact_at is None
+                                 else dict(zip(("x", "y"), core.contact_at, strict=True)))
         return status
 
     def _woken(self, taken: bool) -> None:

@@ -1,13 +1,21 @@
 """Where the simulated car runs into its world (`[sim] contact`, `car_*`).
 
 The drive's simulator moves the car by its kinematics alone, through anything in its way. A real
-car stops against a bush or a trunk, and an experimenter ends that trial. So the closed loop
-checks the car's body, a disc of `car_radius_m` spanning `car_underbody_m` to `car_height_m`
-above the ground, against the parts of the world's triangles in that height band
-(`World.body_clearance`), along the whole path: between two poses it is sampled every half
-radius, so a thin wall cannot slip between them. With `contact = "end"` a homing run ends at
-the first pose at or past a contact; with "ignore" it drives on. Either way the contact is
-recorded in the run's metrics (`homing_metrics.run_metrics`).
+car stops against a bush or a trunk, and an experimenter ends that trial. The car's body is a
+disc of `car_radius_m` spanning `car_underbody_m` to `car_height_m` above the ground, checked
+against the parts of the world's triangles in that height band (`World.body_clearance`).
+
+Two users:
+- the lab's closed loop (`Contacts.first`, `ContactWatch`) checks the whole path: between two
+  poses it is sampled every half radius, so a thin wall cannot slip between them. With
+  `contact = "end"` a homing run ends at the first pose at or past a contact; with "ignore" it
+  drives on. Either way the contact is recorded in the run's metrics
+  (`homing_metrics.run_metrics`);
+- the simulated camera (`Bumper`) checks every new pose it is sent and, with `contact = "end"`,
+  reports each one that touches the world on the `contact` topic; the drive then refuses
+  autonomous commands until the car is placed or teleop drives it (antcar_drive.core). Poses
+  are checked one by one, not the path between them: at the simulator's step (0.1 m at top
+  speed and dt 0.125 s, less than the body's radius) the body cannot cross a wall between two.
 """
 
 from __future__ import annotations
@@ -44,6 +52,11 @@ class Contacts:
         touching = np.flatnonzero(self.world.body_clearance(points, *self.band) < self.radius)
         return since + int(owner[touching[0]]) if touching.size else None
 
+    def touches(self, x: float, y: float) -> bool:
+        """Whether the body at (x, y) touches the world."""
+        return bool(self.world.body_clearance(np.array([[x, y]], float), *self.band)[0]
+                    < self.radius)
+
     def watch(self) -> ContactWatch:
         """A watch over one growing path (a homing run in progress)."""
         return ContactWatch(self)
@@ -64,3 +77,27 @@ class ContactWatch:
             self.index = self.contacts.first(x, y, since=max(self.checked - 1, 0))
             self.checked = len(x)
         return self.index
+
+
+class Bumper:
+    """The simulated stack's contact sensor: which poses to report, and how many times the car
+    ran into the world (a run of touching poses counts once)."""
+
+    def __init__(self, contacts: Contacts):
+        self.contacts = contacts
+        self.count = 0
+        self.touching = False
+        self._last_stamp_ns: int | None = None
+
+    def check(self, x: float, y: float, stamp_ns: int) -> bool:
+        """Whether the pose stamped `stamp_ns` at (x, y) is to be reported: it touches the world
+        and is not the pose checked last (a lockstep pose re-published while the drive waits
+        carries its step's stamp again)."""
+        if stamp_ns == self._last_stamp_ns:
+            return False
+        self._last_stamp_ns = stamp_ns
+        touching = self.contacts.touches(x, y)
+        if touching and not self.touching:
+            self.count += 1
+        self.touching = touching
+        return touching
