@@ -17,11 +17,9 @@ from antcar_lab.learning_walks import label_views, learning_walk, nest_bearing
 def load_world(world: str, world_file: str | None, scale: float | None, world_seed: int,
                nest: tuple[float, float] | None = None, up: str = "z"):
     """The world (cached per process: workers of one run share it)."""
-    from antcar_camera.sim.world import get_world, world_from_file
+    from antcar_camera.sim.world import load_world as world_named
 
-    if world_file:
-        return world_from_file(world_file, 1.0 if scale is None else scale, nest, up)
-    return get_world(world, world_seed, scale)
+    return world_named(world, world_seed, scale, world_file or "", up, nest)
 
 
 def config_world(config: Exp1Config):

@@ -38,12 +38,9 @@ def load_world(sim: SimSettings):
     nest_x, nest_y` (5, 5 unless set) are where the services start, not a property of the
     file, and taking them as its nest put every `antcar exp2|3|4 --world-file` run's nest at
     (5, 5), in a corner of the file's world or outside it (`--nest` chooses one)."""
-    from antcar_camera.sim.world import get_world, world_from_file
+    from antcar_camera.sim.world import load_world as world_named
 
-    if sim.world_file:
-        return world_from_file(sim.world_file, 1.0 if sim.world_scale is None else sim.world_scale,
-                               up=sim.world_up)
-    return get_world(sim.world, sim.seed, sim.world_scale)
+    return world_named(sim.world, sim.seed, sim.world_scale, sim.world_file, sim.world_up)
 
 
 class SimSource:

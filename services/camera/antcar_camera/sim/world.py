@@ -446,6 +446,16 @@ def procedural(preset: str, seed: int = 0, scale: float = 1.0) -> World:
                  ground=layout.ground, sky=layout.sky)
 
 
+def load_world(family: str, seed: int, scale: float | None = None, world_file: str = "",
+               up: str = "z", nest: tuple[float, float] | None = None) -> World:
+    """The world a configuration names: the file `world_file` if set (`world_from_file`;
+    ``scale`` None is 1), else family ``family``'s world for ``seed`` (``scale`` None is the
+    family's own)."""
+    if world_file:
+        return world_from_file(world_file, 1.0 if scale is None else scale, nest, up)
+    return get_world(family, seed, scale)
+
+
 def get_world(name: str, seed: int = 0, scale: float | None = None) -> World:
     """A world of the suite by family name and seed (`suite.FAMILIES`); ``scale`` None is the
     family's own (Seville 30, the others 1)."""
