@@ -54,14 +54,40 @@ def test_fast_car_gets_a_vector_on_the_moving_epochs_and_the_right_heading(tmp_p
     assert summary["restarts"] <= 2
 
 
-@pytest.mark.parametrize("protocol", ["nmea", "nmea-late"])
+@pytest.mark.parametrize("protocol", ["nmea", "nmea-late", "nmea-gns"])
 def test_fast_car_over_nmea_in_either_sentence_order(tmp_path, protocol):
-    """NMEA has no sAcc; a receiver that sends RMC/VTG after GGA gives a velocity one epoch old."""
+    """NMEA has no sAcc; a receiver that sends RMC/VTG after GGA gives a velocity one epoch old;
+    an NMEA 4 receiver may send GNS instead of GGA."""
     run, result = replay_car(tmp_path, 5, protocol=protocol)
     summary = result.summary()
     assert summary["valid_moving_share"] >= 0.95 and summary["restarts"] <= 2
     assert np.median(true_heading_errors(run, result)) <= 5.0
     assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
+
+
+def test_a_logger_that_sends_rmc_alone_has_its_positions_taken_from_the_rmc(tmp_path):
+    """No GGA, GNS or NAV-PVT: every RMC after the first is an epoch, with no HDOP (so the
+    filter takes the receiver for a poor one) and its own speed and course."""
+    run, result = replay_car(tmp_path, 6, protocol="nmea-rmc")
+    summary = result.summary()
+    assert set(result.receiver["used"]) == {"RMC", "VTG"}
+    # the first RMC waits for a GGA that never comes
+    assert summary["fixes"] == result.receiver["epochs"] == len(run.truth) - 1
+    assert summary["valid_moving_share"] >= 0.95 and summary["restarts"] <= 2
+    errors = np.degrees([abs((math.radians(r.heading_deg) - truth[3] + math.pi) % (2 * math.pi)
+                             - math.pi)
+                         for r, truth in zip(result.records, run.truth[1:], strict=True)
+                         if r.valid])
+    assert np.median(errors) <= 5.0
+    assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
+
+
+def test_an_rmc_is_never_a_position_in_a_stream_with_gga(tmp_path):
+    """In the u-blox order the first RMC comes before any GGA: it must not become an epoch of
+    its own, nor make the GGA of its time a duplicate."""
+    run, result = replay_car(tmp_path, 6, protocol="nmea")
+    assert result.receiver["epochs"] == result.receiver["used"]["GGA"] == len(run.truth)
+    assert result.receiver["rejected"]["duplicate_epoch"] == 0
 
 
 def test_without_the_receiver_velocity_the_fast_car_is_lost(tmp_path):

@@ -187,3 +187,28 @@ def test_nav_pvt_carries_its_speed_accuracy():
     velocity = PathIntegrator(PiSettings()).receiver_velocity(epoch)
     assert epoch.speed_sigma == pytest.approx(0.25) and velocity.sigma == pytest.approx(0.25)
     assert velocity.north == pytest.approx(-20.0) and abs(velocity.east) < 1e-9
+
+
+def test_an_rmc_only_stream_takes_its_fix_quality_from_status_then_mode():
+    """From the second RMC of a stream without GGA: status V (void) is no fix whatever the mode
+    says (the Haicom's void RMCs carry mode A), A with mode D is DGPS, A without a mode (NMEA
+    before 2.3) autonomous; speed and course are of the same sentence."""
+    def rmc_of(time: str, status: str, mode: str) -> bytes:
+        return nmea(f"GPRMC,{time},{status},4313.99800,N,00526.21400,E,3.0,45.0,010626,,,{mode}"
+                    .rstrip(","))
+
+    epochs, receiver = read(rmc_of("120000.00", "A", "A") + rmc_of("120001.00", "V", "A")
+                            + rmc_of("120002.00", "A", "D") + rmc_of("120003.00", "A", ""))
+    assert [(e.source, e.quality, e.has_position) for e in epochs] == [
+        ("RMC", 0, False), ("RMC", 2, True), ("RMC", 1, True)]
+    assert epochs[1].receiver_course_deg == 45.0 and epochs[1].motion_age_s == 0.0
+    assert epochs[1].receiver_speed == pytest.approx(3.0 * 0.514444)
+    assert epochs[1].utc_unix_s is not None and receiver.status()["epochs"] == 3
+
+
+def test_gns_is_a_position_with_the_best_constellation_mode():
+    gns = nmea("GNGNS,120000.00,4313.99800,N,00526.21400,E,ARN,14,0.9,50.0,48.0,,,V")
+    void = nmea("GNGNS,120001.00,,,,,NN,03,99.0,,,,,V")
+    epochs, receiver = read(gns + void + gga("120001.00"))
+    assert [(e.source, e.quality, e.hdop) for e in epochs] == [("GNS", 4, 0.9), ("GNS", 0, 99.0)]
+    assert receiver.status()["rejected"]["duplicate_epoch"] == 1  # the GGA of the same epoch

@@ -2,7 +2,7 @@
 
     antcar gnss replay FILE --nest here|LAT,LON [--plot out.png] [--json]
     antcar gnss configure --port PORT [--rate-hz 2] [--dry-run]
-    antcar gnss simulate-car OUT.ubx [--seed 0] [--minutes 10]
+    antcar gnss simulate-car OUT.ubx [--seed 0] [--minutes 10] [--protocol ubx]
 """
 
 from __future__ import annotations
@@ -29,11 +29,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     replay.add_argument("--config", help="TOML config file (its [pi] table is used)")
     replay.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="pi.KEY=VALUE", help="override one config value")
+    from antcar_pi.sim_log import PROTOCOLS
+
     simulate = commands.add_parser("simulate-car",
-                                   help="write a 1 Hz NAV-PVT log of a simulated car at 5-30 m/s")
-    simulate.add_argument("out", help="the UBX log to write")
+                                   help="write a 1 Hz receiver log of a simulated car at 5-30 m/s")
+    simulate.add_argument("out", help="the log to write")
     simulate.add_argument("--seed", type=int, default=0)
     simulate.add_argument("--minutes", type=float, default=10.0)
+    simulate.add_argument("--protocol", choices=PROTOCOLS, default="ubx",
+                          help="ubx: NAV-PVT (default); nmea: RMC, VTG, GGA, GST (u-blox order); "
+                               "nmea-late: GGA, GST, RMC, VTG (the motion after the position); "
+                               "nmea-gns: as nmea with GNS for GGA; nmea-rmc: RMC and VTG alone")
     configure = commands.add_parser("configure", help="write the expected receiver config")
     configure.add_argument("--port", required=True, help="serial port of the receiver")
     configure.add_argument("--baudrate", type=int, default=115200)
@@ -81,10 +87,10 @@ def _replay(args) -> int:
 def _simulate_car(args) -> int:
     from antcar_pi.sim_log import simulate_car_log
 
-    run = simulate_car_log(args.seed, args.minutes * 60.0)
+    run = simulate_car_log(args.seed, args.minutes * 60.0, protocol=args.protocol)
     with open(args.out, "wb") as out:
         out.write(run.data)
-    print(f"wrote {args.out}: {len(run.truth)} NAV-PVT epochs, seed {args.seed}")
+    print(f"wrote {args.out}: {len(run.truth)} {args.protocol} epochs, seed {args.seed}")
     return 0
 
 

@@ -6,17 +6,21 @@ and pyubx2 the UBX NAV-PVT frames. Which protocols the receiver speaks is detect
 from what arrives (`protocols`), so NMEA-only, UBX-only and mixed outputs all work
 without configuration.
 
-Used: GGA (position, fix quality, satellites, HDOP), GST (per-axis σ), RMC and
+Used: GGA or GNS (position, fix quality, satellites, HDOP), GST (per-axis σ), RMC and
 VTG (date, the receiver's own speed and course), NAV-PVT (all of it, with hAcc and sAcc).
-Every other sentence or frame is skipped and counted by type. Rejects are
+A receiver that sends neither GGA, GNS nor NAV-PVT (an RMC-only logger) has its RMC taken as the
+position too, from its second RMC on: a stream that has sent a GGA, GNS or NAV-PVT never has
+its RMC positions used, since they carry no HDOP or satellite count. Its fix quality: none
+when the RMC's status is V (void), else from its mode indicator (NMEA 2.3 on), else
+autonomous. Every other sentence or frame is skipped and counted by type. Rejects are
 counted by kind (`REJECTS`) and logged with the field that is wrong; they never
 become an epoch.
 
-Timing: an epoch is emitted when its position message arrives (GGA or NAV-PVT),
+Timing: an epoch is emitted when its position message arrives (GGA, GNS or NAV-PVT),
 not when the next epoch starts, which would add one fix period of latency. The
 GST of the same epoch usually comes after the GGA, so the newest GST no older than
 `accuracy_max_age_s` is used. When both GGA and NAV-PVT report an epoch, the first
-one to arrive is used and the other counted as `duplicate_epoch`.
+one to arrive is used and the other counted as `duplicate_epoch` (GGA and GNS likewise).
 
 Receiver time: NMEA gives UTC time of day; `Epoch.receiver_time_s` is that time
 made continuous across midnight (days counted from the stream's first epoch), so
@@ -40,7 +44,11 @@ from pyubx2.ubxhelpers import calc_checksum
 log = logging.getLogger("antcar_pi.receiver")
 
 KNOT = 0.514444  # m/s
-USED_SENTENCES = ("GGA", "RMC", "GST", "VTG")
+USED_SENTENCES = ("GGA", "GNS", "RMC", "GST", "VTG")
+POSITION_SENTENCES = ("GGA", "GNS")
+# NMEA mode indicators (RMC, and GNS per constellation) as the GGA fix quality; any other
+# (N no fix, E estimated, M manual, S simulated) is no fix
+MODE_QUALITY = {"A": 1, "D": 2, "P": 2, "F": 5, "R": 4}
 NAV_PVT = 0x0107
 # The kinds of reject, in `counters`; `skipped` (known but unused messages) is apart.
 REJECTS = ("garbage_bytes", "comment_lines", "bad_checksum", "truncated", "malformed",
@@ -64,7 +72,7 @@ class Epoch:
     receiver_speed: float | None = None  # m/s over ground, the receiver's (Doppler) own
     receiver_course_deg: float | None = None  # course over ground, degrees from true north
     utc_unix_s: float | None = None  # absolute UTC when the date is known
-    source: str = ""  # "GGA", "NAV-PVT" or "sim"
+    source: str = ""  # "GGA", "GNS", "RMC", "NAV-PVT" or "sim"
     speed_sigma: float | None = None  # m/s, the receiver's 1σ of its speed (NAV-PVT sAcc)
     # s between the speed/course and the position: 0 when they are of the same epoch (NAV-PVT,
     # u-blox NMEA); 1 period when the receiver sends RMC/VTG after GGA (the Haicom)
@@ -164,6 +172,8 @@ class StreamReceiver:
         self._motion: tuple[float | None, float | None, float | None] = (None, None, None)
         self._sentence_tod: float | None = None
         self._last_tod: float | None = None
+        self._position_messages = False  # a GGA, GNS or NAV-PVT has arrived
+        self._lone_rmcs = 0  # RMCs while none has
 
     # --- the reader interface ---------------------------------------------------
     def epochs(self) -> Iterator[Epoch]:
@@ -218,6 +228,7 @@ class StreamReceiver:
             self.skipped[f"UBX-{raw[2]:02x}{raw[3]:02x}"] += 1
             return None
         self.used["NAV-PVT"] += 1
+        self._position_messages = True
         return self._nav_pvt(parsed)
 
     def _handle_nmea(self, raw: bytes) -> Epoch | None:
@@ -238,7 +249,10 @@ class StreamReceiver:
         except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
             raise RejectedInput("malformed", f"{text[:12]}: {exc}") from exc
         self.used[kind] += 1
-        handler = {"GGA": self._gga, "RMC": self._rmc, "GST": self._gst, "VTG": self._vtg}
+        if kind in POSITION_SENTENCES:
+            self._position_messages = True
+        handler = {"GGA": self._gga, "GNS": self._gns, "RMC": self._rmc, "GST": self._gst,
+                   "VTG": self._vtg}
         return handler[kind](msg)
 
     # --- NMEA sentences ---------------------------------------------------------
@@ -246,16 +260,28 @@ class StreamReceiver:
         tod = _time_of_day(msg.timestamp, "GGA.timestamp")
         self._sentence_tod = tod
         quality = _int_field(msg, "gps_qual", "GGA.quality", 0, 9)
-        satellites = _int_field(msg, "num_sats", "GGA.satellites", 0, 255, default=0)
-        hdop = _float_field(msg, "horizontal_dil", "GGA.hdop", 0.0, 100.0)
+        return self._position(msg, "GGA", tod, quality, "horizontal_dil")
+
+    def _gns(self, msg) -> Epoch | None:
+        tod = _time_of_day(msg.timestamp, "GNS.timestamp")
+        self._sentence_tod = tod
+        modes = str(msg.mode_indicator or "")  # one a constellation: the best one counts
+        quality = next((MODE_QUALITY[mode] for mode in "RFDPA" if mode in modes), 0)
+        return self._position(msg, "GNS", tod, quality, "hdop")
+
+    def _position(self, msg, kind: str, tod: float, quality: int, hdop_field: str
+                  ) -> Epoch | None:
+        """The epoch of a GGA or GNS, with the newest GST and RMC/VTG of its time."""
+        satellites = _int_field(msg, "num_sats", f"{kind}.satellites", 0, 255, default=0)
+        hdop = _float_field(msg, hdop_field, f"{kind}.hdop", 0.0, 100.0)
         if quality == 0:
             return self._emit(Epoch(self._clock.continuous(tod), 0, satellites=satellites,
-                                    hdop=hdop, source="GGA"), tod)
+                                    hdop=hdop, source=kind), tod)
         if not msg.lat or not msg.lon:
-            raise RejectedInput("malformed", f"GGA quality {quality} without a position")
-        latitude = _coordinate(msg, "latitude", "GGA.latitude", 90.0)
-        longitude = _coordinate(msg, "longitude", "GGA.longitude", 180.0)
-        altitude = _float_field(msg, "altitude", "GGA.altitude", -1000.0, 100000.0)
+            raise RejectedInput("malformed", f"{kind} quality {quality} without a position")
+        latitude = _coordinate(msg, "latitude", f"{kind}.latitude", 90.0)
+        longitude = _coordinate(msg, "longitude", f"{kind}.longitude", 180.0)
+        altitude = _float_field(msg, "altitude", f"{kind}.altitude", -1000.0, 100000.0)
         sigma_east = sigma_north = None
         if self._accuracy is not None and 0 <= tod - self._accuracy[0] <= self.accuracy_max_age_s:
             _, sigma_east, sigma_north = self._accuracy
@@ -264,11 +290,11 @@ class StreamReceiver:
         epoch = Epoch(
             self._clock.continuous(tod), quality, latitude, longitude, altitude, satellites, hdop,
             sigma_east, sigma_north, "GST" if sigma_east is not None else "", speed, course,
-            self._unix(tod), "GGA", motion_age_s=motion_age,
+            self._unix(tod), kind, motion_age_s=motion_age,
         )
         return self._emit(epoch, tod)
 
-    def _rmc(self, msg) -> None:
+    def _rmc(self, msg) -> Epoch | None:
         if msg.datestamp is not None:
             self._date = msg.datestamp
         tod = _time_of_day(msg.timestamp, "RMC.timestamp")
@@ -276,6 +302,27 @@ class StreamReceiver:
         speed = _float_field(msg, "spd_over_grnd", "RMC.speed", 0.0, 1000.0)
         course = _float_field(msg, "true_course", "RMC.course", 0.0, 360.0)
         self._motion = (tod, None if speed is None else speed * KNOT, course)
+        if self._position_messages:
+            return None
+        self._lone_rmcs += 1
+        # The first RMC may come before the GGA of its epoch (the u-blox order).
+        return self._rmc_position(msg, tod) if self._lone_rmcs > 1 else None
+
+    def _rmc_position(self, msg, tod: float) -> Epoch | None:
+        """An RMC-only receiver's epoch: no HDOP, no satellites, its own speed and course."""
+        mode = getattr(msg, "mode_indicator", None)  # NMEA 2.3 on; before it, status alone
+        quality = 0 if msg.status != "A" else MODE_QUALITY.get(str(mode), 0) if mode else 1
+        if quality == 0:
+            return self._emit(Epoch(self._clock.continuous(tod), 0, source="RMC"), tod)
+        if not msg.lat or not msg.lon:
+            raise RejectedInput("malformed", f"RMC status {msg.status} without a position")
+        latitude = _coordinate(msg, "latitude", "RMC.latitude", 90.0)
+        longitude = _coordinate(msg, "longitude", "RMC.longitude", 180.0)
+        _, speed, course = self._motion
+        return self._emit(Epoch(self._clock.continuous(tod), quality, latitude, longitude,
+                                receiver_speed=speed, receiver_course_deg=course,
+                                utc_unix_s=self._unix(tod), source="RMC", motion_age_s=0.0),
+                          tod)
 
     def _vtg(self, msg) -> None:
         speed = _float_field(msg, "spd_over_grnd_kmph", "VTG.speed", 0.0, 4000.0)

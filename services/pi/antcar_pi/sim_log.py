@@ -26,6 +26,7 @@ from antcar_pi.projection import GeoPoint, LocalFrame
 
 STEP_S = 0.1  # s: integration step of the true motion
 MARSEILLE = GeoPoint(43.2333, 5.4369)  # the sim receiver's default origin
+PROTOCOLS = ("ubx", "nmea", "nmea-late", "nmea-gns", "nmea-rmc")  # `simulate_car_log`
 
 
 @dataclass(frozen=True)
@@ -106,10 +107,13 @@ def simulate_car_log(seed: int = 0, duration_s: float = 600.0,
                      protocol: str = "ubx") -> CarRun:
     """A 1 Hz log of `car_path(seed)` with the errors of `noise`; no fix (a tunnel) during each
     `(start_s, end_s)` of `outages`. `protocol`: "ubx" (NAV-PVT), "nmea" (RMC, VTG, GGA and
-    GST, in the u-blox order: the motion before the position of the same epoch) or "nmea-late"
-    (GGA, GST, RMC, VTG, the Haicom's order: the motion after the position)."""
+    GST, in the u-blox order: the motion before the position of the same epoch), "nmea-late"
+    (GGA, GST, RMC, VTG, the Haicom's order: the motion after the position), "nmea-gns" (as
+    "nmea" with GNS for GGA, NMEA 4) or "nmea-rmc" (RMC and VTG alone, a simple logger's)."""
     encode = {"ubx": _nav_pvt, "nmea": _nmea,
-              "nmea-late": lambda fix: _nmea(fix, motion_first=False)}[protocol]
+              "nmea-late": lambda fix: _nmea(fix, motion_first=False),
+              "nmea-gns": lambda fix: _nmea(fix, position="GNS"),
+              "nmea-rmc": lambda fix: _nmea(fix, position=None)}[protocol]
     rng = np.random.default_rng(seed + 1000)
     frame = LocalFrame(origin)
     run = CarRun(b"")
@@ -146,18 +150,24 @@ def _nav_pvt(fix: Solution) -> bytes:
     ).serialize()
 
 
-def _nmea(fix: Solution, motion_first: bool = True) -> bytes:
+def _nmea(fix: Solution, motion_first: bool = True, position: str | None = "GGA") -> bytes:
+    """One epoch's sentences; `position`: GGA, GNS or None (RMC and VTG alone)."""
     s = fix.seconds
     time = f"{10 + s // 3600:02d}{s // 60 % 60:02d}{s % 60:02d}.00"
     if not fix.fixed:
-        return _sentence(f"GNGGA,{time},,,,,0,02,99.0,,M,,M,,")
+        return _sentence({"GGA": f"GNGGA,{time},,,,,0,02,99.0,,M,,M,,",
+                          "GNS": f"GNGNS,{time},,,,,NN,02,99.0,,,,,V",
+                          None: f"GNRMC,{time},V,,,,,,,010626,,,N,V"}[position])
     lat, lon = _angle(fix.lat, 2, "NS"), _angle(fix.lon, 3, "EW")
     knots, kmh = fix.speed / 0.514444, fix.speed * 3.6
     motion = (f"GNRMC,{time},A,{lat},{lon},{knots:.3f},{fix.course:.2f},010626,,,A,V",
               f"GNVTG,{fix.course:.2f},T,,M,{knots:.3f},N,{kmh:.3f},K,A")
-    position = (f"GNGGA,{time},{lat},{lon},1,14,0.80,50.0,M,48.0,M,,",
-                f"GNGST,{time},{fix.h_acc:.2f},,,,{fix.h_acc:.3f},{fix.h_acc:.3f},3.0")
-    order = (*motion, *position) if motion_first else (*position, *motion)
+    fix_sentence = {"GGA": f"GNGGA,{time},{lat},{lon},1,14,0.80,50.0,M,48.0,M,,",
+                    "GNS": f"GNGNS,{time},{lat},{lon},AAN,14,0.80,50.0,48.0,,,V"}
+    fixes = () if position is None else (
+        fix_sentence[position],
+        f"GNGST,{time},{fix.h_acc:.2f},,,,{fix.h_acc:.3f},{fix.h_acc:.3f},3.0")
+    order = (*motion, *fixes) if motion_first else (*fixes, *motion)
     return b"".join(_sentence(body) for body in order)
 
 
