@@ -23,7 +23,8 @@ from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.by import By
 
 from antcar.bus import Bus
-from antcar.messages import DriveCommand, Pose
+from antcar.messages import DriveCommand, Header, Pose
+from antcar_lab.monitor.live import LiveView
 from antcar_lab.stack import SERVICES, Stack
 
 pytestmark = pytest.mark.slow
@@ -152,3 +153,29 @@ def test_a_browser_that_never_reads_does_not_slow_the_services(stack, monitor, b
             assert changes(browser, "thumbnail-step")
     finally:
         stalled.close()
+
+
+def contact_at(bus: Bus, x: float, y: float) -> Pose:
+    return Pose(bus.header("contact", "world"), x=x, y=y, yaw=0.0, speed=0.0,
+                steering_angle=0.0)
+
+
+def test_the_page_marks_each_place_where_the_car_ran_into_the_world(stack, monitor, browser):
+    """Contact reports as the simulated camera sends them: a car held against a bush repeats
+    its spot at every pose, which counts once."""
+    with Bus("test", stack.bus_config()) as bus:
+        browser.get(monitor)
+        assert wait_until(lambda: read(browser, "contacts") == "0", timeout=30)
+        contacts = bus.publisher("contact", command=True)
+        for x, y in ((1.0, 2.0), (1.0, 2.0), (1.005, 2.0), (4.0, -1.0)):
+            contacts.put(contact_at(bus, x, y))
+        assert wait_until(lambda: read(browser, "contacts") == "2", timeout=10), \
+            read(browser, "contacts")
+
+
+def test_the_live_view_keeps_one_contact_per_place():
+    view = LiveView(track=3)
+    for x in (1.0, 1.01, 3.0, 5.0, 7.0):
+        view.on_contact(Pose(Header(0, 0, "world"), x=x, y=0.0, yaw=0.0, speed=0.0,
+                             steering_angle=0.0))
+    assert view.snapshot("robot")["contacts"] == [[3.0, 0.0], [5.0, 0.0], [7.0, 0.0]]

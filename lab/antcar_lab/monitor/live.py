@@ -1,4 +1,5 @@
-"""What the monitor shows: the newest values and short histories of a robot's topics.
+"""What the monitor shows: the newest values and short histories of a robot's topics (and, in
+simulation, where the car ran into its world: the `contact` topic).
 
 `LiveView` is fed by bus callbacks (`attach`) and read by the web server (`snapshot`), each
 under its lock and in constant time, so a slow browser never holds a service's message up: the
@@ -30,6 +31,7 @@ class LiveView:
         self._mbon: deque[tuple[float, list[float]]] = deque(maxlen=history)
         self._track: deque[tuple[float, float]] = deque(maxlen=track)
         self._learned: deque[tuple[float, float, str]] = deque(maxlen=track)
+        self._contacts: deque[tuple[float, float]] = deque(maxlen=track)  # where it ran in
         self._state: MBState | None = None
         self._applied: DriveCommand | None = None
         self._vector: HomeVector | None = None
@@ -42,6 +44,7 @@ class LiveView:
         bus.subscribe("mb_state", MBState, self.on_state)
         bus.subscribe("pose", Pose, self.on_pose)
         bus.subscribe("home_vector", HomeVector, self.on_home_vector)
+        bus.subscribe("contact", Pose, self.on_contact)
         bus.subscribe("applied_cmd", DriveCommand, self.on_applied)
         self._thumbnails = bus.latest("thumbnail", Thumbnail)
 
@@ -59,6 +62,14 @@ class LiveView:
             last = self._track[-1] if self._track else None
             if last is None or math.dist(last, (pose.x, pose.y)) >= TRACK_STEP_M:
                 self._track.append((pose.x, pose.y))
+
+    def on_contact(self, pose: Pose) -> None:
+        """The simulated camera reports every pose where the car touches the world, so a car
+        held against a bush repeats one spot: it is kept once."""
+        with self._lock:
+            last = self._contacts[-1] if self._contacts else None
+            if last is None or math.dist(last, (pose.x, pose.y)) >= TRACK_STEP_M:
+                self._contacts.append((pose.x, pose.y))
 
     def on_home_vector(self, vector: HomeVector) -> None:
         with self._lock:
@@ -97,6 +108,7 @@ class LiveView:
                                                    "speed": pose.speed},
                 "track": [[round(x, 3), round(y, 3)] for x, y in self._track],
                 "learned": [[round(x, 3), round(y, 3), label] for x, y, label in self._learned],
+                "contacts": [[round(x, 3), round(y, 3)] for x, y in self._contacts],
                 "services": {name: f"{robot}/{name}" in live for name in SERVICES},
             }
 

@@ -74,13 +74,14 @@ function drawHomeVector(vector) {
   ctx.fillRect(c - 4, c - 8, 8, 16);
 }
 
-function drawTrack(track, learned) {
+function drawTrack(track, learned, contacts) {
   const canvas = document.getElementById("track");
   const ctx = canvas.getContext("2d");
   ctx.clearRect(0, 0, canvas.width, canvas.height);
   text("track-points", track.length);
   text("learned-views", learned.length);
-  const points = track.concat(learned.map((v) => [v[0], v[1]]));
+  text("contacts", contacts.length);
+  const points = track.concat(learned.map((v) => [v[0], v[1]]), contacts);
   if (!points.length) return;
   const xs = points.map((p) => p[0]);
   const ys = points.map((p) => p[1]);
@@ -104,6 +105,11 @@ function drawTrack(track, learned) {
     if (jump) ctx.moveTo(x, y); else ctx.lineTo(x, y);
   });
   ctx.stroke();
+  ctx.fillStyle = "#000";  // where the car ran into the world, as in the homing plots
+  contacts.forEach((p) => {
+    const [x, y] = at(p);
+    ctx.fillRect(x - 4, y - 4, 8, 8);
+  });
 }
 
 function drawServices(services) {
@@ -133,7 +139,7 @@ function show(snapshot) {
   text("applied-source", applied.source || "-");
   text("speed", fixed(snapshot.pose && snapshot.pose.speed));
   drawHomeVector(snapshot.home_vector);
-  drawTrack(snapshot.track, snapshot.learned);
+  drawTrack(snapshot.track, snapshot.learned, snapshot.contacts);
   drawServices(snapshot.services);
 }
 
