@@ -106,9 +106,10 @@ def test_bad_world_files_name_the_path(tmp_path):
         world_from_file(tmp_path / "scene.ply")
 
 
-def test_world_from_file_keeps_a_nest(tmp_path, seville_mat):
+def test_world_from_file_checks_that_a_nest_is_inside_it(tmp_path, seville_mat):
     world = world_from_file(seville_mat, scale=30.0, nest=(150.0, 140.0))
-    assert world.nest == (150.0, 140.0)
+    x_min, y_min, x_max, y_max = world.bounds
+    assert x_min <= 150.0 <= x_max and y_min <= 140.0 <= y_max
     with pytest.raises(ValueError, match="outside"):
         world_from_file(seville_mat, scale=1.0, nest=(150.0, 140.0))
 

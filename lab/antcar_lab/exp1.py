@@ -37,13 +37,10 @@ override the common ones and ``--set key=value`` any of them.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 from antcar.config import ConfigError
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
@@ -62,6 +59,7 @@ from antcar_lab.exp1_evaluation import (
     summary_line,
 )
 from antcar_lab.exp1_views import config_world, draw_nests
+from antcar_lab.results_json import write_json
 
 # --- the command ------------------------------------------------------------------------------
 
@@ -204,39 +202,3 @@ def run_experiment(config: Exp1Config, out: Path, jobs: int = 1,
     results["plots"] = plots.exp1_figures(results, per_nest, out)
     write_json(out / "results.json", results)
     return results
-
-
-def write_json(path: Path, document: dict) -> None:
-    """Write JSON atomically (temp file, fsync, rename)."""
-    from antcar.files import write_atomically
-
-    write_atomically(path, (json.dumps(document, indent=1, default=_json_default) + "\n")
-                     .encode())
-
-
-def add_diagnosis_arguments(parser: argparse.ArgumentParser) -> None:
-    """--json and --quiet, as a diagnostic command (`write_diagnosis`) takes them."""
-    parser.add_argument("--json", action="store_true", help="print results.json on stdout")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
-
-
-def write_diagnosis(document: dict, out: Path, figure, summary_text, as_json: bool) -> int:
-    """A diagnostic command's ending: `figure(document, out)` and results.json written to `out`,
-    then the document (`as_json`) or `summary_text(document)` printed. Returns 0."""
-    out.mkdir(parents=True, exist_ok=True)
-    document["plots"] = [figure(document, out)]
-    write_json(out / "results.json", document)
-    if as_json:
-        print(json.dumps(document, indent=1, default=_json_default))
-    else:
-        print(summary_text(document))
-        print(f"written: {out / 'results.json'}, {out / document['plots'][0]}")
-    return 0
-
-
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -29,10 +29,11 @@ import sys
 import time
 from pathlib import Path
 
-from antcar_lab.exp1 import add_common_arguments, checked_config, write_json
+from antcar_lab.exp1 import add_common_arguments, checked_config
 from antcar_lab.exp1_config import PAPER_TABLE, Exp1Config
 from antcar_lab.exp1_evaluation import nest_tasks, run_tasks, summarize
 from antcar_lab.exp1_views import config_world, draw_nests, view_config
+from antcar_lab.results_json import write_json
 
 N_VALUES = (5000, 10000, 50000)
 RESOLUTIONS = (7.0, 5.0)

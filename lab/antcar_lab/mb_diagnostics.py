@@ -57,6 +57,7 @@ from antcar_lab.mb_statistics import (
     random_code_depression,
     shared_pattern,
 )
+from antcar_lab.results_json import write_json
 from antcar_mushroom.outputs import NEST_MBON, SIDE_MBONS
 
 DEPRESSION_BATCH = 20
@@ -212,7 +213,7 @@ def run_diagnostics(config: Exp1Config, out: Path, jobs: int = 1,
         "wall_seconds": time.perf_counter() - started,
     }
     document["plots"] = mb_diagnostics_figures.figures(document, per_nest, out)
-    exp1.write_json(out / "diagnostics.json", document)
+    write_json(out / "diagnostics.json", document)
     return document
 
 

@@ -194,7 +194,7 @@ def learn_scheme(model, scheme: Scheme, views: NestViews) -> dict:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from antcar_camera.sim.suite import NAMES as WORLD_NAMES
-    from antcar_lab.exp1 import add_diagnosis_arguments
+    from antcar_lab.results_json import add_diagnosis_arguments
 
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = ("Writes results.json and nest_familiarity.png to --out. docs/closed_loop.md, "
@@ -220,7 +220,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from antcar_lab.exp1 import write_diagnosis
+    from antcar_lab.results_json import write_diagnosis
 
     try:
         if args.walk_views < 1:

@@ -50,7 +50,7 @@ from pathlib import Path
 
 from antcar.files import write_atomically
 from antcar_camera.sim.suite import DEVELOPMENT, HELD_OUT, NAMES, families, family
-from antcar_lab import exp1, report_readme
+from antcar_lab import report_readme
 from antcar_lab.exp1_config import PAPER_TABLE
 from antcar_lab.report_runs import (
     CLOSED_LOOP,
@@ -59,6 +59,7 @@ from antcar_lab.report_runs import (
     RUNNERS,
     STABLE_TARGET_PCT,
 )
+from antcar_lab.results_json import write_json
 
 EXPERIMENTS = ("exp1", "exp1-table", "exp2", "exp3", "exp4")
 
@@ -145,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         "wall_seconds": time.perf_counter() - started,
     }
     document["figures"] = suite_figures(out, document)
-    exp1.write_json(out / "report.json", document)
+    write_json(out / "report.json", document)
     write_atomically(out / "report.md", markdown(document))
     missed = [t for e in entries.values() for entry in e for t in entry.get("targets", ())
               if not t["met"]]
@@ -166,7 +167,7 @@ def _rewrite(saved: Path, readme: Path | None) -> int:
     saved report.json and the run folders beside it; nothing runs."""
     document = json.loads(saved.read_text())
     document["figures"] = suite_figures(saved.parent, document)
-    exp1.write_json(saved, document)
+    write_json(saved, document)
     write_atomically(saved.parent / "report.md", markdown(document))
     print(f"report: rewrote {saved.parent / 'report.md'} from {saved}")
     return 0 if readme is None else _write_readme(readme, document, saved.parent / "report.md")

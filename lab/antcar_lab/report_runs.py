@@ -13,6 +13,7 @@ import numpy as np
 
 from antcar_lab import exp1, exp1_table
 from antcar_lab.exp1_config import PAPER_TABLE
+from antcar_lab.results_json import write_json
 
 CLOSED_LOOP = ("exp2", "exp3", "exp4")
 # Experiment 1's memories: flags of `antcar exp1`.
@@ -75,7 +76,7 @@ def run_exp1_table(name: str, seed: int, folder: Path, args: argparse.Namespace)
     table_args = _parse(exp1_table, [*_exp1_flags(name, seed, args), "--out", str(folder)])
     base = exp1.config_from_args(table_args).replace(test_stride=table_args.stride)
     folder.mkdir(parents=True, exist_ok=True)
-    exp1.write_json(folder / "table.json",
+    write_json(folder / "table.json",
                     exp1_table.run_table(base, table_args.table_k, args.jobs, False))
     document = _read(folder / "table.json")
     (folder / "table.md").write_text(exp1_table.table_markdown(document))

@@ -202,7 +202,7 @@ def figure(document: dict, out: Path) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from antcar_lab.exp1 import add_diagnosis_arguments
+    from antcar_lab.results_json import add_diagnosis_arguments
 
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = "Writes results.json and steering_field.png. docs/closed_loop.md, Experiment 4."
@@ -222,7 +222,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from antcar.config import ConfigError
-    from antcar_lab.exp1 import write_diagnosis
+    from antcar_lab.results_json import write_diagnosis
 
     try:
         if args.bearings < 1:

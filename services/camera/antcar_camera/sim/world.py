@@ -157,7 +157,6 @@ class World:
     name: str = "world"
     ground: GroundModel = field(default_factory=GroundModel)
     sky: SkyModel = field(default_factory=SkyModel)
-    nest: tuple[float, float] | None = None
     _slabs: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -400,8 +399,8 @@ def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
 
 def world_from_file(path: str | Path, scale: float = 1.0,
                     nest: tuple[float, float] | None = None, up: str = "z") -> World:
-    """Load a `.mat` or `.obj` world; ``nest`` (x, y) in scaled metres is kept with it; ``up``
-    is an .obj's up axis (`load_obj`; a .mat is z-up)."""
+    """Load a `.mat` or `.obj` world; ``nest`` (x, y) in scaled metres, when given, must lie
+    within its bounds; ``up`` is an .obj's up axis (`load_obj`; a .mat is z-up)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".mat", ".obj"):
@@ -422,7 +421,6 @@ def world_from_file(path: str | Path, scale: float = 1.0,
         x_min, y_min, x_max, y_max = world.bounds
         if not (x_min <= nest[0] <= x_max and y_min <= nest[1] <= y_max):
             raise ValueError(f"{path}: nest {nest} lies outside the world bounds {world.bounds}")
-        world.nest = (float(nest[0]), float(nest[1]))
     return world
 
 
