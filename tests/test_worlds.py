@@ -106,6 +106,40 @@ def test_bad_world_files_name_the_path(tmp_path):
         world_from_file(tmp_path / "scene.ply")
 
 
+def test_a_textured_obj_takes_its_texture_colours(tmp_path, caplog):
+    """A texture whose left half is red and right half blue: a face mapped onto the left half
+    is red times its material's Kd, one on the right blue, one with no texture coordinates
+    keeps Kd, and a material whose texture file is missing keeps Kd with a warning."""
+    import cv2
+
+    texture = np.zeros((8, 16, 3), np.uint8)
+    texture[:, :8] = (0, 0, 255)  # BGR: red
+    texture[:, 8:] = (255, 0, 0)  # blue
+    cv2.imwrite(str(tmp_path / "half.png"), texture)
+    (tmp_path / "scene.mtl").write_text(
+        "newmtl painted\nKd 0.5 1 1\nmap_Kd -s 1 1 1 half.png\n"
+        "newmtl lost\nKd 0.2 0.3 0.4\nmap_Kd nowhere.png\n")
+    (tmp_path / "scene.obj").write_text(
+        "mtllib scene.mtl\n"
+        "v 0 0 0\nv 1 0 0\nv 0 1 1\nv 3 0 0\nv 4 0 0\nv 3 1 1\n"
+        "vt 0.1 0.1\nvt 0.4 0.1\nvt 0.1 0.9\nvt 0.6 0.1\nvt 0.9 0.1\nvt 0.6 0.9\nvt 1.1 0.5\n"
+        "usemtl painted\n"
+        "f 1/1 2/2 3/3\nf 4/4/1 5/5/1 6/6/1\nf 1 2 3\nf 4/7 5/7 6/-3\n"
+        "usemtl lost\nf 1/1 2/2 3/3\n")
+    with caplog.at_level("WARNING"):
+        world = load_obj(tmp_path / "scene.obj")
+    np.testing.assert_allclose(world.colors, [
+        [0.5, 0, 0],  # the left half, red, times Kd
+        [0, 0, 1],  # the right half, blue
+        [0.5, 1, 1],  # no vt: Kd alone
+        # two corners at u = 1.1, wrapped to 0.1 (red), the third (vt -3) at 0.9 (blue), the
+        # centre at 1.03 (red): three red samples, one blue
+        [0.5 * 0.75, 0, 0.25],
+        [0.2, 0.3, 0.4],  # the texture is missing
+    ], atol=1e-9)
+    assert "nowhere.png" in caplog.text
+
+
 def test_world_from_file_checks_that_a_nest_is_inside_it(tmp_path, seville_mat):
     world = world_from_file(seville_mat, scale=30.0, nest=(150.0, 140.0))
     x_min, y_min, x_max, y_max = world.bounds

@@ -333,9 +333,16 @@ def _checked_world(path: Path, triangles: np.ndarray, colors: np.ndarray, world_
 
 def parse_mtl(path: Path) -> dict[str, tuple[float, float, float]]:
     """Diffuse colours (Kd) by material name; a missing library just means grey."""
+    return read_mtl(path)[0]
+
+
+def read_mtl(path: Path) -> tuple[dict[str, tuple[float, float, float]], dict[str, Path]]:
+    """(Kd, diffuse texture file `map_Kd`) by material name; a missing library has neither.
+    A `map_Kd` line's options (`-s 1 1 1`, ...) come before its file name, its last word."""
     colours: dict[str, tuple[float, float, float]] = {}
+    textures: dict[str, Path] = {}
     if not path.is_file():
-        return colours
+        return colours, textures
     name = None
     for line in path.read_text(errors="replace").splitlines():
         words = line.split()
@@ -343,7 +350,31 @@ def parse_mtl(path: Path) -> dict[str, tuple[float, float, float]]:
             name = words[1]
         elif len(words) >= 4 and words[0] == "Kd" and name is not None:
             colours[name] = tuple(float(v) for v in words[1:4])
-    return colours
+        elif len(words) >= 2 and words[0] == "map_Kd" and name is not None:
+            textures[name] = path.parent / words[-1].replace("\\", "/")
+    return colours, textures
+
+
+def _texture(path: Path) -> np.ndarray | None:
+    """An image file as RGB floats in 0-1 (H, W, 3), or None (logged) when it cannot be read."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
+    if image is None:
+        log.warning("texture %s cannot be read: its faces take the material's Kd", path)
+        return None
+    return image[..., ::-1].astype(float) / 255.0
+
+
+def _texture_colours(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """The mean texel (n, 3) at each face's three corner UVs (n, 3, 2) and their centre: one
+    flat colour a triangle, so detail finer than a triangle is lost. UVs wrap (a tiled
+    texture); v runs up the image, as OBJ has it."""
+    samples = np.concatenate([uv, uv.mean(axis=1, keepdims=True)], axis=1) % 1.0
+    height, width = texture.shape[:2]
+    cols = np.minimum((samples[..., 0] * width).astype(int), width - 1)
+    rows = np.minimum(((1.0 - samples[..., 1]) * height).astype(int), height - 1)
+    return texture[rows, cols].mean(axis=1)
 
 
 def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
@@ -353,17 +384,22 @@ def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
     triangulated; negative indices allowed). ``up`` is the file's up axis: "z", or "y" as in
     Blender exports such as the Quaternius models, read as (x, -z, y) so that z is up. Faces
     take the colour of their ``usemtl`` material: from ``materials`` (name -> RGB) when given,
-    else the Kd of the ``mtllib`` file beside the OBJ; grey when neither names it."""
+    else from the ``mtllib`` file beside the OBJ, its Kd times, for a face with texture
+    coordinates (``vt``) in a material with a diffuse texture (``map_Kd``), the texture's mean
+    colour over the face (`_texture_colours`); grey when nothing names it."""
     if up not in ("y", "z"):
         raise ValueError(f"up={up!r}; the up axis must be 'y' or 'z'")
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"world file not found: {path}")
     vertices: list[tuple[float, float, float]] = []
+    uvs: list[tuple[float, float]] = []
     faces: list[tuple[int, int, int]] = []
-    face_colours: list[tuple[float, float, float]] = []
+    face_uvs: list[tuple[int, int, int]] = []  # -1: the face has no texture coordinates
+    face_materials: list[str] = []
     library: dict[str, tuple[float, float, float]] = {}
-    colour = (DEFAULT_GREY,) * 3
+    texture_files: dict[str, Path] = {}
+    material = ""
     for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
         words = line.split()
         if not words or words[0].startswith("#"):
@@ -371,30 +407,61 @@ def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
         try:
             if words[0] == "v":
                 vertices.append((float(words[1]), float(words[2]), float(words[3])))
+            elif words[0] == "vt":
+                uvs.append((float(words[1]), float(words[2]) if len(words) > 2 else 0.0))
             elif words[0] == "f":
-                corners = [int(w.split("/")[0]) for w in words[1:]]
+                corners = [_obj_index(w.split("/")[0], len(vertices)) for w in words[1:]]
                 if len(corners) < 3:
                     raise ValueError("a face needs at least 3 vertices")
-                corners = [c - 1 if c > 0 else len(vertices) + c for c in corners]
-                if any(not 0 <= c < len(vertices) for c in corners):
-                    raise ValueError("vertex index out of range")
+                textured = all(len(w.split("/")) > 1 and w.split("/")[1] for w in words[1:])
+                corner_uvs = ([_obj_index(w.split("/")[1], len(uvs)) for w in words[1:]]
+                              if textured else [-1] * len(corners))
                 for k in range(1, len(corners) - 1):
                     faces.append((corners[0], corners[k], corners[k + 1]))
-                    face_colours.append(colour)
+                    face_uvs.append((corner_uvs[0], corner_uvs[k], corner_uvs[k + 1]))
+                    face_materials.append(material)
             elif words[0] == "mtllib":
-                library.update(parse_mtl(path.parent / " ".join(words[1:])))
+                colours, textures = read_mtl(path.parent / " ".join(words[1:]))
+                library.update(colours)
+                texture_files.update(textures)
             elif words[0] == "usemtl":
-                colour = (materials or library).get(" ".join(words[1:]), (DEFAULT_GREY,) * 3)
+                material = " ".join(words[1:])
         except (ValueError, IndexError) as error:
             raise WorldFileError(f"{path}:{number}: cannot parse {line.strip()!r} ({error})") \
                 from error
     if not faces:
         raise WorldFileError(f"{path}: no faces")
+    palette = materials or library
+    face_colours = np.array([palette.get(m, (DEFAULT_GREY,) * 3) for m in face_materials], float)
+    if materials is None and texture_files:
+        _apply_textures(face_colours, np.asarray(face_materials), np.asarray(face_uvs, int),
+                        np.asarray(uvs, float).reshape(-1, 2), texture_files, library)
     triangles = np.asarray(vertices, float)[np.asarray(faces)] * scale
     if up == "y":
         triangles = np.stack([triangles[..., 0], -triangles[..., 2], triangles[..., 1]], axis=-1)
     world_args.setdefault("name", path.stem)
-    return _checked_world(path, triangles, np.asarray(face_colours, float), world_args)
+    return _checked_world(path, triangles, face_colours, world_args)
+
+
+def _obj_index(word: str, count: int) -> int:
+    """An OBJ index (1-based, or negative from the end) as a 0-based one below `count`."""
+    index = int(word)
+    index = index - 1 if index > 0 else count + index
+    if not 0 <= index < count:
+        raise ValueError(f"index {word} out of range (1..{count})")
+    return index
+
+
+def _apply_textures(colours: np.ndarray, materials: np.ndarray, face_uvs: np.ndarray,
+                    uvs: np.ndarray, textures: dict[str, Path],
+                    kd: dict[str, tuple[float, float, float]]) -> None:
+    """Textured faces' colours, in place: Kd (1 where the MTL gives none) times the texture."""
+    for name, file in textures.items():
+        faces = np.flatnonzero((materials == name) & (face_uvs >= 0).all(axis=1))
+        texture = _texture(file) if faces.size else None
+        if texture is not None:
+            colours[faces] = (np.asarray(kd.get(name, (1.0, 1.0, 1.0)))
+                              * _texture_colours(texture, uvs[face_uvs[faces]]))
 
 
 def world_from_file(path: str | Path, scale: float = 1.0,
