@@ -22,6 +22,7 @@ from antcar.sim_settings import sim_settings
 from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_drive.teleop import NestSpin, Orbit, RandomWalk, Spiral
 from antcar_lab.homing_metrics import HomingRules
+from antcar_lab.nest_familiarity import spin_poses
 from antcar_lab.stack import SERVICES
 
 WALK_KINDS = ("orbit-ccw", "orbit-cw", "spiral-ccw", "spiral-cw", "random", "spin")
@@ -159,11 +160,9 @@ def learning_script(walk: LearningWalk, index: int, config: dict, nest: tuple[fl
     spin = NestSpin(t.spin_direction, t.spin_throttle, t.spin_turns)
     if t.spin_start == "nest":
         return spin, (nx, ny, yaw), walk.steps
-    # Full lock turns the car about a point one turning radius to its left (ccw) or right (cw):
-    # start that far from the nest on the other side, and the circle is centred on the nest.
-    away = yaw - spin.sign * math.pi / 2
-    radius = params.min_turn_radius_m
-    return spin, (nx + radius * math.cos(away), ny + radius * math.sin(away), yaw), walk.steps
+    # a turning radius from the nest, so that the full-lock circle is centred on it
+    x, y, _ = spin_poses(nest, yaw, params.min_turn_radius_m, spin.sign, 1, "beside")[0]
+    return spin, (float(x), float(y), yaw), walk.steps
 
 
 def _tangent(direction: str) -> float:
