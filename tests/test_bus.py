@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 import zenoh
 
-from antcar.bus import Bus, BusConfig, QueryRefused, live_services, router_config, topic_key
+from antcar.bus import (
+    Bus,
+    BusConfig,
+    QueryRefused,
+    _put_options,
+    live_services,
+    router_config,
+    topic_key,
+)
 from antcar.messages import Control, MBState
 
 
@@ -108,3 +116,14 @@ def test_env_config(monkeypatch):
     assert BusConfig.from_env(robot="other").robot == "other"
     conf = json.loads(config.zenoh_config().get_json("transport/shared_memory/enabled"))
     assert conf is False
+
+
+def test_lossless_streams_block_under_congestion_and_keep_their_priority():
+    """Sensor streams drop (zenoh's default), commands block at high priority, and a lockstep
+    record (`lossless`) blocks at data priority."""
+    assert _put_options(False) == {}
+    assert _put_options(False, lossless=True) == {
+        "congestion_control": zenoh.CongestionControl.BLOCK}
+    command = _put_options(True)
+    assert command["congestion_control"] == zenoh.CongestionControl.BLOCK
+    assert command["priority"] == zenoh.Priority.INTERACTIVE_HIGH and command["express"]

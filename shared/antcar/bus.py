@@ -107,14 +107,19 @@ def router_config(listen: list[str], config_file: str | None = None) -> zenoh.Co
     return conf
 
 
-def _put_options(command: bool) -> dict:
+def _put_options(command: bool, lossless: bool = False) -> dict:
     """Commands are high-priority and express, and block rather than drop under congestion:
     with DROP, zenoh discards a message it cannot queue within about a millisecond, and on a
-    starved CPU that lost one-shot controls (a set_pose, and so possibly an e-stop)."""
-    if not command:
-        return {}
-    return {"priority": zenoh.Priority.INTERACTIVE_HIGH, "express": True,
-            "congestion_control": zenoh.CongestionControl.BLOCK}
+    starved CPU that lost one-shot controls (a set_pose, and so possibly an e-stop).
+    `lossless` streams keep their priority but block too: a lockstep step's Pose, HomeVector
+    and MBState are published once and are the run's record, and a dropped MBState left a
+    lockstep run's answer to its release view unrecorded (docs/topics.md, QoS)."""
+    if command:
+        return {"priority": zenoh.Priority.INTERACTIVE_HIGH, "express": True,
+                "congestion_control": zenoh.CongestionControl.BLOCK}
+    if lossless:
+        return {"congestion_control": zenoh.CongestionControl.BLOCK}
+    return {}
 
 
 class Bus:
@@ -189,10 +194,11 @@ class Bus:
             self._seq[topic] += 1
         return Header.now(self.robot, seq, frame_id, stamp_ns)
 
-    def publisher(self, name: str, command: bool = False) -> Publisher:
-        """A publisher on topic `name` of TOPICS; `command` as in `_put_options`."""
+    def publisher(self, name: str, command: bool = False, lossless: bool = False) -> Publisher:
+        """A publisher on topic `name` of TOPICS; `command` and `lossless` as in
+        `_put_options`."""
         pub = self._open_session.declare_publisher(topic_key(self.robot, name),
-                                                   **_put_options(command))
+                                                   **_put_options(command, lossless))
         self._declared.append(pub)
         return Publisher(pub)
 

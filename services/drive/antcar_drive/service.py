@@ -55,7 +55,8 @@ class DriveService:
     def start(self, bus: Bus) -> None:
         self._bus = bus
         self._applied = bus.publisher("applied_cmd")
-        self._pose = bus.publisher("pose") if self.core.sim else None
+        self._pose = (bus.publisher("pose", lossless=self.core.clock.lockstep) if self.core.sim
+                      else None)
         for source in ("teleop", "autonomous"):
             bus.subscribe(f"{source}_cmd", DriveCommand,
                           lambda m, s=source: self._woken(self.core.offer(s, m, time.monotonic())))

@@ -59,7 +59,7 @@ import time
 from collections import Counter
 
 from antcar.bus import Bus, QueryRefused, topic_key
-from antcar.lockstep import ByStep
+from antcar.lockstep import FREE_RUNNING, ByStep
 from antcar.messages import Control, DriveCommand, HomeVector, MBState, Thumbnail
 from antcar_mushroom.core import Answer, MushroomCore
 from antcar_mushroom.hops import HopMarks
@@ -90,6 +90,7 @@ class MushroomService:
     def start(self, bus: Bus) -> None:
         self._bus = bus
         self._state_pub = bus.publisher("mb_state")
+        self._step_state_pub = bus.publisher("mb_state", lossless=True)  # lockstep answers
         self._cmd_pub = bus.publisher("autonomous_cmd", command=True)
         self._thumbnails = bus.latest("thumbnail", Thumbnail)
         bus.subscribe("home_vector", HomeVector, lambda v: self.home_vectors.add(v.step, v))
@@ -145,7 +146,8 @@ class MushroomService:
                                            step=answer.step))
         self._publish_marks = (start_ns, time.time_ns())
         header = self._bus.header("state", stamp_ns=answer.stamp_ns)
-        self._state_pub.put(MBState(header, unfamiliarity=answer.unfamiliarity,
+        publisher = self._state_pub if answer.step == FREE_RUNNING else self._step_state_pub
+        publisher.put(MBState(header, unfamiliarity=answer.unfamiliarity,
                                     steering=answer.steering, throttle=answer.throttle,
                                     mode=answer.mode, learned=answer.learned, step=answer.step))
 

@@ -115,7 +115,7 @@ class PiService:
     # --- Part ---------------------------------------------------------------------
     def start(self, bus: Bus) -> None:
         self.bus = bus
-        self.pub_vector = bus.publisher("home_vector")
+        self.pub_vector = bus.publisher("home_vector", lossless=self.lockstep)
         self.pub_fix = bus.publisher("fix")
         bus.subscribe("pi_control", Control, self.on_control)
         bus.subscribe("applied_cmd", DriveCommand, self.on_applied)
