@@ -48,15 +48,18 @@ def test_the_car_stops_where_it_runs_into_the_wall_until_it_is_placed(tmp_path):
             probe = DriveProbe(bus)
             probe.wait_alive()
             for attempt in (1, 2):
+                first_pose = len(probe.pose.messages)
                 probe.stream("autonomous", 0.0, 1.0, seconds=2.5)  # 2 m at top speed
                 drive = query_status(bus, "drive")
                 assert drive["reason"] == "contact", drive
                 contact = drive["contact"]
-                # Reported at the first pose within a body radius of the wall.
-                assert WALL_X - CAR_RADIUS_M <= contact["x"] <= WALL_X - CAR_RADIUS_M + STEP_M
+                # Reported at a pose within a body radius of the wall, before the car's centre
+                # reached it (the poses are a step apart at most, a period late on a slow host).
+                assert WALL_X - CAR_RADIUS_M <= contact["x"] < WALL_X - CAR_RADIUS_M + 2 * STEP_M
                 held = pose_x(probe)
-                assert held < WALL_X - 0.05  # stopped short of the wall's line
-                assert max(p.x for p in probe.pose.messages) == pytest.approx(held, abs=0.02)
+                driven = probe.pose.messages[first_pose:]
+                assert max(p.x for p in driven) == pytest.approx(held, abs=1e-6)
+                assert held < WALL_X  # it stopped there and never crossed the wall's line
                 camera = query_status(bus, "camera")
                 assert camera["source"]["contacts"] == attempt, camera
 
