@@ -135,6 +135,16 @@ def ready(client: Client, image: np.ndarray) -> None:
 
     assert wait_until(answered, 15.0), "the mushroom service never answered a thumbnail"
 
+    # While the first view built the memory, more were sent, and the newest of them may still be
+    # in the service's keep-latest reader: let it answer that one too, or a test's first control
+    # could land before it (a free-running view in learn mode counts `no_home_vector`).
+    def settled():
+        before = client.status()["counts"].get("steps", 0)
+        time.sleep(0.5)
+        return client.status()["counts"].get("steps", 0) == before
+
+    assert wait_until(settled, 15.0), "the mushroom service kept answering warm-up thumbnails"
+
 
 @pytest.fixture()
 def mushroom(router, spawn_service, tmp_path):
