@@ -23,6 +23,12 @@ TRACK_STEP_M = 0.02  # a track point is kept once the car has moved this far
 HEALTH_PERIOD_S = 2.0
 
 
+def _add_if_moved(points: deque[tuple[float, float]], pose: Pose) -> None:
+    """Keep `pose`'s place once it lies TRACK_STEP_M or more from the last one kept."""
+    if not points or math.dist(points[-1], (pose.x, pose.y)) >= TRACK_STEP_M:
+        points.append((pose.x, pose.y))
+
+
 class LiveView:
     """The monitor's state (thread-safe). `history` MBStates and `track` points are kept."""
 
@@ -59,17 +65,13 @@ class LiveView:
     def on_pose(self, pose: Pose) -> None:
         with self._lock:
             self._pose = pose
-            last = self._track[-1] if self._track else None
-            if last is None or math.dist(last, (pose.x, pose.y)) >= TRACK_STEP_M:
-                self._track.append((pose.x, pose.y))
+            _add_if_moved(self._track, pose)
 
     def on_contact(self, pose: Pose) -> None:
         """The simulated camera reports every pose where the car touches the world, so a car
         held against a bush repeats one spot: it is kept once."""
         with self._lock:
-            last = self._contacts[-1] if self._contacts else None
-            if last is None or math.dist(last, (pose.x, pose.y)) >= TRACK_STEP_M:
-                self._contacts.append((pose.x, pose.y))
+            _add_if_moved(self._contacts, pose)
 
     def on_home_vector(self, vector: HomeVector) -> None:
         with self._lock:

@@ -277,10 +277,7 @@ class StreamReceiver:
         if quality == 0:
             return self._emit(Epoch(self._clock.continuous(tod), 0, satellites=satellites,
                                     hdop=hdop, source=kind), tod)
-        if not msg.lat or not msg.lon:
-            raise RejectedInput("malformed", f"{kind} quality {quality} without a position")
-        latitude = _coordinate(msg, "latitude", f"{kind}.latitude", 90.0)
-        longitude = _coordinate(msg, "longitude", f"{kind}.longitude", 180.0)
+        latitude, longitude = _latitude_longitude(msg, kind, f"quality {quality}")
         altitude = _float_field(msg, "altitude", f"{kind}.altitude", -1000.0, 100000.0)
         sigma_east = sigma_north = None
         if self._accuracy is not None and 0 <= tod - self._accuracy[0] <= self.accuracy_max_age_s:
@@ -314,10 +311,7 @@ class StreamReceiver:
         quality = 0 if msg.status != "A" else MODE_QUALITY.get(str(mode), 0) if mode else 1
         if quality == 0:
             return self._emit(Epoch(self._clock.continuous(tod), 0, source="RMC"), tod)
-        if not msg.lat or not msg.lon:
-            raise RejectedInput("malformed", f"RMC status {msg.status} without a position")
-        latitude = _coordinate(msg, "latitude", "RMC.latitude", 90.0)
-        longitude = _coordinate(msg, "longitude", "RMC.longitude", 180.0)
+        latitude, longitude = _latitude_longitude(msg, "RMC", f"status {msg.status}")
         _, speed, course = self._motion
         return self._emit(Epoch(self._clock.continuous(tod), quality, latitude, longitude,
                                 receiver_speed=speed, receiver_course_deg=course,
@@ -423,6 +417,14 @@ def _int_field(msg, attr: str, name: str, lo: int, hi: int, default: int | None 
             raise RejectedInput("malformed", f"{name}: missing")
         return default
     return int(value)
+
+
+def _latitude_longitude(msg, kind: str, fix: str) -> tuple[float, float]:
+    """A fix sentence's position; `fix` says why it should have one (for the reject)."""
+    if not msg.lat or not msg.lon:
+        raise RejectedInput("malformed", f"{kind} {fix} without a position")
+    return (_coordinate(msg, "latitude", f"{kind}.latitude", 90.0),
+            _coordinate(msg, "longitude", f"{kind}.longitude", 180.0))
 
 
 def _coordinate(msg, attr: str, name: str, limit: float) -> float:

@@ -49,13 +49,16 @@ class Contacts:
         start = np.maximum(owner - 1, 0)
         points = np.column_stack([x[start] + share * (x[owner] - x[start]),
                                   y[start] + share * (y[owner] - y[start])])
-        touching = np.flatnonzero(self.world.body_clearance(points, *self.band) < self.radius)
+        touching = np.flatnonzero(self._touching(points))
         return since + int(owner[touching[0]]) if touching.size else None
 
     def touches(self, x: float, y: float) -> bool:
         """Whether the body at (x, y) touches the world."""
-        return bool(self.world.body_clearance(np.array([[x, y]], float), *self.band)[0]
-                    < self.radius)
+        return bool(self._touching(np.array([[x, y]], float))[0])
+
+    def _touching(self, points: np.ndarray) -> np.ndarray:
+        """Whether the body centred at each of `points` (n, 2) touches the world."""
+        return self.world.body_clearance(points, *self.band) < self.radius
 
     def watch(self) -> ContactWatch:
         """A watch over one growing path (a homing run in progress)."""
