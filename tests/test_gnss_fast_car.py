@@ -7,12 +7,14 @@ against the receiver's own course.
 
 from __future__ import annotations
 
+import io
 import math
 
 import numpy as np
 import pytest
 
 from antcar_pi.projection import GeoPoint
+from antcar_pi.receiver import StreamReceiver
 from antcar_pi.replay import replay_log
 from antcar_pi.settings import PiSettings
 from antcar_pi.sim_log import car_path, simulate_car_log
@@ -88,6 +90,29 @@ def test_an_rmc_is_never_a_position_in_a_stream_with_gga(tmp_path):
     run, result = replay_car(tmp_path, 6, protocol="nmea")
     assert result.receiver["epochs"] == result.receiver["used"]["GGA"] == len(run.truth)
     assert result.receiver["rejected"]["duplicate_epoch"] == 0
+
+
+def test_a_u_blox_6_without_nav_pvt_gives_the_epochs_nav_pvt_would(tmp_path):
+    """The same drive as NAV-POSLLH, NAV-STATUS, NAV-SOL and NAV-VELNED (GPS time, no UTC
+    message): epoch for epoch the time, date, position, accuracy, speed and course of the
+    NAV-PVT log (to the older messages' cm/s), and the same filtered track."""
+    pvt = simulate_car_log(7, 120.0, ORIGIN)
+    nav_set = simulate_car_log(7, 120.0, ORIGIN, protocol="ubx-nav-set")
+    pvt_epochs, set_epochs = (list(StreamReceiver(io.BytesIO(run.data)).epochs())
+                              for run in (pvt, nav_set))
+    assert len(set_epochs) == len(pvt_epochs) == len(pvt.truth)
+    for got, want in zip(set_epochs, pvt_epochs, strict=True):
+        assert (got.receiver_time_s, got.utc_unix_s, got.quality) == (
+            want.receiver_time_s, want.utc_unix_s, want.quality)
+        assert (got.latitude, got.longitude) == pytest.approx((want.latitude, want.longitude))
+        assert got.sigma_east == want.sigma_east and got.motion_age_s == 0.0
+        assert got.receiver_speed == pytest.approx(want.receiver_speed, abs=0.006)
+        assert got.receiver_course_deg == pytest.approx(want.receiver_course_deg, abs=1e-4)
+    run, result = replay_car(tmp_path, 7, protocol="ubx-nav-set")
+    summary = result.summary()
+    assert summary["valid_moving_share"] >= 0.95 and summary["restarts"] <= 2
+    assert np.median(true_heading_errors(run, result)) <= 5.0
+    assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
 
 
 def test_without_the_receiver_velocity_the_fast_car_is_lost(tmp_path):

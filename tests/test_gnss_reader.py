@@ -212,3 +212,66 @@ def test_gns_is_a_position_with_the_best_constellation_mode():
     epochs, receiver = read(gns + void + gga("120001.00"))
     assert [(e.source, e.quality, e.hdop) for e in epochs] == [("GNS", 4, 0.9), ("GNS", 0, 99.0)]
     assert receiver.status()["rejected"]["duplicate_epoch"] == 1  # the GGA of the same epoch
+
+
+def nav(name: str, itow_ms: int, **fields) -> bytes:
+    return UBXMessage("NAV", name, GET, iTOW=itow_ms, **fields).serialize()
+
+
+def nav_set(itow_ms: int, fixed: bool = True, velocity: bool = True, status: bool = True,
+            **utc) -> bytes:
+    """One solution of a receiver without NAV-PVT (a u-blox 6), in the order it sends them."""
+    fix = {"gpsFix": 3 if fixed else 0, "wknSet": 1, "towSet": 1}
+    return b"".join([
+        nav("NAV-POSLLH", itow_ms, lat=43.2, lon=5.4, hMSL=12000, hAcc=2500),
+        nav("NAV-SOL", itow_ms, week=2421, gpsfixOK=int(fixed), numSV=9, **fix) if status else b"",
+        nav("NAV-VELNED", itow_ms, gSpeed=350, heading=90.0, sAcc=40) if velocity else b"",
+        nav("NAV-TIMEUTC", itow_ms, validUTC=1, **utc) if utc else b"",
+    ])
+
+
+def test_a_receiver_without_nav_pvt_gives_one_epoch_per_nav_set_in_utc():
+    """NAV-POSLLH, NAV-SOL and NAV-VELNED of one iTOW are one epoch; GPS time is made UTC with
+    18 leap seconds until a NAV-TIMEUTC says otherwise (it comes after the set of its iTOW, so
+    it counts from the next), and NAV-SOL's week gives the date.
+    The first set is known complete when the second begins; a later set that lacks its
+    NAV-VELNED is given when the next begins, without a speed."""
+    week_start = 2421 * 7 * 86400  # GPS week 2421 begins on Sunday 2026-05-31
+    itow = (86400 + 36000 + 18) * 1000  # Monday 10:00:00 UTC
+    data = (nav_set(itow) + nav_set(itow + 1000) + nav_set(itow + 2000, velocity=False)
+            + nav_set(itow + 3000, fixed=False)
+            # a TIMEUTC 17 s behind GPS time: the leap seconds are learnt from it
+            + nav_set(itow + 4000, year=2026, month=6, day=1, hour=10, min=0, sec=5)
+            + nav_set(itow + 5000))
+    epochs, receiver = read(data)
+    assert [(e.source, e.quality, e.receiver_time_s) for e in epochs] == [
+        ("NAV-POSLLH", 1, 36000.0), ("NAV-POSLLH", 1, 36001.0), ("NAV-POSLLH", 1, 36002.0),
+        ("NAV-POSLLH", 0, 36003.0), ("NAV-POSLLH", 1, 36004.0), ("NAV-POSLLH", 1, 36006.0)]
+    first = epochs[0]
+    assert first.utc_unix_s == 315964800 + week_start + 86400 + 36000  # the GPS epoch, 1980
+    assert first.latitude == pytest.approx(43.2) and first.sigma_east == pytest.approx(2.5)
+    assert first.receiver_speed == pytest.approx(3.5) and first.receiver_course_deg == 90.0
+    assert first.speed_sigma == pytest.approx(0.4) and first.motion_age_s == 0.0
+    assert first.satellites == 9 and first.altitude == pytest.approx(12.0)
+    assert epochs[2].receiver_speed is None and not epochs[3].has_position
+    assert receiver.status()["used"]["NAV-POSLLH"] == 6
+
+
+def test_a_nav_set_without_a_fix_status_is_rejected_not_guessed():
+    epochs, receiver = read(nav_set(1000, status=False) + nav_set(2000, status=False))
+    assert epochs == [] and receiver.status()["rejected"]["invalid_value"] == 2
+
+
+def test_a_nav_pvt_stream_never_takes_its_other_nav_messages_for_epochs():
+    """A u-blox 8 sends NAV-POSLLH (ID 0x02) before NAV-PVT (0x07) of the same epoch."""
+    def pvt(second: int) -> bytes:
+        return UBXMessage("NAV", "NAV-PVT", GET, iTOW=(36018 + second) * 1000, year=2026,
+                          month=6, day=1, hour=10, second=second, validDate=1, validTime=1,
+                          fixType=3, gnssFixOk=1, numSV=12, lat=43.2, lon=5.4,
+                          hAcc=1500).serialize()
+
+    epochs, receiver = read(b"".join(nav_set((36018 + s) * 1000) + pvt(s) for s in range(3)))
+    assert [(e.source, e.receiver_time_s) for e in epochs] == [
+        ("NAV-PVT", 36000.0), ("NAV-PVT", 36001.0), ("NAV-PVT", 36002.0)]
+    status = receiver.status()
+    assert status["rejected"]["duplicate_epoch"] == 0 and status["skipped"]["NAV-SOL"] == 2

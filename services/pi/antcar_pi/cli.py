@@ -37,7 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     simulate.add_argument("--seed", type=int, default=0)
     simulate.add_argument("--minutes", type=float, default=10.0)
     simulate.add_argument("--protocol", choices=PROTOCOLS, default="ubx",
-                          help="ubx: NAV-PVT (default); nmea: RMC, VTG, GGA, GST (u-blox order); "
+                          help="ubx: NAV-PVT (default); ubx-nav-set: NAV-POSLLH, NAV-STATUS, "
+                               "NAV-SOL, NAV-VELNED (a u-blox 6, no NAV-PVT); "
+                               "nmea: RMC, VTG, GGA, GST (u-blox order); "
                                "nmea-late: GGA, GST, RMC, VTG (the motion after the position); "
                                "nmea-gns: as nmea with GNS for GGA; nmea-rmc: RMC and VTG alone")
     configure = commands.add_parser("configure", help="write the expected receiver config")

@@ -2,12 +2,17 @@
 
 `StreamReceiver` reads any byte stream (a serial port, a log file): pyubx2's
 `UBXReader` frames the mixed NMEA/UBX stream, pynmea2 parses the NMEA sentences
-and pyubx2 the UBX NAV-PVT frames. Which protocols the receiver speaks is detected
+and pyubx2 the UBX NAV frames. Which protocols the receiver speaks is detected
 from what arrives (`protocols`), so NMEA-only, UBX-only and mixed outputs all work
 without configuration.
 
 Used: GGA or GNS (position, fix quality, satellites, HDOP), GST (per-axis σ), RMC and
 VTG (date, the receiver's own speed and course), NAV-PVT (all of it, with hAcc and sAcc).
+A receiver without NAV-PVT (u-blox 6, such as the NEO-6M, or one set up for the older
+messages) is read from the NAV set of one iTOW instead: NAV-POSLLH (position, hAcc), NAV-SOL or
+NAV-STATUS (fix), NAV-VELNED (speed, course, sAcc); NAV-SOL's week or NAV-TIMEUTC gives the
+date. `NavSet` says when such an epoch is complete. Those are used only in a stream that sends no
+GGA, GNS or NAV-PVT, as RMC positions are.
 A receiver that sends neither GGA, GNS nor NAV-PVT (an RMC-only logger) has its RMC taken as the
 position too, from its second RMC on: a stream that has sent a GGA, GNS or NAV-PVT never has
 its RMC positions used, since they carry no HDOP or satellite count. Its fix quality: none
@@ -17,7 +22,8 @@ counted by kind (`REJECTS`) and logged with the field that is wrong; they never
 become an epoch.
 
 Timing: an epoch is emitted when its position message arrives (GGA, GNS or NAV-PVT),
-not when the next epoch starts, which would add one fix period of latency. The
+not when the next epoch starts, which would add one fix period of latency (the NAV set: when
+its last message arrives). The
 GST of the same epoch usually comes after the GGA, so the newest GST no older than
 `accuracy_max_age_s` is used. When both GGA and NAV-PVT report an epoch, the first
 one to arrive is used and the other counted as `duplicate_epoch` (GGA and GNS likewise).
@@ -25,7 +31,10 @@ one to arrive is used and the other counted as `duplicate_epoch` (GGA and GNS li
 Receiver time: NMEA gives UTC time of day; `Epoch.receiver_time_s` is that time
 made continuous across midnight (days counted from the stream's first epoch), so
 the filter's dt comes from the receiver clock and a day rollover is not a jump
-back. `utc_unix_s` adds the date once RMC or NAV-PVT has given one.
+back. `utc_unix_s` adds the date once RMC or NAV-PVT has given one. The NAV set's time is GPS
+time (iTOW): it is made UTC with the leap seconds of the latest NAV-TIMEUTC or NAV-TIMEGPS,
+and before one has come with `GPS_UTC_LEAP_S`, GPS - UTC since 2017 (an older log's absolute
+times are then off by the leap seconds added since; its intervals are right).
 """
 
 from __future__ import annotations
@@ -50,6 +59,11 @@ POSITION_SENTENCES = ("GGA", "GNS")
 # (N no fix, E estimated, M manual, S simulated) is no fix
 MODE_QUALITY = {"A": 1, "D": 2, "P": 2, "F": 5, "R": 4}
 NAV_PVT = 0x0107
+# The older NAV messages of one solution, read where a receiver sends no NAV-PVT (`NavSet`)
+NAV_SET = {0x0102: "NAV-POSLLH", 0x0103: "NAV-STATUS", 0x0106: "NAV-SOL", 0x0112: "NAV-VELNED",
+           0x0120: "NAV-TIMEGPS", 0x0121: "NAV-TIMEUTC"}
+GPS_UTC_LEAP_S = 18  # GPS time - UTC, unchanged since 2017-01-01
+GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
 # The kinds of reject, in `counters`; `skipped` (known but unused messages) is apart.
 REJECTS = ("garbage_bytes", "comment_lines", "bad_checksum", "truncated", "malformed",
            "invalid_value", "duplicate_epoch")
@@ -109,6 +123,43 @@ class ReceiverClock:
         return self._day * 86400 + time_of_day
 
 
+class NavSet:
+    """Gathers the older u-blox NAV messages of one solution (one iTOW).
+
+    Which messages make a set is learnt from the receiver's first solution, complete when a
+    message of the next iTOW arrives; from then on `add` gives a set back as soon as it holds
+    all of them, and a set that never completes when the next iTOW begins (so a receiver that
+    skips a message one epoch loses only that message, never the epoch).
+    """
+
+    def __init__(self):
+        self.per_epoch: frozenset[str] | None = None
+        self._itow: int | None = None
+        self._messages: dict[str, object] = {}
+        self._given = False
+
+    def add(self, name: str, msg) -> list[dict[str, object]]:
+        """Add one message; the sets complete by it, in order (zero, one or two)."""
+        complete = []
+        if self._itow is not None and msg.iTOW != self._itow:
+            if self.per_epoch is None:
+                self.per_epoch = frozenset(self._messages)
+            complete += self.flush()
+        self._itow = msg.iTOW
+        self._messages[name] = msg
+        if (not self._given and self.per_epoch is not None
+                and self.per_epoch <= self._messages.keys()):
+            complete.append(self._messages)
+            self._given = True
+        return complete
+
+    def flush(self) -> list[dict[str, object]]:
+        """The set being gathered, if not given yet (the next iTOW began, or the stream ended)."""
+        pending = [] if self._given or not self._messages else [self._messages]
+        self._messages, self._given = {}, False
+        return pending
+
+
 class _CountingStream:
     """The byte stream UBXReader reads, counting bytes and skipping `#` comment lines.
 
@@ -160,7 +211,7 @@ class StreamReceiver:
         self._reader = UBXReader(
             self._stream,
             protfilter=NMEA_PROTOCOL | UBX_PROTOCOL,
-            msgfilter=(NAV_PVT,),  # parse only NAV-PVT; NMEA goes to pynmea2
+            msgfilter=(NAV_PVT, *NAV_SET),  # parse only the NAV messages; NMEA goes to pynmea2
             quitonerror=1,
             errorhandler=self._on_framing_error,
         )
@@ -173,7 +224,10 @@ class StreamReceiver:
         self._sentence_tod: float | None = None
         self._last_tod: float | None = None
         self._position_messages = False  # a GGA, GNS or NAV-PVT has arrived
-        self._lone_rmcs = 0  # RMCs while none has
+        self._nav_set_positions = False  # a NAV set has given an epoch
+        self._lone_rmcs = 0  # RMCs while neither has
+        self._nav_set = NavSet()
+        self._leap_s = GPS_UTC_LEAP_S
 
     # --- the reader interface ---------------------------------------------------
     def epochs(self) -> Iterator[Epoch]:
@@ -186,17 +240,21 @@ class StreamReceiver:
                 log.debug("%s: unreadable bytes skipped (%s)", self.name, exc)
                 continue
             if raw is None:
+                yield from self._accepted(self._nav_set_epochs, self._nav_set.flush())
                 return
             self._message_bytes += len(raw)
-            try:
-                epoch = self._handle(raw, parsed)
-            except RejectedInput as exc:
-                self.counters[exc.kind] += 1
-                log.warning("%s: rejected (%s): %s", self.name, exc.kind, exc)
-                continue
-            if epoch is not None:
-                self.epochs_out += 1
-                yield epoch
+            yield from self._accepted(self._handle, raw, parsed)
+
+    def _accepted(self, handle, *inputs) -> Iterator[Epoch]:
+        """The epochs `handle(*inputs)` returns, or none, counted, when it rejects them."""
+        try:
+            epochs = handle(*inputs)
+        except RejectedInput as exc:
+            self.counters[exc.kind] += 1
+            log.warning("%s: rejected (%s): %s", self.name, exc.kind, exc)
+            return
+        self.epochs_out += len(epochs)
+        yield from epochs
 
     def status(self) -> dict:
         counters = dict(self.counters)
@@ -217,19 +275,33 @@ class StreamReceiver:
     def _on_framing_error(self, err: Exception) -> None:
         log.debug("%s: framing: %s", self.name, err)
 
-    def _handle(self, raw: bytes, parsed) -> Epoch | None:
+    def _handle(self, raw: bytes, parsed) -> list[Epoch]:
         if raw[:1] == b"$":
             self.protocols.add("NMEA")
-            return self._handle_nmea(raw)
+            epoch = self._handle_nmea(raw)
+            return [] if epoch is None else [epoch]
         self.protocols.add("UBX")
+        return self._handle_ubx(raw, parsed)
+
+    def _handle_ubx(self, raw: bytes, parsed) -> list[Epoch]:
         if parsed is None:
             if calc_checksum(raw[2:-2]) != raw[-2:]:
                 raise RejectedInput("bad_checksum", f"UBX 0x{raw[2]:02x}{raw[3]:02x}: checksum")
             self.skipped[f"UBX-{raw[2]:02x}{raw[3]:02x}"] += 1
-            return None
-        self.used["NAV-PVT"] += 1
-        self._position_messages = True
-        return self._nav_pvt(parsed)
+            return []
+        name = NAV_SET.get(raw[2] << 8 | raw[3], "NAV-PVT")
+        if name == "NAV-PVT":
+            self.used[name] += 1
+            self._position_messages = True
+            return [self._nav_pvt(parsed)]
+        if self._position_messages:  # NAV-PVT or NMEA fixes give this stream's epochs
+            self.skipped[name] += 1
+            return []
+        self.used[name] += 1
+        if name in ("NAV-TIMEUTC", "NAV-TIMEGPS"):
+            self._gps_time(name, parsed)
+            return []
+        return self._nav_set_epochs(self._nav_set.add(name, parsed))
 
     def _handle_nmea(self, raw: bytes) -> Epoch | None:
         try:
@@ -299,7 +371,7 @@ class StreamReceiver:
         speed = _float_field(msg, "spd_over_grnd", "RMC.speed", 0.0, 1000.0)
         course = _float_field(msg, "true_course", "RMC.course", 0.0, 360.0)
         self._motion = (tod, None if speed is None else speed * KNOT, course)
-        if self._position_messages:
+        if self._position_messages or self._nav_set_positions:
             return None
         self._lone_rmcs += 1
         # The first RMC may come before the GGA of its epoch (the u-blox order).
@@ -331,7 +403,7 @@ class StreamReceiver:
             self._accuracy = (tod, sigma_east, sigma_north)
 
     # --- UBX --------------------------------------------------------------------
-    def _nav_pvt(self, msg) -> Epoch | None:
+    def _nav_pvt(self, msg) -> Epoch:
         if not msg.validTime:
             raise RejectedInput("invalid_value", "NAV-PVT.validTime: time not valid yet")
         tod = msg.hour * 3600 + msg.min * 60 + msg.second + msg.nano * 1e-9
@@ -355,6 +427,62 @@ class StreamReceiver:
         )
         return self._emit(epoch, tod)
 
+    def _nav_set_epochs(self, sets: list[dict]) -> list[Epoch]:
+        """The epochs of complete NAV sets; a set with no NAV-POSLLH gives none (a receiver
+        that sends the set's other messages beside its NMEA or NAV-PVT fixes)."""
+        epochs = [self._nav_set_epoch(messages) for messages in sets
+                  if "NAV-POSLLH" in messages and not self._position_messages]
+        self._nav_set_positions |= bool(epochs)
+        return epochs
+
+    def _nav_set_epoch(self, messages: dict) -> Epoch:
+        position = messages["NAV-POSLLH"]
+        fix = messages.get("NAV-SOL") or messages.get("NAV-STATUS")
+        if fix is None:
+            raise RejectedInput("invalid_value", f"NAV-POSLLH of iTOW {position.iTOW} ms: no "
+                                "NAV-SOL or NAV-STATUS of its epoch says whether it is a fix")
+        tod = self._nav_set_time(position.iTOW, messages)
+        fix_ok = fix.gpsfixOK if hasattr(fix, "gpsfixOK") else fix.gpsFixOk  # SOL, STATUS
+        quality = _fix_quality(fix.gpsFix, fix_ok, fix.diffSoln, getattr(fix, "carrSoln", 0))
+        satellites = getattr(messages.get("NAV-SOL"), "numSV", 0)
+        if quality == 0:
+            return self._emit(Epoch(self._clock.continuous(tod), 0, satellites=satellites,
+                                    source="NAV-POSLLH"), tod)
+        latitude = _check_range("NAV-POSLLH.lat", float(position.lat), -90.0, 90.0)
+        longitude = _check_range("NAV-POSLLH.lon", float(position.lon), -180.0, 180.0)
+        sigma = position.hAcc / 1000.0  # mm, taken as the 1σ of each axis (as NAV-PVT's)
+        velocity = messages.get("NAV-VELNED")
+        speed, course, speed_sigma = (None, None, None) if velocity is None else (
+            velocity.gSpeed / 100.0, float(velocity.heading), velocity.sAcc / 100.0)  # cm/s
+        epoch = Epoch(
+            self._clock.continuous(tod), quality, latitude, longitude, position.hMSL / 1000.0,
+            satellites, None, sigma, sigma, "NAV-POSLLH", speed, course, self._unix(tod),
+            "NAV-POSLLH", speed_sigma, None if velocity is None else 0.0,
+        )
+        return self._emit(epoch, tod)
+
+    def _nav_set_time(self, itow_ms: int, messages: dict) -> float:
+        """The UTC time of day of a NAV set (and its date, where its NAV-SOL has the week)."""
+        solution = messages.get("NAV-SOL")
+        if solution is not None and solution.wknSet and solution.towSet:
+            when = GPS_EPOCH + dt.timedelta(weeks=solution.week,
+                                            seconds=itow_ms / 1000.0 - self._leap_s)
+            self._date = when.date()
+        return (itow_ms / 1000.0 - self._leap_s) % 86400.0
+
+    def _gps_time(self, name: str, msg) -> None:
+        """NAV-TIMEUTC or NAV-TIMEGPS: the leap seconds (and the date), whenever they come; a
+        receiver may send them at a lower rate than its solutions, and after them."""
+        if name == "NAV-TIMEGPS" and msg.leapSValid:
+            self._leap_s = msg.leapS
+        elif name == "NAV-TIMEUTC" and msg.validUTC:
+            try:
+                self._date = dt.date(msg.year, msg.month, msg.day)
+            except ValueError as exc:
+                raise RejectedInput("invalid_value", f"NAV-TIMEUTC date: {exc}") from exc
+            tod = msg.hour * 3600 + msg.min * 60 + msg.sec + msg.nano * 1e-9
+            self._leap_s = round((msg.iTOW / 1000.0 - tod) % 86400.0)
+
     # --- helpers ----------------------------------------------------------------
     def _emit(self, epoch: Epoch, tod: float) -> Epoch | None:
         if tod == self._last_tod:
@@ -371,13 +499,19 @@ class StreamReceiver:
 
 def _pvt_quality(msg) -> int:
     """NAV-PVT fix type and carrier solution as the GGA fix quality."""
-    if not msg.gnssFixOk or msg.fixType not in (2, 3, 4):
+    return _fix_quality(msg.fixType, msg.gnssFixOk, msg.diffSoln, msg.carrSoln)
+
+
+def _fix_quality(fix_type: int, fix_ok: int, differential: int, carrier: int) -> int:
+    """A u-blox fix type, fix-OK flag, differential flag and carrier solution (0 none, 1 float,
+    2 fixed) as the GGA fix quality."""
+    if not fix_ok or fix_type not in (2, 3, 4):
         return 0
-    if msg.carrSoln == 2:
+    if carrier == 2:
         return 4
-    if msg.carrSoln == 1:
+    if carrier == 1:
         return 5
-    return 2 if msg.diffSoln else 1
+    return 2 if differential else 1
 
 
 def _check_range(name: str, value: float, lo: float, hi: float) -> float:

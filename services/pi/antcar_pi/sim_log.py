@@ -1,4 +1,4 @@
-"""A receiver log of a simulated fast car at 1 Hz, as a u-blox writes it (UBX NAV-PVT or NMEA).
+"""A receiver log of a simulated fast car at 1 Hz, as a u-blox writes it (UBX or NMEA).
 
 The filter was first tuned on a robot at walking pace; a car at 5-30 m/s moves 30 m between
 fixes, turns at up to 4 m/s² of lateral acceleration and brakes hard. This makes such a log,
@@ -16,6 +16,7 @@ through the real reader and filter (`antcar gnss simulate-car`):
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 from dataclasses import dataclass, field
 
@@ -26,7 +27,10 @@ from antcar_pi.projection import GeoPoint, LocalFrame
 
 STEP_S = 0.1  # s: integration step of the true motion
 MARSEILLE = GeoPoint(43.2333, 5.4369)  # the sim receiver's default origin
-PROTOCOLS = ("ubx", "nmea", "nmea-late", "nmea-gns", "nmea-rmc")  # `simulate_car_log`
+PROTOCOLS = ("ubx", "ubx-nav-set", "nmea", "nmea-late", "nmea-gns", "nmea-rmc")
+START = dt.datetime(2026, 6, 1, 10, tzinfo=dt.UTC)  # the log's first epoch, UTC
+GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
+GPS_MINUS_UTC_S = 18
 
 
 @dataclass(frozen=True)
@@ -106,11 +110,12 @@ def simulate_car_log(seed: int = 0, duration_s: float = 600.0,
                      outages: tuple[tuple[float, float], ...] = (),
                      protocol: str = "ubx") -> CarRun:
     """A 1 Hz log of `car_path(seed)` with the errors of `noise`; no fix (a tunnel) during each
-    `(start_s, end_s)` of `outages`. `protocol`: "ubx" (NAV-PVT), "nmea" (RMC, VTG, GGA and
-    GST, in the u-blox order: the motion before the position of the same epoch), "nmea-late"
+    `(start_s, end_s)` of `outages`. `protocol`: "ubx" (NAV-PVT), "ubx-nav-set" (NAV-POSLLH,
+    NAV-STATUS, NAV-SOL and NAV-VELNED, a u-blox 6's solution, in GPS time), "nmea" (RMC, VTG,
+    GGA and GST, in the u-blox order: the motion before the position of the same epoch), "nmea-late"
     (GGA, GST, RMC, VTG, the Haicom's order: the motion after the position), "nmea-gns" (as
     "nmea" with GNS for GGA, NMEA 4) or "nmea-rmc" (RMC and VTG alone, a simple logger's)."""
-    encode = {"ubx": _nav_pvt, "nmea": _nmea,
+    encode = {"ubx": _nav_pvt, "ubx-nav-set": _nav_set, "nmea": _nmea,
               "nmea-late": lambda fix: _nmea(fix, motion_first=False),
               "nmea-gns": lambda fix: _nmea(fix, position="GNS"),
               "nmea-rmc": lambda fix: _nmea(fix, position=None)}[protocol]
@@ -148,6 +153,26 @@ def _nav_pvt(fix: Solution) -> bytes:
         gSpeed=round(fix.speed * 1000), headMot=fix.course, sAcc=round(fix.s_acc * 1000),
         headAcc=1.0, pDOP=1.2,
     ).serialize()
+
+
+def _nav_set(fix: Solution) -> bytes:
+    """The older NAV messages of one solution, in the order a u-blox sends them (by ID)."""
+    gps_time = START + dt.timedelta(seconds=fix.seconds + GPS_MINUS_UTC_S) - GPS_EPOCH
+    week, itow = divmod(round(gps_time.total_seconds() * 1000), 7 * 86400 * 1000)
+    fix_type, fixed = (3, 1) if fix.fixed else (0, 0)
+    cm_s = 100.0
+    messages = (
+        ("NAV-POSLLH", {"lat": fix.lat, "lon": fix.lon, "height": 50000, "hMSL": 50000,
+                        "hAcc": round(fix.h_acc * 1000), "vAcc": 3000}),
+        ("NAV-STATUS", {"gpsFix": fix_type, "gpsFixOk": fixed, "wknSet": 1, "towSet": 1}),
+        ("NAV-SOL", {"week": week, "gpsFix": fix_type, "gpsfixOK": fixed, "wknSet": 1,
+                     "towSet": 1, "numSV": 14 if fix.fixed else 2, "pDOP": 1.2}),
+        ("NAV-VELNED", {"velN": round(fix.v_north * cm_s), "velE": round(fix.v_east * cm_s),
+                        "gSpeed": round(fix.speed * cm_s), "speed": round(fix.speed * cm_s),
+                        "heading": fix.course, "sAcc": round(fix.s_acc * cm_s), "cAcc": 1.0}),
+    )
+    return b"".join(UBXMessage("NAV", name, GET, iTOW=itow, **fields).serialize()
+                    for name, fields in messages)
 
 
 def _nmea(fix: Solution, motion_first: bool = True, position: str | None = "GGA") -> bytes:
