@@ -257,9 +257,15 @@ def test_a_receiver_without_nav_pvt_gives_one_epoch_per_nav_set_in_utc():
     assert receiver.status()["used"]["NAV-POSLLH"] == 6
 
 
-def test_a_nav_set_without_a_fix_status_is_rejected_not_guessed():
+def test_a_nav_set_without_a_fix_status_or_with_an_absurd_utc_is_rejected_not_guessed():
     epochs, receiver = read(nav_set(1000, status=False) + nav_set(2000, status=False))
     assert epochs == [] and receiver.status()["rejected"]["invalid_value"] == 2
+    # a NAV-TIMEUTC an hour from GPS time is rejected, and the next set keeps 18 leap seconds
+    itow = (36000 + 18) * 1000
+    epochs, receiver = read(nav_set(itow, year=2026, month=6, day=1, hour=11, min=0, sec=0)
+                            + nav_set(itow + 1000))
+    assert [e.receiver_time_s for e in epochs] == [36000.0, 36001.0]
+    assert receiver.status()["rejected"]["invalid_value"] == 1
 
 
 def test_a_nav_pvt_stream_never_takes_its_other_nav_messages_for_epochs():
@@ -275,3 +281,23 @@ def test_a_nav_pvt_stream_never_takes_its_other_nav_messages_for_epochs():
         ("NAV-PVT", 36000.0), ("NAV-PVT", 36001.0), ("NAV-PVT", 36002.0)]
     status = receiver.status()
     assert status["rejected"]["duplicate_epoch"] == 0 and status["skipped"]["NAV-SOL"] == 2
+
+
+def test_one_corrupt_itow_in_the_first_nav_set_does_not_lose_the_stream():
+    """The first NAV-POSLLH stamped with another iTOW looks like a set of its own; the set a
+    solution needs is learnt from every set so far, so from the third on all come out."""
+    itow = (36000 + 18) * 1000
+    stray = nav("NAV-POSLLH", 123, lat=43.2, lon=5.4, hMSL=12000, hAcc=2500)
+    data = stray + nav_set(itow)[len(stray):] + b"".join(nav_set(itow + k * 1000)
+                                                         for k in range(1, 4))
+    epochs, receiver = read(data)
+    assert [e.receiver_time_s for e in epochs] == [36001.0, 36002.0, 36003.0]
+    assert receiver.status()["rejected"]["invalid_value"] == 1  # the stray, with no fix status
+
+
+def test_an_rmc_with_a_garbled_date_is_rejected_and_the_date_kept():
+    good = nmea("GPRMC,120000.00,A,4313.99800,N,00526.21400,E,3.0,45.0,010626,,,A")
+    garbled = nmea("GPRMC,120001.00,A,4313.99800,N,00526.21400,E,3.0,45.0,nan,,,A")
+    epochs, receiver = read(good + garbled + gga("120002.00"))
+    assert receiver.status()["rejected"]["malformed"] == 1
+    assert [e.source for e in epochs] == ["GGA"] and epochs[0].utc_unix_s == 1780315202.0

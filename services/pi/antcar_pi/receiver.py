@@ -63,6 +63,7 @@ NAV_PVT = 0x0107
 NAV_SET = {0x0102: "NAV-POSLLH", 0x0103: "NAV-STATUS", 0x0106: "NAV-SOL", 0x0112: "NAV-VELNED",
            0x0120: "NAV-TIMEGPS", 0x0121: "NAV-TIMEUTC"}
 GPS_UTC_LEAP_S = 18  # GPS time - UTC, unchanged since 2017-01-01
+MAX_LEAP_S = 60  # a receiver's GPS - UTC beyond this is garbage, not a leap second count
 GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
 # The kinds of reject, in `counters`; `skipped` (known but unused messages) is apart.
 REJECTS = ("garbage_bytes", "comment_lines", "bad_checksum", "truncated", "malformed",
@@ -126,10 +127,12 @@ class ReceiverClock:
 class NavSet:
     """Gathers the older u-blox NAV messages of one solution (one iTOW).
 
-    Which messages make a set is learnt from the receiver's first solution, complete when a
-    message of the next iTOW arrives; from then on `add` gives a set back as soon as it holds
-    all of them, and a set that never completes when the next iTOW begins (so a receiver that
-    skips a message one epoch loses only that message, never the epoch).
+    Which messages make a set is learnt from the solutions gathered so far (every message type
+    any of them held), the first known complete when a message of the next iTOW arrives; from
+    then on `add` gives a set back as soon as it holds all of them, and a set that never
+    completes when the next iTOW begins. So a receiver that skips a message one epoch loses
+    only that message, never the epoch, and one corrupt iTOW in the first solution does not
+    teach a set too small for the rest of the stream.
     """
 
     def __init__(self):
@@ -142,8 +145,7 @@ class NavSet:
         """Add one message; the sets complete by it, in order (zero, one or two)."""
         complete = []
         if self._itow is not None and msg.iTOW != self._itow:
-            if self.per_epoch is None:
-                self.per_epoch = frozenset(self._messages)
+            self.per_epoch = frozenset(self._messages) | (self.per_epoch or frozenset())
             complete += self.flush()
         self._itow = msg.iTOW
         self._messages[name] = msg
@@ -365,6 +367,9 @@ class StreamReceiver:
 
     def _rmc(self, msg) -> Epoch | None:
         if msg.datestamp is not None:
+            if not isinstance(msg.datestamp, dt.date):  # pynmea2 hands an unparsed one back
+                raise RejectedInput("malformed", f"RMC.datestamp: not a date "
+                                                 f"({msg.datestamp!r})")
             self._date = msg.datestamp
         tod = _time_of_day(msg.timestamp, "RMC.timestamp")
         self._sentence_tod = tod
@@ -474,14 +479,17 @@ class StreamReceiver:
         """NAV-TIMEUTC or NAV-TIMEGPS: the leap seconds (and the date), whenever they come; a
         receiver may send them at a lower rate than its solutions, and after them."""
         if name == "NAV-TIMEGPS" and msg.leapSValid:
-            self._leap_s = msg.leapS
+            self._leap_s = int(_check_range("NAV-TIMEGPS.leapS", msg.leapS, 0, MAX_LEAP_S))
         elif name == "NAV-TIMEUTC" and msg.validUTC:
             try:
-                self._date = dt.date(msg.year, msg.month, msg.day)
+                date = dt.date(msg.year, msg.month, msg.day)
             except ValueError as exc:
                 raise RejectedInput("invalid_value", f"NAV-TIMEUTC date: {exc}") from exc
             tod = msg.hour * 3600 + msg.min * 60 + msg.sec + msg.nano * 1e-9
-            self._leap_s = round((msg.iTOW / 1000.0 - tod) % 86400.0)
+            leap = (msg.iTOW / 1000.0 - tod) % 86400.0
+            self._leap_s = round(_check_range("NAV-TIMEUTC leap seconds (iTOW - UTC)", leap,
+                                              0, MAX_LEAP_S))
+            self._date = date
 
     # --- helpers ----------------------------------------------------------------
     def _emit(self, epoch: Epoch, tod: float) -> Epoch | None:
