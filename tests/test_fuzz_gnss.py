@@ -1,7 +1,8 @@
 """The receiver reader under bad input: the simulated car's streams (NAV-PVT, the older NAV set,
-NMEA) with one field of one message replaced by a hostile value and the checksum made right
-again, so the bad value reaches the parser, not just the framing. Nothing may raise, and every
-epoch that comes out has a position on the globe, a known quality and finite motion."""
+NMEA) and the start of each real log of the data kit, with one to three fields replaced by
+hostile values and the checksum made right again, so the bad value reaches the parser, not
+just the framing. Nothing may raise, and every epoch that comes out has a position on the
+globe, a known quality and finite motion."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from hypothesis import strategies as st
 from pyubx2 import UBXReader
 from pyubx2.ubxhelpers import calc_checksum
 
+from antcar.paths import kit_file
 from antcar_pi.receiver import StreamReceiver
 from antcar_pi.sim_log import simulate_car_log
 
@@ -22,13 +24,21 @@ FUZZ = settings(max_examples=10_000, deadline=None, database=None,
 PROTOCOLS = ("ubx", "ubx-nav-set", "nmea", "nmea-late", "nmea-gns", "nmea-rmc")
 
 
-def messages(data: bytes) -> list[bytes]:
-    reader = UBXReader(io.BytesIO(data), protfilter=3, msgfilter=(0,))
-    return [raw for raw, _ in iter(reader.read, (None, None))]
+KIT_LOGS = ("gpsd_haicom-305N.log", "gpsd_ublox-zed-f9p-nmea.log",
+            "gpsd_ublox-zed-f9p_hpg1.11.log")
+
+
+def messages(data: bytes, limit: int | None = None) -> list[bytes]:
+    """The stream's messages (NMEA sentences, UBX frames), after any leading # comment lines."""
+    while data.startswith(b"#"):
+        data = data[data.index(b"\n") + 1:]
+    reader = UBXReader(io.BytesIO(data), protfilter=3, msgfilter=(0,), quitonerror=0)
+    return [raw for raw, _ in iter(reader.read, (None, None))][:limit]
 
 
 STREAMS = {protocol: messages(simulate_car_log(2, 4.0, protocol=protocol).data)
            for protocol in PROTOCOLS}
+STREAMS |= {name: messages(kit_file("gps", name).read_bytes(), limit=80) for name in KIT_LOGS}
 NASTY_TEXT = st.one_of(
     st.sampled_from(["", "nan", "inf", "-inf", "1e400", "-1", "999999999", "0", "A", "V", "N",
                      "  ", "1.2.3", "2400000.00", "9" * 40, "-0", "4313.9", "\x00"]),
@@ -55,7 +65,7 @@ def with_ubx_bytes(frame: bytes, offset: int, value: bytes) -> bytes:
 
 @st.composite
 def mutated_streams(draw) -> bytes:
-    stream = list(STREAMS[draw(st.sampled_from(PROTOCOLS))])
+    stream = list(STREAMS[draw(st.sampled_from(sorted(STREAMS)))])
     for _ in range(draw(st.integers(1, 3))):
         which = draw(st.integers(0, len(stream) - 1))
         message = stream[which]
