@@ -10,9 +10,10 @@ import math
 import numpy as np
 import pytest
 
+from antcar.config import load, with_values
 from antcar.messages import Header, MBState, Pose
 from antcar_camera.sim.world import World, get_world
-from antcar_lab.closed_loop.protocol import choose_nest, release_points
+from antcar_lab.closed_loop.protocol import choose_nest, release_clearance_m, release_points
 from antcar_lab.homing_metrics import (
     HomingRules,
     homing_end,
@@ -116,15 +117,27 @@ def test_summary_pools_the_search_phase_of_the_successful_runs_only():
 def test_release_points_lie_beyond_the_success_circle_on_open_ground():
     world = get_world("city", 0)
     nest = tuple(world.open_spots(1, 3, clearance_m=2.0, margin_m=6.0)[0])
-    points = release_points(world, nest, 7, 1.0, 6.6, seed=5)
+    points = release_points(world, nest, 7, 1.0, 6.6, seed=5, clearance_m=1.2)
     distances = [math.hypot(x - nest[0], y - nest[1]) for x, y, _ in points]
     np.testing.assert_allclose(distances, 1.0 + 5.6 * np.arange(1, 8) / 7)
-    assert min(world.clearance(np.array([p[:2] for p in points]))) >= 0.5
+    assert min(world.clearance(np.array([p[:2] for p in points]))) >= 1.2
     assert len({round(math.atan2(y - nest[1], x - nest[0]), 3) for x, y, _ in points}) == 7
     assert all(-math.pi <= yaw <= math.pi for *_, yaw in points)
-    assert release_points(world, nest, 7, 1.0, 6.6, seed=5) == points  # seeded
+    assert release_points(world, nest, 7, 1.0, 6.6, seed=5, clearance_m=1.2) == points  # seeded
     with pytest.raises(ValueError, match="success radius"):
-        release_points(world, nest, 3, 1.0, 0.8, seed=0)
+        release_points(world, nest, 3, 1.0, 0.8, seed=0, clearance_m=1.2)
+
+
+def test_a_release_leaves_the_car_room_to_turn_round():
+    """The default car (0.25 m wheelbase, 25° lock, 0.15 m body): a 0.536 m turning radius, so
+    1.22 m; a longer wheelbase or a tighter lock asks for more room."""
+    config = load(None)
+    assert release_clearance_m(config) == pytest.approx(2 * 0.25 / math.tan(math.radians(25))
+                                                        + 0.15)
+    longer = with_values(config, {"drive.sim.wheelbase_m": 0.5})
+    tighter = with_values(config, {"drive.sim.max_steer_deg": 15.0})
+    assert release_clearance_m(longer) > release_clearance_m(config)
+    assert release_clearance_m(tighter) > release_clearance_m(config)
 
 
 def posts(centres: np.ndarray, size: float = 0.2) -> World:
@@ -162,7 +175,7 @@ def test_a_release_ring_with_no_clear_bearing_takes_its_most_open_point(caplog):
     ring = np.column_stack([20 + 5 * np.cos(angles), 20 + 5 * np.sin(angles)])
     world = posts(ring, size=0.05)
     with caplog.at_level("WARNING"):
-        points = release_points(world, nest, 1, 1.0, 5.0, seed=0)
+        points = release_points(world, nest, 1, 1.0, 5.0, seed=0, clearance_m=0.5)
     assert "most open" in caplog.text
     x, y, _ = points[0]
     assert math.hypot(x - 20, y - 20) == pytest.approx(5.0)

@@ -25,7 +25,12 @@ from antcar_drive.bicycle import BicycleModel, BicycleState
 from antcar_drive.settings import drive_settings, teleop_settings
 from antcar_lab import demo, exp2, exp3, exp4
 from antcar_lab.closed_loop.harness import experiment_config
-from antcar_lab.closed_loop.protocol import choose_nest, learning_script, release_points
+from antcar_lab.closed_loop.protocol import (
+    choose_nest,
+    learning_script,
+    release_clearance_m,
+    release_points,
+)
 from antcar_mushroom.labelling import ViewSpacing
 from antcar_mushroom.settings import MushroomSettings
 
@@ -135,7 +140,7 @@ def test_releases_reach_the_paper_distances_in_seville(protocol, count, reach_m)
     radius = getattr(teleop_settings(protocol_config(protocol))[0], protocol.radius_setting)
     nest = choose_nest(world, radius, protocol.reach_m, 0)
     points = release_points(world, nest, protocol.releases, protocol.homing.success_m,
-                            protocol.reach_m, 0)
+                            protocol.reach_m, 0, release_clearance_m(protocol_config(protocol)))
     distances = sorted(math.hypot(x - nest[0], y - nest[1]) for x, y, _ in points)
     assert len(points) == count
     assert distances[-1] == pytest.approx(reach_m)

@@ -12,6 +12,7 @@ import pytest
 import scipy.io
 
 from antcar.cli import main as antcar
+from antcar.config import load
 from antcar_camera.sim import models, suite
 from antcar_camera.sim.forest import forest
 from antcar_camera.sim.render import FisheyeRenderer
@@ -23,7 +24,7 @@ from antcar_camera.sim.world import (
     load_obj,
     world_from_file,
 )
-from antcar_lab.closed_loop.protocol import choose_nest, release_points
+from antcar_lab.closed_loop.protocol import choose_nest, release_clearance_m, release_points
 
 WALK_RADIUS, REACH = 8.0, 18.0  # the paper-scale protocols
 
@@ -218,7 +219,8 @@ def test_paper_scale_protocols_fit_every_family_and_seed(name):
         # Independent of World.clearance: no vertex within the walk radius of the nest.
         vertices = world.triangles[..., :2].reshape(-1, 2)
         assert np.hypot(*(vertices - nest).T).min() >= WALK_RADIUS, (name, seed)
-        releases = np.array(release_points(world, tuple(nest), 12, 1.0, REACH, seed))
+        releases = np.array(release_points(world, tuple(nest), 12, 1.0, REACH, seed,
+                                           release_clearance_m(load(None))))
         x_min, y_min, x_max, y_max = world.bounds
         assert ((releases[:, 0] >= x_min) & (releases[:, 0] <= x_max)
                 & (releases[:, 1] >= y_min) & (releases[:, 1] <= y_max)).all(), (name, seed)

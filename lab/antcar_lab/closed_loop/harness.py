@@ -32,6 +32,7 @@ from antcar_lab.closed_loop.protocol import (
     Protocol,
     choose_nest,
     learning_script,
+    release_clearance_m,
     release_points,
 )
 from antcar_lab.closed_loop.recorder import Recorder
@@ -241,7 +242,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
         # The services read exactly this configuration, from one file.
         write_atomically(out / "config.toml", tomlkit.dumps(config))
     releases = release_points(world, nest, n_releases, protocol.homing.success_m, reach,
-                              args.seed)
+                              args.seed, release_clearance_m(config))
 
     stop = stop or threading.Event()
     make_loop = functools.partial(ClosedLoop, config=config, nest=nest, seed=args.seed,

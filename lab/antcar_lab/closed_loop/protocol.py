@@ -6,8 +6,10 @@ docs/closed_loop.md):
 - **Release points**: `count` points at distances evenly spaced beyond the success radius out
   to the protocol's `reach_m` (the closest one a step outside the 1 m circle), at
   bearings a golden angle apart from a seeded start, each facing a seeded uniformly random
-  heading; a point closer than `RELEASE_CLEARANCE_M` to a world object is turned further round
-  the nest until it is clear (where no bearing is, the most open one is taken, with a warning).
+  heading; a point closer to a world object than `release_clearance_m` (room for the car to
+  turn round whichever way it faces: its turning circle's diameter plus its body's radius, 1.22 m
+  for the default car) is turned further round the nest until it is clear (where no bearing
+  is, the most open one is taken, with a warning).
 """
 
 from __future__ import annotations
@@ -26,7 +28,6 @@ from antcar_lab.nest_familiarity import spin_poses
 from antcar_lab.stack import SERVICES
 
 WALK_KINDS = ("orbit-ccw", "orbit-cw", "spiral-ccw", "spiral-cw", "random", "spin")
-RELEASE_CLEARANCE_M = 0.5  # a release point this close to a world object is moved round
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
 log = logging.getLogger(__name__)
@@ -95,11 +96,22 @@ def choose_nest(world, walk_radius: float, reach: float, seed: int) -> tuple[flo
     return float(spot[0]), float(spot[1])
 
 
+def release_clearance_m(config: dict) -> float:
+    """How far a release point must be from every world object for the car to turn round in
+    any direction without touching one: its tightest turning circle's diameter (`[drive.sim]`
+    wheelbase over the tangent of its steering limit, twice) plus its body's radius (`[sim]`
+    car_radius_m). Released closer, facing the object, no steering could save it."""
+    turning_radius = drive_settings(config)[1].bicycle_params().min_turn_radius_m
+    return 2.0 * turning_radius + sim_settings(config).car_radius_m
+
+
 def release_points(world, nest: tuple[float, float], count: int, inner: float,
-                   max_distance: float, seed: int) -> list[tuple[float, float, float]]:
+                   max_distance: float, seed: int, clearance_m: float
+                   ) -> list[tuple[float, float, float]]:
     """`count` release poses (x, y, yaw) around `nest`, at distances evenly spaced beyond
-    `inner` (the success radius) out to `max_distance` (see the module docstring); where no
-    bearing at a distance is clear, the most open of them."""
+    `inner` (the success radius) out to `max_distance`, each `clearance_m` from every object
+    (see the module docstring); where no bearing at a distance is clear, the most open of
+    them."""
     if not max_distance > inner:
         raise ValueError(f"release points up to {max_distance} m would start within the "
                          f"success radius {inner} m")
@@ -114,15 +126,15 @@ def release_points(world, nest: tuple[float, float], count: int, inner: float,
             x = nest[0] + distance * math.cos(bearing)
             y = nest[1] + distance * math.sin(bearing)
             clearance = float(world.clearance(np.array([[x, y]]))[0])
-            if clearance >= RELEASE_CLEARANCE_M:
+            if clearance >= clearance_m:
                 break
             tried.append((clearance, x, y))
             bearing += math.radians(5.0)
         else:
             clearance, x, y = max(tried)
             log.warning("no release point %.2f m from the nest %s clears every object by "
-                        "%.1f m: taking the most open one, %.2f m clear", distance, nest,
-                        RELEASE_CLEARANCE_M, clearance)
+                        "%.2f m: taking the most open one, %.2f m clear", distance, nest,
+                        clearance_m, clearance)
         points.append((float(x), float(y), float(rng.uniform(-math.pi, math.pi))))
     return points
 
