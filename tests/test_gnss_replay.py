@@ -155,8 +155,9 @@ def test_replay_cli_names_a_bad_nest_and_a_missing_file(tmp_path):
     assert done.returncode == 2 and "latitude 95" in done.stderr
 
 
-@pytest.mark.parametrize("answer", ["ACK-ACK", "ACK-NAK"])
+@pytest.mark.parametrize("answer", ["ACK-ACK", "ACK-NAK", None])
 def test_configure_writes_valset_to_a_serial_device(answer):
+    """None: a receiver that does not know CFG-VALSET (older than generation 9) says nothing."""
     master, slave = os.openpty()
     received = {}
 
@@ -164,8 +165,8 @@ def test_configure_writes_valset_to_a_serial_device(answer):
         with os.fdopen(master, "r+b", buffering=0) as device:
             _, msg = UBXReader(device, msgmode=SET).read()
             received["msg"] = msg
-            reply = UBXMessage("ACK", answer, 0, clsID=0x06, msgID=0x8A)
-            device.write(reply.serialize())
+            if answer is not None:
+                device.write(UBXMessage("ACK", answer, 0, clsID=0x06, msgID=0x8A).serialize())
             try:
                 device.read(1)  # hold the pty open until the tool closes its side
             except OSError:
@@ -186,8 +187,10 @@ def test_configure_writes_valset_to_a_serial_device(answer):
     assert msg.CFG_MSGOUT_UBX_NAV_PVT_USB == 1
     if answer == "ACK-ACK":
         assert done.returncode == 0, done.stderr
-    else:
+    elif answer == "ACK-NAK":
         assert done.returncode == 1 and "ACK-NAK" in done.stderr
+    else:
+        assert done.returncode == 2 and "no ACK" in done.stderr and "NEO-6M" in done.stderr
 
 
 def test_configure_dry_run_needs_no_device():

@@ -50,4 +50,8 @@ def wait_for_ack(stream, timeout_s: float = 3.0) -> bool:
             continue
         if (msg.clsID, msg.msgID) == (0x06, 0x8A):  # CFG-VALSET
             return msg.identity == "ACK-ACK"
-    raise TimeoutError(f"no ACK for CFG-VALSET within {timeout_s} s")
+    raise TimeoutError(
+        f"no ACK for CFG-VALSET within {timeout_s} s: is the port a u-blox receiver, at this "
+        "baud rate? A receiver older than generation 9 (a NEO-6M, a NEO-M8N) does not know "
+        "CFG-VALSET and says nothing; set it up with u-center instead (docs/gnss.md, "
+        "Receiver set-up): the pi service reads its NMEA or UBX output as it is")
