@@ -1,6 +1,7 @@
 """`antcar bench-hop --quick --json` starts a router and an echo per zenoh transport setting,
 times round trips through each, and prints one JSON document whose numbers are consistent
-(every round trip accounted for, percentiles ordered); the default transport carries a message
+(every round trip accounted for, percentiles ordered), and the default one's round trips at
+each rate of the sweep; the default transport carries a message
 bigger than a batch, and the low-latency one does not (why it is not the project's default)."""
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import sys
 
 import pytest
 
-from antcar_lab.bench_hop import TRANSPORTS
+from antcar_lab.bench_hop import SWEEP_HZ, TRANSPORTS
 
 
 @pytest.mark.slow
@@ -32,6 +33,10 @@ def test_bench_hop_quick_prints_its_json_document():
     assert doc["transports"]["default"]["large_delivered"] is True
     assert doc["transports"]["no_batching"]["large_delivered"] is True
     assert doc["transports"]["lowlatency"]["large_delivered"] is False  # no fragmentation
+    assert list(doc["rates"]) == [f"{hz:g}" for hz in SWEEP_HZ]
+    for hz, sweep in doc["rates"].items():
+        assert sweep["n"] + sweep["lost"] == 60 and sweep["n"] >= 40, hz
+        assert 0.0 < sweep["p50"] <= sweep["p99"] < 1000.0, hz
 
     decode, sockets = doc["decode_us"], doc["socket_us"]
     for name in ("back_to_back", "after_a_frame_period"):

@@ -14,6 +14,9 @@ prints one JSON document (progress on stderr; without `--json` a short summary):
   turn, one at a time, ``gap_ms`` apart, so every setting sees the same machine load. p50 /
   p99 in ms over ``n`` round trips, and ``large_delivered``: whether a 100 kB message (a raw
   camera frame is bigger) crossed the router.
+- ``rates``: the default setting alone, round trips sent at each rate of ``SWEEP_HZ`` (30 Hz,
+  the loop's, up to 1 kHz), p50 / p99 in ms: how much of a round trip is waking idle cores,
+  which a faster stream keeps awake.
 - ``decode_us``: decoding one Thumbnail in this process, back to back and after sleeping one
   frame period of 30 Hz, p50 / p90 in microseconds: what a cold start costs on this machine.
 - ``socket_us``: the floor under any transport: a Thumbnail-sized message over loopback TCP to
@@ -77,6 +80,7 @@ LARGE_BYTES = 100_000
 THUMBNAIL_BYTES = 4_500  # an encoded 756-PN Thumbnail is about this size
 FRAME_PERIOD_S = 1 / 30
 ANSWER_TIMEOUT_S = 0.05
+SWEEP_HZ = (30.0, 100.0, 300.0, 1000.0)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -159,11 +163,33 @@ def bench_transports(count: int, gap_s: float, warmup: int) -> dict:
         for transport in transports:
             transport.bus.put_bytes("frame", bytes(LARGE_BYTES))
         time.sleep(0.5)
-        return {t.name: {**asdict(TRANSPORTS[t.name]), "n": len(times[t.name]),
-                         "lost": lost[t.name],
-                         **_percentiles([ns / 1e6 for ns in times[t.name]], 50, 99),
-                         "large_delivered": LARGE_BYTES in t.large_sizes}
-                for t in transports}
+        results = {t.name: {**asdict(TRANSPORTS[t.name]), "n": len(times[t.name]),
+                            "lost": lost[t.name],
+                            **_percentiles([ns / 1e6 for ns in times[t.name]], 50, 99),
+                            "large_delivered": LARGE_BYTES in t.large_sizes}
+                   for t in transports}
+        say(f"rates: {count} round trips through the default setting at each of "
+            f"{', '.join(f'{hz:g}' for hz in SWEEP_HZ)} Hz")
+        default = next(t for t in transports if t.name == "default")
+        rates = {f"{hz:g}": _sweep(default, count, warmup, 1.0 / hz, images, mask, lobe_config)
+                 for hz in SWEEP_HZ}
+        return {"transports": results, "rates": rates}
+
+
+def _sweep(transport: Transport, count: int, warmup: int, period_s: float, images, mask,
+           lobe_config) -> dict:
+    """Round trips sent every `period_s` (from send to send) through one transport."""
+    times, lost = [], 0
+    next_send = time.perf_counter()
+    for i in range(warmup + count):
+        time.sleep(max(0.0, next_send - time.perf_counter()))
+        next_send += period_s
+        took = transport.round_trip_ns(_thumbnail(transport.bus, images[i % len(images)], mask,
+                                                  lobe_config))
+        if i >= warmup:
+            lost += took is None
+            times += [] if took is None else [took / 1e6]
+    return {"n": len(times), "lost": lost, **_percentiles(times, 50, 99)}
 
 
 def _thumbnail(bus: Bus, image: np.ndarray, mask: np.ndarray, lobe_config) -> Thumbnail:
@@ -242,9 +268,9 @@ def benchmark(quick: bool = False) -> dict:
     decode = bench_decode(decodes)
     say(f"socket: {decodes} loopback TCP round trips back to back and after a frame period")
     sockets = bench_socket(decodes)
-    transports = bench_transports(count, FRAME_PERIOD_S / len(TRANSPORTS), warmup)
+    routed = bench_transports(count, FRAME_PERIOD_S / len(TRANSPORTS), warmup)
     return {"note": "figures measured on this machine only (see machine); loopback",
-            "quick": quick, "transports": transports, "decode_us": decode,
+            "quick": quick, **routed, "decode_us": decode,
             "socket_us": sockets, "machine": machine()}
 
 
@@ -252,6 +278,8 @@ def _summary(doc: dict) -> str:
     lines = [f"round trip through the router, {name}: p50 {t['p50']:.3f} ms, p99 {t['p99']:.3f}"
              f" ms ({t['n']} trips, {t['lost']} lost); 100 kB message delivered: "
              f"{t['large_delivered']}" for name, t in doc["transports"].items()]
+    lines.append("round trip p50 through the default setting by rate: " + ", ".join(
+        f"{hz} Hz {r['p50']:.3f} ms" for hz, r in doc["rates"].items()))
     decode = doc["decode_us"]
     lines.append(f"Thumbnail decode p50: {decode['back_to_back']['p50']:.0f} us back to back, "
                  f"{decode['after_a_frame_period']['p50']:.0f} us after a frame period "
