@@ -139,3 +139,20 @@ def test_an_outage_is_a_gap_in_the_path_not_a_jump_to_the_nest(tmp_path):
     assert max(steps) < 35.0 * 11  # at most the car's top speed over the outage
     assert min(math.hypot(*p) for p in positions[len(positions) // 4:]) > 20.0
     assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
+
+
+def test_a_car_that_halts_at_junctions_keeps_its_heading_and_its_path(tmp_path):
+    """A 20 s halt after every 60 s of driving: at a standstill the fixes wander and the
+    Doppler course is noise; the filter holds its heading, and neither restarts nor counts the
+    wander as path."""
+    speeds = np.array([row[4] for row in car_path(6, 300.0, stop_every_s=60.0)])
+    assert (speeds == 0.0).sum() * 0.1 >= 3 * 19.0  # three halts of 20 s in 300 s
+    run, result = replay_car(tmp_path, 6, stop_every_s=60.0)
+    summary = result.summary()
+    assert summary["moving_epochs"] < len(run.truth) - 50  # the halts are not moving epochs
+    assert summary["valid_moving_share"] >= 0.95 and summary["restarts"] <= 2
+    assert np.median(true_heading_errors(run, result)) <= 5.0
+    assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
+    true_path = sum(math.hypot(b[1] - a[1], b[2] - a[2])
+                    for a, b in zip(run.truth, run.truth[1:], strict=False))
+    assert abs(summary["filtered_path_m"] / true_path - 1) <= 0.10

@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     simulate.add_argument("out", help="the log to write")
     simulate.add_argument("--seed", type=int, default=0)
     simulate.add_argument("--minutes", type=float, default=10.0)
+    simulate.add_argument("--stop-every", type=float, metavar="S",
+                          help="halt for 20 s after every S seconds of driving, as at junctions "
+                               "(default: never)")
     simulate.add_argument("--protocol", choices=PROTOCOLS, default="ubx",
                           help="ubx: NAV-PVT (default); ubx-nav-set: NAV-POSLLH, NAV-STATUS, "
                                "NAV-SOL, NAV-VELNED (a u-blox 6, no NAV-PVT); "
@@ -89,7 +92,10 @@ def _replay(args) -> int:
 def _simulate_car(args) -> int:
     from antcar_pi.sim_log import simulate_car_log
 
-    run = simulate_car_log(args.seed, args.minutes * 60.0, protocol=args.protocol)
+    if args.stop_every is not None and not args.stop_every > 0.0:
+        raise ValueError(f"--stop-every {args.stop_every}: give a positive number of seconds")
+    run = simulate_car_log(args.seed, args.minutes * 60.0, protocol=args.protocol,
+                           stop_every_s=args.stop_every)
     with open(args.out, "wb") as out:
         out.write(run.data)
     print(f"wrote {args.out}: {len(run.truth)} {args.protocol} epochs, seed {args.seed}")

@@ -49,29 +49,40 @@ class CarRun:
     truth: list[tuple[float, float, float, float]] = field(default_factory=list)
 
 
-def car_path(seed: int, duration_s: float, min_speed: float = 5.0, max_speed: float = 30.0):
+def car_path(seed: int, duration_s: float, min_speed: float = 5.0, max_speed: float = 30.0,
+             stop_every_s: float | None = None, stop_s: float = 20.0):
     """True (t, x, y, yaw, speed) at every step: straights at a target speed, then turns.
 
     The target speed is drawn in [min_speed, max_speed]; it is reached at 2.5 m/s² and lowered
-    before a turn so that the lateral acceleration stays at 4 m/s² or less.
+    before a turn so that the lateral acceleration stays at 4 m/s² or less. With
+    `stop_every_s`, the car also brakes to a halt (2.5 m/s², on its heading) after every that
+    many seconds of driving and waits `stop_s` there, as at a junction, then drives on.
     """
     rng = np.random.default_rng(seed)
     x = y = 0.0
     yaw = rng.uniform(-math.pi, math.pi)
     speed = min_speed
     target, turn_left, until = speed, 0.0, 0.0
+    halt_from, halted_since = stop_every_s or math.inf, None
     rows = []
     for k in range(int(duration_s / STEP_S) + 1):
         t = k * STEP_S
         rows.append((t, x, y, yaw, speed))
-        if t >= until and turn_left == 0.0:
+        if t >= halt_from:
+            speed = max(0.0, speed - 2.5 * STEP_S)
+            if speed == 0.0:
+                halted_since = t if halted_since is None else halted_since
+                if t - halted_since >= stop_s:
+                    halt_from, halted_since = t + stop_every_s, None
+        elif t >= until and turn_left == 0.0:
             if rng.random() < 0.5:  # a straight
                 target, until = rng.uniform(min_speed, max_speed), t + rng.uniform(10, 40)
             else:  # a turn, slowed down for it
                 turn_left = math.radians(rng.uniform(30, 120)) * rng.choice((-1, 1))
                 target = rng.uniform(min_speed, min(max_speed, 15.0))
-        speed += float(np.clip(target - speed, -2.5 * STEP_S, 2.5 * STEP_S))
-        if turn_left != 0.0:
+        if t < halt_from:
+            speed += float(np.clip(target - speed, -2.5 * STEP_S, 2.5 * STEP_S))
+        if turn_left != 0.0 and t < halt_from:  # a turn cut by a stop goes on after it
             rate = min(4.0 / speed, 0.5) * STEP_S
             step = math.copysign(min(rate, abs(turn_left)), turn_left)
             yaw, turn_left = yaw + step, turn_left - step
@@ -108,13 +119,14 @@ def simulate_car_log(seed: int = 0, duration_s: float = 600.0,
                      origin: GeoPoint = MARSEILLE,
                      noise: CarNoise = CarNoise(),  # noqa: B008 (frozen)
                      outages: tuple[tuple[float, float], ...] = (),
-                     protocol: str = "ubx") -> CarRun:
+                     protocol: str = "ubx", stop_every_s: float | None = None) -> CarRun:
     """A 1 Hz log of `car_path(seed)` with the errors of `noise`; no fix (a tunnel) during each
     `(start_s, end_s)` of `outages`. `protocol`: "ubx" (NAV-PVT), "ubx-nav-set" (NAV-POSLLH,
     NAV-STATUS, NAV-SOL and NAV-VELNED, a u-blox 6's solution, in GPS time), "nmea" (RMC, VTG,
     GGA and GST, in the u-blox order: the motion before the position of the same epoch), "nmea-late"
     (GGA, GST, RMC, VTG, the Haicom's order: the motion after the position), "nmea-gns" (as
-    "nmea" with GNS for GGA, NMEA 4) or "nmea-rmc" (RMC and VTG alone, a simple logger's)."""
+    "nmea" with GNS for GGA, NMEA 4) or "nmea-rmc" (RMC and VTG alone, a simple logger's).
+    `stop_every_s`: the car halts that often, as `car_path` says."""
     encode = {"ubx": _nav_pvt, "ubx-nav-set": _nav_set, "nmea": _nmea,
               "nmea-late": lambda fix: _nmea(fix, motion_first=False),
               "nmea-gns": lambda fix: _nmea(fix, position="GNS"),
@@ -126,7 +138,7 @@ def simulate_car_log(seed: int = 0, duration_s: float = 600.0,
     keep = math.exp(-1.0 / noise.bias_tau_s)
     messages = []
     every = round(1.0 / STEP_S)
-    for t, x, y, yaw, speed in car_path(seed, duration_s)[::every]:
+    for t, x, y, yaw, speed in car_path(seed, duration_s, stop_every_s=stop_every_s)[::every]:
         bias = keep * bias + math.sqrt(1 - keep**2) * rng.normal(0.0, noise.bias_sigma, 2)
         error = bias + rng.normal(0.0, noise.white_sigma, 2)
         if rng.random() < noise.outlier_rate:
