@@ -136,7 +136,7 @@ class NavSet:
     """
 
     def __init__(self):
-        self.per_epoch: frozenset[str] | None = None
+        self._needed: frozenset[str] | None = None
         self._itow: int | None = None
         self._messages: dict[str, object] = {}
         self._given = False
@@ -145,12 +145,12 @@ class NavSet:
         """Add one message; the sets complete by it, in order (zero, one or two)."""
         complete = []
         if self._itow is not None and msg.iTOW != self._itow:
-            self.per_epoch = frozenset(self._messages) | (self.per_epoch or frozenset())
+            self._needed = frozenset(self._messages) | (self._needed or frozenset())
             complete += self.flush()
         self._itow = msg.iTOW
         self._messages[name] = msg
-        if (not self._given and self.per_epoch is not None
-                and self.per_epoch <= self._messages.keys()):
+        if (not self._given and self._needed is not None
+                and self._needed <= self._messages.keys()):
             complete.append(self._messages)
             self._given = True
         return complete
