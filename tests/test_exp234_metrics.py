@@ -214,3 +214,15 @@ def test_each_pose_records_the_side_mbons_mean_and_the_nest_mbon():
     assert outputs["side_unfamiliarity"] == [0.3, None]
     assert outputs["nest_unfamiliarity"] == [0.9, None]
     assert outputs["steering"] == [0.25, None] and outputs["throttle"] == [0.5, None]
+
+
+def test_release_points_beyond_a_small_world_say_so(caplog):
+    """Posts in a 40 m world: releases out to 30 m from its middle lie outside it, and the
+    warning names the way to shorter ones; out to 15 m they do not."""
+    world = posts(np.array([[5.0, 5.0], [35.0, 35.0]]))
+    with caplog.at_level("WARNING"):
+        release_points(world, (20.0, 20.0), 4, 1.0, 15.0, seed=0, clearance_m=1.2)
+    assert "outside the world" not in caplog.text
+    with caplog.at_level("WARNING"):
+        release_points(world, (20.0, 20.0), 4, 1.0, 30.0, seed=0, clearance_m=1.2)
+    assert "outside the world's bounds, 40 x 40 m" in caplog.text and "--reach" in caplog.text

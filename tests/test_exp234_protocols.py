@@ -16,6 +16,7 @@ import math
 import numpy as np
 import pytest
 
+from antcar.cli import main as antcar
 from antcar.config import load, with_values
 from antcar.messages import Header, Pose
 from antcar.sim_settings import sim_settings
@@ -191,3 +192,15 @@ def test_a_world_files_nest_is_an_open_spot_of_that_world(tmp_path):
     nest = choose_nest(world, radius, exp3.PROTOCOL.reach_m, args.seed)
     assert all(119.0 <= c <= 141.0 for c in nest)  # reach + 1 m inside the bounds
     assert world.clearance(np.array([nest]))[0] >= radius
+
+
+def test_reach_sets_the_farthest_release_and_a_bad_one_is_refused_before_any_run(tmp_path,
+                                                                                 capsys):
+    parser = argparse.ArgumentParser()
+    exp3.add_arguments(parser)
+    assert parser.parse_args([]).reach is None  # the protocol's 18 m
+    assert parser.parse_args(["--reach", "6"]).reach == 6.0
+    for bad in ("0.5", "nan"):
+        code = antcar(["exp3", "--reach", bad, "--out", str(tmp_path / bad), "-q"])
+        assert code == 1 and "success radius" in capsys.readouterr().err
+        assert not (tmp_path / bad / "logs").exists()  # no stack was started

@@ -43,6 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
                              "world; with --attach the config's [sim] nest_x, nest_y)")
     parser.add_argument("--releases", type=int,
                         help=f"number of release points (default {protocol.releases})")
+    parser.add_argument("--reach", type=float, metavar="M",
+                        help=f"the farthest release point, metres from the nest (default "
+                             f"{protocol.reach_m:g}, this protocol's; a world smaller than "
+                             "twice that needs less)")
     if quick is not None:
         parser.add_argument("--quick", action="store_true",
                             help=f"the short protocol ({quick.title}) instead of the paper's "

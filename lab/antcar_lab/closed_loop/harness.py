@@ -224,7 +224,10 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     config = load(args.config) if args.attach else experiment_config(protocol, args)
     world = load_world(sim_settings(config))
     walk_radius = float(getattr(teleop_settings(config)[0], protocol.radius_setting))
-    reach = protocol.reach_m
+    reach = protocol.reach_m if args.reach is None else args.reach
+    if not (math.isfinite(reach) and reach > protocol.homing.success_m):
+        raise ValueError(f"--reach {reach}: the farthest release must lie beyond the "
+                         f"{protocol.homing.success_m:g} m success radius")
     if args.attach:
         if args.nest is not None:
             raise ValueError("--nest cannot move the nest of an attached stack: its services "
