@@ -281,3 +281,19 @@ def test_clearance_is_the_distance_to_the_nearest_footprint():
     expected = np.where(inside, 0.0, edges).min(axis=1)
     assert (expected[-20:] == 0).all() and (expected > 1.0).any()
     np.testing.assert_allclose(world.clearance(points), expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("kd, expected", [
+    ("1.5 0.2 -0.1", (1.0, 0.2, 0.0)),  # strays: clipped, with a warning
+    ("nan 0 0", "not finite"), ("1e999 0 0", "not finite"), ("red 0 0", "not three numbers")])
+def test_a_material_colour_is_checked_where_it_is_written(tmp_path, caplog, kd, expected):
+    (tmp_path / "m.mtl").write_text(f"newmtl a\nKd {kd}\n")
+    (tmp_path / "w.obj").write_text("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 1\nusemtl a\nf 1 2 3\n")
+    if isinstance(expected, tuple):
+        with caplog.at_level("WARNING"):
+            world = load_obj(tmp_path / "w.obj")
+        np.testing.assert_allclose(world.colors, [expected])
+        assert "m.mtl:2: Kd 1.5 0.2 -0.1 lies outside 0-1" in caplog.text
+    else:
+        with pytest.raises(WorldFileError, match=rf"m\.mtl:2: Kd .* {expected}"):
+            load_obj(tmp_path / "w.obj")

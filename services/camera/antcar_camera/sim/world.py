@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -170,6 +171,8 @@ class World:
                              f"{self.colors.shape}")
         if not np.isfinite(self.triangles).all():
             raise ValueError(f"World {self.name}: triangles contain NaN or infinite coordinates")
+        if not np.isfinite(self.colors).all():
+            raise ValueError(f"World {self.name}: colours contain NaN or infinite values")
         x_min, y_min, x_max, y_max = (float(b) for b in self.bounds)
         if not (x_min < x_max and y_min < y_max):
             raise ValueError(f"World {self.name}: bounds {self.bounds} must be "
@@ -344,15 +347,30 @@ def read_mtl(path: Path) -> tuple[dict[str, tuple[float, float, float]], dict[st
     if not path.is_file():
         return colours, textures
     name = None
-    for line in path.read_text(errors="replace").splitlines():
+    for number, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
         words = line.split()
         if len(words) >= 2 and words[0] == "newmtl":
             name = words[1]
         elif len(words) >= 4 and words[0] == "Kd" and name is not None:
-            colours[name] = tuple(float(v) for v in words[1:4])
+            colours[name] = _diffuse(words[1:4], f"{path}:{number}")
         elif len(words) >= 2 and words[0] == "map_Kd" and name is not None:
             textures[name] = path.parent / words[-1].replace("\\", "/")
     return colours, textures
+
+
+def _diffuse(words: list[str], where: str) -> tuple[float, float, float]:
+    """A Kd colour: three finite numbers, clipped into 0-1 (with a warning) where they stray."""
+    try:
+        rgb = tuple(float(word) for word in words)
+    except ValueError:
+        raise WorldFileError(f"{where}: Kd {' '.join(words)!r} is not three numbers") from None
+    if not all(math.isfinite(v) for v in rgb):
+        raise WorldFileError(f"{where}: Kd {' '.join(words)!r} is not finite")
+    clipped = tuple(min(max(v, 0.0), 1.0) for v in rgb)
+    if clipped != rgb:
+        log.warning("%s: Kd %s lies outside 0-1: clipped to %s", where, " ".join(words),
+                    " ".join(f"{v:g}" for v in clipped))
+    return clipped
 
 
 def _texture(path: Path) -> np.ndarray | None:
@@ -426,6 +444,8 @@ def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
                 texture_files.update(textures)
             elif words[0] == "usemtl":
                 material = " ".join(words[1:])
+        except WorldFileError:
+            raise  # the material library's own error names its file and line
         except (ValueError, IndexError) as error:
             raise WorldFileError(f"{path}:{number}: cannot parse {line.strip()!r} ({error})") \
                 from error
