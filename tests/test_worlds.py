@@ -297,3 +297,20 @@ def test_a_material_colour_is_checked_where_it_is_written(tmp_path, caplog, kd, 
     else:
         with pytest.raises(WorldFileError, match=rf"m\.mtl:2: Kd .* {expected}"):
             load_obj(tmp_path / "w.obj")
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"X": np.array(["a", "b"])}, "X is not an array of numbers"),
+    ({"Y": np.array([[1j, 0, 0], [0, 0, 1j]])}, "Y holds complex numbers"),
+    ({"colp": np.array(["grey", "grey"])}, "colp is not an array of numbers"),
+    ({"X": np.array([[5e6, 5e6 + 1, 5e6], [5e6 + 2, 5e6 + 3, 5e6 + 2]])}, "UTM"),
+    ({"X": np.ones((2, 3))}, "span no area on the ground"),
+])
+def test_a_bad_mat_world_is_refused_naming_the_file_and_the_variable(tmp_path, change, message):
+    data = {"X": np.array([[0, 1, 0], [2, 3, 2.0]]), "Y": np.array([[0, 0, 1], [0, 0, 1.0]]),
+            "Z": np.array([[0, 0, 2], [0, 0, 2.0]]), "colp": np.full((2, 3), 0.5)} | change
+    path = tmp_path / "bad.mat"
+    scipy.io.savemat(path, data)
+    with pytest.raises(WorldFileError, match=message) as error:
+        world_from_file(path)
+    assert str(path) in str(error.value)

@@ -146,6 +146,9 @@ def slab_footprints(triangles: np.ndarray, low_m: float, high_m: float) -> np.nd
     return np.concatenate([triangles[inside][:, :, :2], *fans])
 
 
+MAX_COORDINATE_M = 1e6  # float32 keeps 6 cm steps there; beyond, a mesh must be recentred
+
+
 class WorldFileError(ValueError):
     """A world file that cannot be used; the message names the file and what is wrong."""
 
@@ -289,7 +292,7 @@ def load_mat(path: str | Path, scale: float = 1.0, **world_args) -> World:
     missing = [key for key in ("X", "Y", "Z") if key not in data]
     if missing:
         raise WorldFileError(f"{path}: missing variable(s) {', '.join(missing)}; need X, Y, Z")
-    x, y, z = (np.asarray(data[key], float) for key in ("X", "Y", "Z"))
+    x, y, z = (_mat_numbers(path, data[key], key) for key in ("X", "Y", "Z"))
     if x.shape == y.shape == z.shape and x.ndim == 2 and x.shape[0] == 3 != x.shape[1]:
         x, y, z = x.T, y.T, z.T  # MATLAB patch: one column per triangle
     if not (x.shape == y.shape == z.shape and x.ndim == 2 and x.shape[1] == 3):
@@ -305,7 +308,7 @@ def _mat_colors(path: Path, colp, n: int) -> np.ndarray:
     """RGB (n, 3) from a ``colp`` of n x 3 (RGB) or n / n x 1 (grey); grey when absent."""
     if colp is None:
         return np.full((n, 3), DEFAULT_GREY)
-    colp = np.asarray(colp, float)
+    colp = _mat_numbers(path, colp, "colp")
     if colp.shape == (3, n) and n != 3:
         colp = colp.T
     if colp.shape == (n, 3):
@@ -325,12 +328,31 @@ def _mat_colors(path: Path, colp, n: int) -> np.ndarray:
     return colors
 
 
+def _mat_numbers(path: Path, value, key: str) -> np.ndarray:
+    """A .mat variable as floats, or a WorldFileError that names it."""
+    if np.iscomplexobj(value):
+        raise WorldFileError(f"{path}: {key} holds complex numbers")
+    try:
+        return np.asarray(value, float)
+    except (TypeError, ValueError) as error:
+        raise WorldFileError(f"{path}: {key} is not an array of numbers ({error})") from None
+
+
 def _checked_world(path: Path, triangles: np.ndarray, colors: np.ndarray, world_args) -> World:
     if len(triangles) == 0:
         raise WorldFileError(f"{path}: no triangles")
     if not np.isfinite(triangles).all():
         raise WorldFileError(f"{path}: vertex coordinates contain NaN or infinity")
-    world_args.setdefault("bounds", _xy_bounds(triangles))
+    farthest = float(np.abs(triangles).max())
+    if farthest > MAX_COORDINATE_M:
+        raise WorldFileError(
+            f"{path}: coordinates reach {farthest:.3g} m, where the renderer's float32 keeps "
+            f"steps of {float(np.spacing(np.float32(farthest))):.2g} m: move the mesh near the "
+            "origin (one in map coordinates, such as UTM, needs its centre subtracted)")
+    x_min, y_min, x_max, y_max = world_args.setdefault("bounds", _xy_bounds(triangles))
+    if not (x_min < x_max and y_min < y_max):
+        raise WorldFileError(f"{path}: the triangles span no area on the ground (x {x_min:g} to "
+                             f"{x_max:g}, y {y_min:g} to {y_max:g} m)")
     return World(triangles, colors, **world_args)
 
 
