@@ -147,12 +147,17 @@ def test_replay_cli_prints_json_and_writes_the_plot(kit, tmp_path):
 
 
 @pytest.mark.slow
-def test_replay_cli_names_a_bad_nest_and_a_missing_file(tmp_path):
+def test_replay_cli_names_a_bad_nest_a_missing_file_and_one_with_no_epoch(tmp_path):
     done = run_cli("replay", str(tmp_path / "missing.log"))
     assert done.returncode == 2 and "missing.log" in done.stderr
     (tmp_path / "empty.log").write_bytes(b"")
     done = run_cli("replay", str(tmp_path / "empty.log"), "--nest", "95,10")
     assert done.returncode == 2 and "latitude 95" in done.stderr
+    # a file that is not a receiver log: its summary, and an error that says what it held
+    (tmp_path / "photo.log").write_bytes(bytes(range(256)) * 40)
+    done = run_cli("replay", str(tmp_path / "photo.log"), "--nest", "43.2,5.4")
+    assert done.returncode == 1 and "holds no receiver epoch" in done.stderr
+    assert "bytes were neither NMEA nor UBX" in done.stderr and "epochs" in done.stdout
 
 
 @pytest.mark.parametrize("answer", ["ACK-ACK", "ACK-NAK", None])

@@ -86,6 +86,16 @@ def _replay(args) -> int:
     else:
         for key, value in summary.items():
             print(f"{key:>26}: {value}")
+    if summary["epochs"] == 0:
+        counts = summary["receiver"]["rejected"]
+        rejected = sum(n for kind, n in counts.items()
+                       if kind not in ("garbage_bytes", "comment_lines"))
+        skipped = sum(summary["receiver"]["skipped"].values())
+        print(f"antcar gnss replay: {args.file} holds no receiver epoch (NMEA GGA, GNS or RMC, "
+              f"UBX NAV): {counts['garbage_bytes']:,} bytes were neither NMEA nor UBX, "
+              f"{rejected:,} messages rejected, {skipped:,} skipped as unused. Is it a "
+              "receiver log?", file=sys.stderr)
+        return 1
     return 0
 
 
