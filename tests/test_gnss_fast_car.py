@@ -15,7 +15,7 @@ import pytest
 
 from antcar_pi.projection import GeoPoint
 from antcar_pi.receiver import StreamReceiver
-from antcar_pi.replay import replay_log
+from antcar_pi.replay import TARGETS, replay_log, targets
 from antcar_pi.settings import PiSettings
 from antcar_pi.sim_log import car_path, simulate_car_log
 
@@ -49,6 +49,7 @@ def test_fast_car_gets_a_vector_on_the_moving_epochs_and_the_right_heading(tmp_p
     assert summary["heading_vs_course_median_deg"] <= 5.0
     assert np.median(true_heading_errors(run, result)) <= 5.0
     assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
+    assert all(target["met"] for target in summary["targets"].values())  # the summary agrees
     true_path = sum(math.hypot(b[1] - a[1], b[2] - a[2])
                     for a, b in zip(run.truth, run.truth[1:], strict=False))
     assert abs(summary["filtered_path_m"] / true_path - 1) <= 0.10
@@ -156,3 +157,17 @@ def test_a_car_that_halts_at_junctions_keeps_its_heading_and_its_path(tmp_path):
     true_path = sum(math.hypot(b[1] - a[1], b[2] - a[2])
                     for a, b in zip(run.truth, run.truth[1:], strict=False))
     assert abs(summary["filtered_path_m"] / true_path - 1) <= 0.10
+
+
+def test_the_replay_summary_marks_each_target_met_missed_or_not_measurable():
+    def summary(valid_share, heading, filtered, fixes):
+        return {"valid_moving_share": valid_share, "heading_vs_course_median_deg": heading,
+                "filtered_path_m": filtered, "fixes_path_m": fixes}
+
+    met = {name: t["met"] for name, t in targets(summary(0.95, 5.0, 90.0, 100.0)).items()}
+    assert met == dict.fromkeys(TARGETS, True)  # each limit is inclusive
+    missed = targets(summary(0.94, 5.1, 111.0, 100.0))
+    assert [t["met"] for t in missed.values()] == [False, False, False]
+    assert missed["path_vs_fixes"]["measured"] == pytest.approx(0.11)
+    static = targets(summary(None, None, 0.0, 0.0))  # no moving epoch, no path
+    assert [t["met"] for t in static.values()] == [None, None, None]

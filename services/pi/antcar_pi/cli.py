@@ -85,7 +85,12 @@ def _replay(args) -> int:
         print(json.dumps(summary, indent=1))
     else:
         for key, value in summary.items():
-            print(f"{key:>26}: {value}")
+            if key != "targets":
+                print(f"{key:>26}: {value}")
+        for name, target in summary["targets"].items():
+            verdict = {True: "met", False: "MISSED", None: "not measurable"}[target["met"]]
+            print(f"{'target ' + name:>40}: {target['measured']} (limit {target['limit']:g}): "
+                  f"{verdict}")
     if summary["epochs"] == 0:
         counts = summary["receiver"]["rejected"]
         rejected = sum(n for kind, n in counts.items()

@@ -20,6 +20,11 @@ from antcar_pi.sources import LogReceiver
 # m/s: an epoch counts as moving when the receiver's own speed is at least this (the static
 # kit logs reach 0.37 m/s of apparent speed)
 MOVING_SPEED = 1.0
+# What a real log's replay must show (docs/gnss.md): a vector on this share of the moving
+# epochs, the filtered heading this close (median, degrees) to the receiver's own course, and
+# the filtered path within this fraction of the fixes' path.
+TARGETS = {"valid_moving_share": 0.95, "heading_vs_course_median_deg": 5.0,
+           "path_vs_fixes": 0.10}
 
 
 @dataclass(frozen=True)
@@ -67,7 +72,7 @@ class ReplayResult:
         moving = [r for r in records if (r.receiver_speed or 0.0) >= MOVING_SPEED]
         errors = [abs(_course_error(r)) for r in moving if r.valid and r.heading_deg is not None
                   and r.receiver_course_deg is not None]
-        return {
+        summary = {
             "file": self.path,
             "nest": None if self.nest is None else asdict(self.nest),
             "epochs": len(records),
@@ -95,6 +100,28 @@ class ReplayResult:
             "receiver": self.receiver,
             "filter": self.filter,
         }
+        summary["targets"] = targets(summary)
+        return summary
+
+
+def targets(summary: dict) -> dict[str, dict]:
+    """Each of `TARGETS` measured on a replay's summary, its limit and whether it is met
+    (None where the log cannot say: no moving epoch, no course, no path)."""
+    fixes_path = summary["fixes_path_m"]
+    measured = {
+        "valid_moving_share": summary["valid_moving_share"],
+        "heading_vs_course_median_deg": summary["heading_vs_course_median_deg"],
+        "path_vs_fixes": (round(summary["filtered_path_m"] / fixes_path - 1.0, 4)
+                          if fixes_path > 0 else None),
+    }
+    met = {
+        "valid_moving_share": lambda value, limit: value >= limit,
+        "heading_vs_course_median_deg": lambda value, limit: value <= limit,
+        "path_vs_fixes": lambda value, limit: abs(value) <= limit,
+    }
+    return {name: {"measured": value, "limit": TARGETS[name],
+                   "met": None if value is None else met[name](value, TARGETS[name])}
+            for name, value in measured.items()}
 
 
 def _path_length(points: list[tuple[float, float]]) -> float:
