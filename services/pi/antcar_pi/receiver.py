@@ -59,9 +59,9 @@ POSITION_SENTENCES = ("GGA", "GNS")
 # (N no fix, E estimated, M manual, S simulated) is no fix
 MODE_QUALITY = {"A": 1, "D": 2, "P": 2, "F": 5, "R": 4}
 NAV_PVT = 0x0107
-# The older NAV messages of one solution, read where a receiver sends no NAV-PVT (`NavSet`)
-NAV_SET = {0x0102: "NAV-POSLLH", 0x0103: "NAV-STATUS", 0x0106: "NAV-SOL", 0x0112: "NAV-VELNED",
-           0x0120: "NAV-TIMEGPS", 0x0121: "NAV-TIMEUTC"}
+# The older NAV messages of one solution, read where a receiver sends no NAV-PVT (`NavSet`):
+# NAV-POSLLH, NAV-STATUS, NAV-SOL, NAV-VELNED, NAV-TIMEGPS, NAV-TIMEUTC
+NAV_SET = (0x0102, 0x0103, 0x0106, 0x0112, 0x0120, 0x0121)
 GPS_UTC_LEAP_S = 18  # GPS time - UTC, unchanged since 2017-01-01
 MAX_LEAP_S = 60  # a receiver's GPS - UTC beyond this is garbage, not a leap second count
 GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
@@ -291,7 +291,7 @@ class StreamReceiver:
                 raise RejectedInput("bad_checksum", f"UBX 0x{raw[2]:02x}{raw[3]:02x}: checksum")
             self.skipped[f"UBX-{raw[2]:02x}{raw[3]:02x}"] += 1
             return []
-        name = NAV_SET.get(raw[2] << 8 | raw[3], "NAV-PVT")
+        name = parsed.identity
         if name == "NAV-PVT":
             self.used[name] += 1
             self._position_messages = True
@@ -468,12 +468,12 @@ class StreamReceiver:
 
     def _nav_set_time(self, itow_ms: int, messages: dict) -> float:
         """The UTC time of day of a NAV set (and its date, where its NAV-SOL has the week)."""
+        utc_of_week = itow_ms / 1000.0 - self._leap_s
         solution = messages.get("NAV-SOL")
         if solution is not None and solution.wknSet and solution.towSet:
-            when = GPS_EPOCH + dt.timedelta(weeks=solution.week,
-                                            seconds=itow_ms / 1000.0 - self._leap_s)
-            self._date = when.date()
-        return (itow_ms / 1000.0 - self._leap_s) % 86400.0
+            self._date = (GPS_EPOCH + dt.timedelta(weeks=solution.week,
+                                                   seconds=utc_of_week)).date()
+        return utc_of_week % 86400.0
 
     def _gps_time(self, name: str, msg) -> None:
         """NAV-TIMEUTC or NAV-TIMEGPS: the leap seconds (and the date), whenever they come; a
