@@ -29,6 +29,8 @@ STEP_S = 0.1  # s: integration step of the true motion
 MARSEILLE = GeoPoint(43.2333, 5.4369)  # the sim receiver's default origin
 PROTOCOLS = ("ubx", "ubx-nav-set", "nmea", "nmea-late", "nmea-gns", "nmea-rmc")
 START = dt.datetime(2026, 6, 1, 10, tzinfo=dt.UTC)  # the log's first epoch, UTC
+# The GPS time scale written here independently of the reader's (antcar_pi.receiver), so
+# that a replay of this log checks the reader's conversion rather than repeating it.
 GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
 GPS_MINUS_UTC_S = 18
 
@@ -80,14 +82,14 @@ def car_path(seed: int, duration_s: float, min_speed: float = 5.0, max_speed: fl
             else:  # a turn, slowed down for it
                 turn_left = math.radians(rng.uniform(30, 120)) * rng.choice((-1, 1))
                 target = rng.uniform(min_speed, min(max_speed, 15.0))
-        if t < halt_from:
+        if t < halt_from:  # driving (a turn cut by a halt goes on after it)
             speed += float(np.clip(target - speed, -2.5 * STEP_S, 2.5 * STEP_S))
-        if turn_left != 0.0 and t < halt_from:  # a turn cut by a stop goes on after it
-            rate = min(4.0 / speed, 0.5) * STEP_S
-            step = math.copysign(min(rate, abs(turn_left)), turn_left)
-            yaw, turn_left = yaw + step, turn_left - step
-            if abs(turn_left) < 1e-9:
-                turn_left, until = 0.0, t
+            if turn_left != 0.0:
+                rate = min(4.0 / speed, 0.5) * STEP_S
+                step = math.copysign(min(rate, abs(turn_left)), turn_left)
+                yaw, turn_left = yaw + step, turn_left - step
+                if abs(turn_left) < 1e-9:
+                    turn_left, until = 0.0, t
         x += speed * math.cos(yaw) * STEP_S
         y += speed * math.sin(yaw) * STEP_S
     return rows
