@@ -17,13 +17,10 @@ from pyubx2.ubxhelpers import calc_checksum
 
 from antcar.paths import kit_file
 from antcar_pi.receiver import StreamReceiver
-from antcar_pi.sim_log import simulate_car_log
+from antcar_pi.sim_log import PROTOCOLS, simulate_car_log
 
 FUZZ = settings(max_examples=10_000, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow])
-PROTOCOLS = ("ubx", "ubx-nav-set", "nmea", "nmea-late", "nmea-gns", "nmea-rmc")
-
-
 KIT_LOGS = ("gpsd_haicom-305N.log", "gpsd_ublox-zed-f9p-nmea.log",
             "gpsd_ublox-zed-f9p_hpg1.11.log")
 
