@@ -158,8 +158,11 @@ def test_the_model_and_optic_lobes_are_the_services():
 
 
 def test_bad_command_line_values_are_named(tmp_path, capsys):
-    assert main(["exp1", "--nest", "a,b", "--out", str(tmp_path)]) == 2
-    assert "--nest 'a,b'" in capsys.readouterr().err
+    for bad, why in (("a,b", "expected X,Y"), ("nan,3", "finite"), ("3", "expected X,Y")):
+        with pytest.raises(SystemExit) as exit:
+            main(["exp1", "--nest", bad, "--out", str(tmp_path)])
+        assert exit.value.code == 2
+        assert "argument --nest" in (err := capsys.readouterr().err) and why in err
     assert main(["exp1", "--kc", "0", "--out", str(tmp_path)]) == 2
     assert "n_kc" in capsys.readouterr().err
 
@@ -203,3 +206,8 @@ def test_exp1_commands_refuse_a_missing_or_crowded_world_in_one_line(box_world, 
                  "--set", "grid_half_m=9.1", "--out", str(tmp_path / "crowded")]) == 2
     assert "--nests N" in capsys.readouterr().err
     assert not (tmp_path / "crowded").exists()  # refused before any work
+    # a nest off a suite world (Seville spans about 0-300 m) was taken, and its views were sky
+    assert main(["exp1", "--world", "seville", "--nest", "1000,3",
+                 "--out", str(tmp_path / "off")]) == 2
+    assert "the nest (1000, 3) lies outside the world seville" in capsys.readouterr().err
+    assert not (tmp_path / "off").exists()

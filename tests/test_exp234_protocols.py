@@ -204,3 +204,12 @@ def test_reach_sets_the_farthest_release_and_a_bad_one_is_refused_before_any_run
         code = antcar(["exp3", "--reach", bad, "--out", str(tmp_path / bad), "-q"])
         assert code == 1 and "success radius" in capsys.readouterr().err
         assert not (tmp_path / bad / "logs").exists()  # no stack was started
+
+
+def test_a_nest_off_the_world_is_refused_before_the_stack_starts(tmp_path, capsys):
+    """It used to start the stack, drop every pose as out of range, and fail 180 s later
+    saying the camera was not answering."""
+    code = antcar(["exp2", "--world", "seville", "--nest", "1000,3", "--out", str(tmp_path),
+                   "-q"])
+    assert code == 1 and "the nest (1000, 3) lies outside" in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists()

@@ -3,6 +3,8 @@ spots on open ground, and clear errors for bad files."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import scipy.io
@@ -14,6 +16,7 @@ from antcar_camera.sim.world import (
     get_world,
     load_mat,
     load_obj,
+    load_world,
     procedural,
     seville,
     world_from_file,
@@ -144,8 +147,17 @@ def test_world_from_file_checks_that_a_nest_is_inside_it(tmp_path, seville_mat):
     world = world_from_file(seville_mat, scale=30.0, nest=(150.0, 140.0))
     x_min, y_min, x_max, y_max = world.bounds
     assert x_min <= 150.0 <= x_max and y_min <= 140.0 <= y_max
-    with pytest.raises(ValueError, match="outside"):
+    with pytest.raises(WorldFileError, match="world5000_gray.mat: the nest .* lies outside"):
         world_from_file(seville_mat, scale=1.0, nest=(150.0, 140.0))
+
+
+def test_a_nest_off_a_suite_world_or_not_finite_is_refused():
+    world = load_world("city", 3, nest=(20.0, 20.0))
+    x_min, y_min, x_max, y_max = world.bounds
+    for nest in ((x_max + 1.0, 20.0), (20.0, y_min - 1.0), (math.nan, 20.0), (20.0, math.inf)):
+        with pytest.raises(ValueError, match="the nest"):
+            load_world("city", 3, nest=nest)
+    world.check_nest((x_max, y_min))  # the edge is on it
 
 
 @pytest.mark.parametrize("preset", ["city", "field", "woodland"])

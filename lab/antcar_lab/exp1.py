@@ -44,6 +44,7 @@ from pathlib import Path
 
 from antcar.config import ConfigError
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
+from antcar_lab.cli_options import add_world_up, point
 from antcar_lab.exp1_config import (
     MODELS,
     PAPER_TABLE,
@@ -71,11 +72,10 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                             "config: seville)")
     world.add_argument("--world-file", metavar="PATH", help="a .mat (Seville layout) or .obj")
     parser.add_argument("--scale", type=float, help="world scale factor (Seville default 30)")
-    parser.add_argument("--world-up", choices=("z", "y"),
-                        help="the --world-file's up axis: y for an .obj exported from Blender "
-                             "(default z)")
-    parser.add_argument("--nest", metavar="X,Y", help="use this one nest (world metres) "
-                        "instead of n_nests spots drawn by seed")
+    add_world_up(parser, "[exp1] world_up")
+    parser.add_argument("--nest", type=point, metavar="X,Y",
+                        help="use this one nest (world metres) instead of n_nests spots drawn "
+                             "by seed")
     parser.add_argument("--nests", type=int, metavar="N", help="number of nests (default 5)")
     parser.add_argument("--seed", type=int, help="seed of the nests and the MB wiring")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -118,11 +118,7 @@ def config_from_args(args: argparse.Namespace) -> Exp1Config:
     if args.world_up is not None:
         changes["world_up"] = args.world_up
     if args.nest:
-        try:
-            x, y = (float(v) for v in args.nest.split(","))
-        except ValueError:
-            raise ConfigError(f"--nest {args.nest!r}: expected X,Y in metres") from None
-        changes["nest"] = (x, y)
+        changes["nest"] = args.nest
     if args.nests is not None:
         changes["n_nests"] = args.nests
     if args.seed is not None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import signal
 import sys
 import threading
@@ -13,6 +12,7 @@ from pathlib import Path
 from antcar.config import ConfigError
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_drive.teleop import WalkTimeout
+from antcar_lab.cli_options import add_world_up, point
 from antcar_lab.closed_loop.harness import Interrupted, run_protocol, summary_text
 from antcar_lab.closed_loop.protocol import Protocol
 from antcar_lab.stack import StackError
@@ -29,16 +29,14 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
                            else "the config file's [sim] world") + ")")
     parser.add_argument("--world-file", help="a world file (.mat or .obj) instead of --world")
     parser.add_argument("--world-scale", type=float, help="scale of the world (default: its own)")
-    parser.add_argument("--world-up", choices=("z", "y"),
-                        help="the --world-file's up axis: y for an .obj exported from Blender "
-                             "(default: the config's [sim] world_up, z)")
+    add_world_up(parser, "[sim] world_up")
     parser.add_argument("--seed", type=int, default=0,
                         help="seeds the world, the nest spot, the releases and the walks")
     parser.add_argument("--out", type=Path, default=Path("out") / protocol.name,
                         help=f"results.json, plots and logs go here (default out/{protocol.name})")
     parser.add_argument("--realtime", action="store_true",
                         help="run on wall time at the paper's rates (default: lockstep)")
-    parser.add_argument("--nest", type=_point, metavar="X,Y",
+    parser.add_argument("--nest", type=point, metavar="X,Y",
                         help="the nest in world metres (default: a seeded open spot of the "
                              "world; with --attach the config's [sim] nest_x, nest_y)")
     parser.add_argument("--releases", type=int,
@@ -58,16 +56,6 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
-
-
-def _point(text: str) -> tuple[float, float]:
-    try:
-        x, y = (float(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y in metres, got {text!r}") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise argparse.ArgumentTypeError(f"X,Y must be finite, got {text!r}")
-    return x, y
 
 
 def run(protocol: Protocol, args: argparse.Namespace) -> int:

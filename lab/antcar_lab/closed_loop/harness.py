@@ -236,6 +236,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
         nest = (clock.nest_x, clock.nest_y)
     else:
         nest = args.nest or choose_nest(world, walk_radius, reach, args.seed)
+        world.check_nest(nest)  # before the stack starts: a nest off the world fails in it
         state = out / "state"
         shutil.rmtree(state, ignore_errors=True)  # a fresh memory and nest for every run
         config = with_values(config, {

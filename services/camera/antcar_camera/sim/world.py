@@ -182,6 +182,17 @@ class World:
                              "(x_min, y_min, x_max, y_max) with min < max")
         self.bounds = (x_min, y_min, x_max, y_max)
 
+    def check_nest(self, nest: tuple[float, float]) -> None:
+        """Refuse a nest (x, y) that is not a finite point within the bounds: views from off
+        the world are of its edge or of the sky, and no homing figure means anything there."""
+        x, y = (float(v) for v in nest)
+        x_min, y_min, x_max, y_max = self.bounds
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"the nest ({x}, {y}) must be a finite point in metres")
+        if not (x_min <= x <= x_max and y_min <= y <= y_max):
+            raise ValueError(f"the nest ({x:g}, {y:g}) lies outside the world {self.name}, whose "
+                             f"bounds are x {x_min:g} to {x_max:g} and y {y_min:g} to {y_max:g} m")
+
     @property
     def ground_rgb(self) -> tuple[float, float, float]:
         """Mean colour of the ground plane."""
@@ -527,9 +538,10 @@ def world_from_file(path: str | Path, scale: float = 1.0,
                         "%s-up; if the file is %s-up, pass --world-up %s ([sim] world_up)",
                         path, 100 * below, up, other, other)
     if nest is not None:
-        x_min, y_min, x_max, y_max = world.bounds
-        if not (x_min <= nest[0] <= x_max and y_min <= nest[1] <= y_max):
-            raise ValueError(f"{path}: nest {nest} lies outside the world bounds {world.bounds}")
+        try:
+            world.check_nest(nest)
+        except ValueError as exc:
+            raise WorldFileError(f"{path}: {exc}") from None
     return world
 
 
@@ -557,10 +569,13 @@ def load_world(family: str, seed: int, scale: float | None = None, world_file: s
                up: str = "z", nest: tuple[float, float] | None = None) -> World:
     """The world a configuration names: the file `world_file` if set (`world_from_file`;
     ``scale`` None is 1), else family ``family``'s world for ``seed`` (``scale`` None is the
-    family's own)."""
+    family's own); ``nest``, when given, must lie on it (`World.check_nest`)."""
     if world_file:
         return world_from_file(world_file, 1.0 if scale is None else scale, nest, up)
-    return get_world(family, seed, scale)
+    world = get_world(family, seed, scale)
+    if nest is not None:
+        world.check_nest(nest)
+    return world
 
 
 def get_world(name: str, seed: int = 0, scale: float | None = None) -> World:
