@@ -105,8 +105,8 @@ def test_bad_world_files_name_the_path(tmp_path):
     empty.write_text("# nothing\nv 0 0 0\n")
     with pytest.raises(WorldFileError, match="empty.obj.*no faces"):
         load_obj(empty)
-    with pytest.raises(WorldFileError, match="scene.ply"):
-        world_from_file(tmp_path / "scene.ply")
+    with pytest.raises(WorldFileError, match="scene.3ds"):
+        world_from_file(tmp_path / "scene.3ds")
 
 
 def test_a_textured_obj_takes_its_texture_colours(tmp_path, caplog):

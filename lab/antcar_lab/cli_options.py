@@ -21,4 +21,4 @@ def add_world_up(parser: argparse.ArgumentParser, config_key: str) -> None:
     """`--world-up`: the up axis of a `--world-file` .obj, defaulting to ``config_key``."""
     parser.add_argument("--world-up", choices=("z", "y"),
                         help="the --world-file's up axis: y for an .obj exported from Blender "
-                             f"(default: the config's {config_key}, z)")
+                             f"(default: the config's {config_key}, z; a glTF is always y-up)")

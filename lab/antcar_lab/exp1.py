@@ -70,7 +70,9 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     world.add_argument("--world", choices=WORLD_NAMES,
                        help="a family of the world suite, see `antcar worlds` (default from the "
                             "config: seville)")
-    world.add_argument("--world-file", metavar="PATH", help="a .mat (Seville layout) or .obj")
+    world.add_argument("--world-file", metavar="PATH",
+                       help="a world file: .mat (Seville layout), .obj, .ply, .stl, .off, "
+                            ".glb/.gltf or .dae")
     parser.add_argument("--scale", type=float, help="world scale factor (Seville default 30)")
     add_world_up(parser, "[exp1] world_up")
     parser.add_argument("--nest", type=point, metavar="X,Y",

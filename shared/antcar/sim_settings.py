@@ -16,7 +16,7 @@ from antcar.config import ConfigError, read_settings, setting
 @dataclass(frozen=True)
 class SimSettings:
     """world: a family of the world suite (seville, city, field, woodland, forest), unless
-        `world_file` (a .mat or .obj) is set.
+        `world_file` (a .mat, .obj or mesh file, see antcar_camera.sim.world) is set.
     world_scale: the world's scale factor; None = the world's own (Seville x30, others x1;
         a world file x1).
     world_up: a world file's up axis: "z", or "y" for an .obj exported from Blender (read as

@@ -27,7 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
                         help="a family of the world suite, see `antcar worlds` (default: "
                         + (f"{world}, this command's own" if world
                            else "the config file's [sim] world") + ")")
-    parser.add_argument("--world-file", help="a world file (.mat or .obj) instead of --world")
+    parser.add_argument("--world-file", help="a world file instead of --world: .mat (Seville "
+                        "layout), .obj, .ply, .stl, .off, .glb/.gltf or .dae")
     parser.add_argument("--world-scale", type=float, help="scale of the world (default: its own)")
     add_world_up(parser, "[sim] world_up")
     parser.add_argument("--seed", type=int, default=0,

@@ -6,9 +6,10 @@ while it waits; such a repeat is answered with the frame already rendered for th
 rendered again), so a step's thumbnail is the same however often it is asked for. Free-running
 poses (`step = -1`) are each rendered.
 
-The world comes from the `[sim]` table: `world_file` (a .mat or .obj, scaled by `world_scale`,
-default 1) if set, else the named `world` (a family of the world suite, `sim.suite`: seville,
-city, field, woodland, forest) with `seed` and `world_scale` (default: the world's own).
+The world comes from the `[sim]` table: `world_file` (a .mat, .obj or mesh file, scaled by
+`world_scale`, default 1) if set, else the named `world` (a family of the world suite,
+`sim.suite`: seville, city, field, woodland, forest) with `seed` and `world_scale` (default:
+the world's own).
 Loading and the renderer's first (compiling) call take seconds, so both happen in `start()`,
 before the first pose is answered.
 

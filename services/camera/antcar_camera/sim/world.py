@@ -312,7 +312,7 @@ def load_mat(path: str | Path, scale: float = 1.0, **world_args) -> World:
     triangles = np.stack([x, y, np.abs(z)], axis=-1) * scale
     colors = _mat_colors(path, data.get("colp"), len(triangles))
     world_args.setdefault("name", path.stem)
-    return _checked_world(path, triangles, colors, world_args)
+    return checked_world(path, triangles, colors, world_args)
 
 
 def _mat_colors(path: Path, colp, n: int) -> np.ndarray:
@@ -349,7 +349,7 @@ def _mat_numbers(path: Path, value, key: str) -> np.ndarray:
         raise WorldFileError(f"{path}: {key} is not an array of numbers ({error})") from None
 
 
-def _checked_world(path: Path, triangles: np.ndarray, colors: np.ndarray, world_args) -> World:
+def checked_world(path: Path, triangles: np.ndarray, colors: np.ndarray, world_args) -> World:
     if len(triangles) == 0:
         raise WorldFileError(f"{path}: no triangles")
     if not np.isfinite(triangles).all():
@@ -438,8 +438,7 @@ def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
     else from the ``mtllib`` file beside the OBJ, its Kd times, for a face with texture
     coordinates (``vt``) in a material with a diffuse texture (``map_Kd``), the texture's mean
     colour over the face (`_texture_colours`); grey when nothing names it."""
-    if up not in ("y", "z"):
-        raise ValueError(f"up={up!r}; the up axis must be 'y' or 'z'")
+    check_up(up)
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"world file not found: {path}")
@@ -490,10 +489,21 @@ def load_obj(path: str | Path, scale: float = 1.0, up: str = "z",
         _apply_textures(face_colours, np.asarray(face_materials), np.asarray(face_uvs, int),
                         np.asarray(uvs, float).reshape(-1, 2), texture_files, library)
     triangles = np.asarray(vertices, float)[np.asarray(faces)] * scale
-    if up == "y":
-        triangles = np.stack([triangles[..., 0], -triangles[..., 2], triangles[..., 1]], axis=-1)
     world_args.setdefault("name", path.stem)
-    return _checked_world(path, triangles, face_colours, world_args)
+    return checked_world(path, z_up(triangles, up), face_colours, world_args)
+
+
+def check_up(up: str) -> None:
+    if up not in ("y", "z"):
+        raise ValueError(f"up={up!r}; the up axis must be 'y' or 'z'")
+
+
+def z_up(triangles: np.ndarray, up: str) -> np.ndarray:
+    """Triangles of a file whose up axis is ``up`` with z up: a y-up file's (x, y, z) is read
+    as (x, -z, y), which keeps the handedness."""
+    if up == "z":
+        return triangles
+    return np.stack([triangles[..., 0], -triangles[..., 2], triangles[..., 1]], axis=-1)
 
 
 def _obj_index(word: str, count: int) -> int:
@@ -519,24 +529,42 @@ def _apply_textures(colours: np.ndarray, materials: np.ndarray, face_uvs: np.nda
 
 def world_from_file(path: str | Path, scale: float = 1.0,
                     nest: tuple[float, float] | None = None, up: str = "z") -> World:
-    """Load a `.mat` or `.obj` world; ``nest`` (x, y) in scaled metres, when given, must lie
-    within its bounds; ``up`` is an .obj's up axis (`load_obj`; a .mat is z-up)."""
+    """Load a `.mat`, `.obj` or mesh-file world (`mesh_file.MESH_SUFFIXES`); ``nest`` (x, y) in
+    scaled metres, when given, must lie within its bounds; ``up`` is an .obj's or a mesh
+    file's up axis (`load_obj`, `load_mesh`; a .mat is z-up, a glTF y-up)."""
+    from .mesh_file import MESH_SUFFIXES, Y_UP_SUFFIXES, load_mesh  # it builds on this module
+
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix not in (".mat", ".obj"):
-        raise WorldFileError(f"{path}: unknown world format {path.suffix!r}; use .mat or .obj")
+    if suffix not in (".mat", ".obj", *MESH_SUFFIXES):
+        raise WorldFileError(f"{path}: unknown world format {path.suffix!r}; use .mat, .obj or "
+                             f"one of {', '.join(MESH_SUFFIXES)}")
     if suffix == ".mat":
         if up != "z":
-            raise WorldFileError(f"{path}: a .mat world is z-up (X, Y, Z); up={up!r} is for .obj")
-        world = load_mat(path, scale)
+            raise WorldFileError(f"{path}: a .mat world is z-up (X, Y, Z); up={up!r} is for "
+                                 "mesh files")
+        return _with_nest(path, load_mat(path, scale), nest)
+    if suffix in MESH_SUFFIXES:
+        world = load_mesh(path, scale, up=up)
     else:
         world = load_obj(path, scale, up=up)
-        below = float(np.mean(world.triangles[..., 2] < -BELOW_GROUND_M))
-        if below > 0.25:  # a world stands on the ground; read with the wrong axis, it lies on it
-            other = "y" if up == "z" else "z"
-            log.warning("%s: %.0f %% of its vertices lie below the ground (z < 0) when read "
-                        "%s-up; if the file is %s-up, pass --world-up %s ([sim] world_up)",
-                        path, 100 * below, up, other, other)
+    if suffix not in Y_UP_SUFFIXES:
+        _warn_if_below_ground(path, world, up)
+    return _with_nest(path, world, nest)
+
+
+def _warn_if_below_ground(path: Path, world: World, up: str) -> None:
+    """A world stands on the ground; read with the wrong up axis, it lies on it, and about half
+    its vertices are below z = 0."""
+    below = float(np.mean(world.triangles[..., 2] < -BELOW_GROUND_M))
+    if below > 0.25:
+        other = "y" if up == "z" else "z"
+        log.warning("%s: %.0f %% of its vertices lie below the ground (z < 0) when read "
+                    "%s-up; if the file is %s-up, pass --world-up %s ([sim] world_up)",
+                    path, 100 * below, up, other, other)
+
+
+def _with_nest(path: Path, world: World, nest: tuple[float, float] | None) -> World:
     if nest is not None:
         try:
             world.check_nest(nest)
