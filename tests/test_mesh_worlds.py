@@ -23,6 +23,14 @@ def _post() -> trimesh.Trimesh:
     return post
 
 
+def _y_up(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The z-up mesh as a y-up file stores it: (x, y, z) -> (x, z, -y)."""
+    lying = mesh.copy()
+    lying.vertices = np.column_stack([mesh.vertices[:, 0], mesh.vertices[:, 2],
+                                      -mesh.vertices[:, 1]])
+    return lying
+
+
 def _sorted_triangles(triangles: np.ndarray) -> np.ndarray:
     """Triangles in an order that does not depend on the file's vertex and face order."""
     corners = np.sort(np.round(np.asarray(triangles, float), 5).view(
@@ -48,11 +56,8 @@ def test_a_z_up_mesh_file_gives_its_triangles_and_colours(tmp_path, suffix, colo
 def test_a_gltf_is_read_y_up_whatever_the_up_option_says(tmp_path, caplog):
     """glTF's specification makes +y up: the post, written y-up, stands on the ground."""
     post = _post()
-    y_up = post.copy()
-    y_up.vertices = np.column_stack([post.vertices[:, 0], post.vertices[:, 2],
-                                     -post.vertices[:, 1]])
     path = tmp_path / "post.glb"
-    y_up.export(path)
+    _y_up(post).export(path)
     with caplog.at_level(logging.WARNING):
         world = world_from_file(path, up="z")
     np.testing.assert_allclose(_sorted_triangles(world.triangles).view(float),
@@ -110,11 +115,8 @@ def test_a_textured_face_takes_the_texture_under_its_corners(tmp_path):
 
 def test_a_y_up_ply_stands_up_with_up_y(tmp_path, caplog):
     post = _post()
-    lying = post.copy()
-    lying.vertices = np.column_stack([post.vertices[:, 0], post.vertices[:, 2],
-                                      -post.vertices[:, 1]])
     path = tmp_path / "post.ply"
-    lying.export(path)
+    _y_up(post).export(path)
     with caplog.at_level(logging.WARNING):
         world_from_file(path)
     assert "pass --world-up y" in caplog.text
