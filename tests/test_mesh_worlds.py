@@ -159,3 +159,23 @@ def test_a_suite_world_written_as_ply_reads_back_the_same(tmp_path):
     world = world_from_file(tmp_path / "city.ply")
     np.testing.assert_array_equal(world.triangles, city.triangles)
     np.testing.assert_allclose(world.colors, city.colors, atol=0.5 / 255 + 1e-6)
+
+
+def test_a_world_in_the_wrong_units_is_warned_of(tmp_path, caplog, kit):
+    """A file has no units: a garden in millimetres is 20 km wide, and the kit's Seville at
+    scale 1 is grass for an ant's eye, lower than the lens. Both load, and say so."""
+    garden = trimesh.util.concatenate([_post(), trimesh.creation.box(extents=(20.0, 20.0, 0.5))])
+    garden.apply_scale(1000.0)
+    garden.export(tmp_path / "garden_mm.stl")
+    seville = kit / "worlds" / "seville2009" / "world5000_gray.mat"
+    with caplog.at_level(logging.WARNING):
+        world_from_file(tmp_path / "garden_mm.stl")
+        world_from_file(seville)
+    assert "garden_mm.stl is 20000 m across: if its units are millimetres, pass --world-scale " \
+           "0.001" in caplog.text
+    assert "world5000_gray.mat: 9 in 10 of its triangles top out below 0.48 m" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        world_from_file(tmp_path / "garden_mm.stl", scale=0.001)
+        world_from_file(seville, scale=30.0)
+    assert caplog.text == ""

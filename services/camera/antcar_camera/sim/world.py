@@ -36,6 +36,12 @@ DEFAULT_GREY = 0.5
 GROUND_SURFACE_M = 0.02
 GROUND_SURFACE_REACH_M = 1.0
 BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a warning)
+# A world file has no units. One wider than this is most likely in millimetres or centimetres
+# (an STL from CAD); one where 9 in 10 obstacle triangles top out lower than twice the robot's
+# lens (the [camera.sim] camera_height default, 0.3 m) is built for an ant's eye, as Seville
+# is (0.48 m at scale 1; the suite's families 10-16 m). Both are warned of.
+WIDEST_PLAUSIBLE_M = 10_000.0
+LOW_WORLD_TOP_M = 0.6
 
 
 class _Footprints:
@@ -543,13 +549,16 @@ def world_from_file(path: str | Path, scale: float = 1.0,
         if up != "z":
             raise WorldFileError(f"{path}: a .mat world is z-up (X, Y, Z); up={up!r} is for "
                                  "mesh files")
-        return _with_nest(path, load_mat(path, scale), nest)
+        world = load_mat(path, scale)
+        _warn_if_units_look_wrong(path, world)
+        return _with_nest(path, world, nest)
     if suffix in MESH_SUFFIXES:
         world = load_mesh(path, scale, up=up)
     else:
         world = load_obj(path, scale, up=up)
     if suffix not in Y_UP_SUFFIXES:
         _warn_if_below_ground(path, world, up)
+    _warn_if_units_look_wrong(path, world)
     return _with_nest(path, world, nest)
 
 
@@ -562,6 +571,22 @@ def _warn_if_below_ground(path: Path, world: World, up: str) -> None:
         log.warning("%s: %.0f %% of its vertices lie below the ground (z < 0) when read "
                     "%s-up; if the file is %s-up, pass --world-up %s ([sim] world_up)",
                     path, 100 * below, up, other, other)
+
+
+def _warn_if_units_look_wrong(path: Path, world: World) -> None:
+    """A world of the wrong size loads and runs, and its figures mean nothing: say so."""
+    x_min, y_min, x_max, y_max = world.bounds
+    across = max(x_max - x_min, y_max - y_min)
+    obstacles = world.obstacles()
+    tops = float(np.percentile(obstacles[..., 2].max(axis=1), 90)) if len(obstacles) else 0.0
+    if across > WIDEST_PLAUSIBLE_M:
+        log.warning("%s is %.0f m across: if its units are millimetres, pass --world-scale "
+                    "0.001 ([sim] world_scale), centimetres 0.01", path, across)
+    elif tops < LOW_WORLD_TOP_M:
+        log.warning("%s: 9 in 10 of its triangles top out below %.2f m, under twice the "
+                    "robot's lens height (0.3 m), so its views are mostly sky: if it is in "
+                    "other units or built for an ant's eye, scale it up with --world-scale S "
+                    "([sim] world_scale; the kit's Seville needs 30)", path, tops)
 
 
 def _with_nest(path: Path, world: World, nest: tuple[float, float] | None) -> World:
