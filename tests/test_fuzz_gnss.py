@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import io
 import math
-from functools import reduce
 
+from helpers_gnss import KIT_GNSS_LOGS, nmea
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pyubx2 import UBXReader
@@ -21,8 +21,6 @@ from antcar_pi.sim_log import PROTOCOLS, simulate_car_log
 
 FUZZ = settings(max_examples=10_000, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow])
-KIT_LOGS = ("gpsd_haicom-305N.log", "gpsd_ublox-zed-f9p-nmea.log",
-            "gpsd_ublox-zed-f9p_hpg1.11.log")
 
 
 def messages(data: bytes, limit: int | None = None) -> list[bytes]:
@@ -35,7 +33,7 @@ def messages(data: bytes, limit: int | None = None) -> list[bytes]:
 
 STREAMS = {protocol: messages(simulate_car_log(2, 4.0, protocol=protocol).data)
            for protocol in PROTOCOLS}
-STREAMS |= {name: messages(kit_file("gps", name).read_bytes(), limit=80) for name in KIT_LOGS}
+STREAMS |= {name: messages(kit_file("gps", name).read_bytes(), limit=80) for name in KIT_GNSS_LOGS}
 NASTY_TEXT = st.one_of(
     st.sampled_from(["", "nan", "inf", "-inf", "1e400", "-1", "999999999", "0", "A", "V", "N",
                      "  ", "1.2.3", "2400000.00", "9" * 40, "-0", "4313.9", "\x00"]),
@@ -46,9 +44,7 @@ NASTY_TEXT = st.one_of(
 def with_nmea_field(sentence: bytes, index: int, value: str) -> bytes:
     body = sentence[1:sentence.index(b"*")].decode().split(",")
     body[index % len(body)] = value
-    text = ",".join(body)
-    checksum = reduce(lambda acc, ch: acc ^ ord(ch), text, 0)
-    return f"${text}*{checksum:02X}\r\n".encode()
+    return nmea(",".join(body))
 
 
 def with_ubx_bytes(frame: bytes, offset: int, value: bytes) -> bytes:

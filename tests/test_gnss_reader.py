@@ -4,23 +4,15 @@ from __future__ import annotations
 
 import io
 import re
-from functools import reduce
 from itertools import takewhile
 
 import pytest
+from helpers_gnss import KIT_GNSS_LOGS, nmea, nmea_checksum
 from pyubx2 import GET, UBXMessage
 
 from antcar_pi.integrator import PathIntegrator
 from antcar_pi.receiver import ReceiverClock, StreamReceiver
 from antcar_pi.settings import PiSettings
-
-LOGS = ("gpsd_haicom-305N.log", "gpsd_ublox-zed-f9p-nmea.log", "gpsd_ublox-zed-f9p_hpg1.11.log")
-
-
-def nmea(body: str) -> bytes:
-    """A sentence with its checksum (XOR of the characters between $ and *)."""
-    checksum = reduce(lambda acc, ch: acc ^ ord(ch), body, 0)
-    return f"${body}*{checksum:02X}\r\n".encode()
 
 
 def with_wrong_checksum(sentence: bytes) -> bytes:
@@ -43,12 +35,12 @@ def independent_gga_lines(data: bytes) -> list[bytes]:
     found = []
     for match in re.finditer(rb"\$(G[A-Z]GGA,[^*\r\n$]*)\*([0-9A-F]{2})", data):
         body, checksum = match.group(1), int(match.group(2), 16)
-        if reduce(lambda acc, b: acc ^ b, body, 0) == checksum:
+        if nmea_checksum(body) == checksum:
             found.append(match.group(0))
     return found
 
 
-@pytest.mark.parametrize("name", LOGS)
+@pytest.mark.parametrize("name", KIT_GNSS_LOGS)
 def test_every_gga_of_a_real_log_becomes_one_epoch(kit, name):
     data = (kit / "gps" / name).read_bytes()
     epochs, receiver = read(data)
