@@ -5,8 +5,9 @@
 # compose.yaml builds each service's image from its target.
 #
 # EXTRAS picks a package's optional dependencies where an image has a choice:
-#   camera  EXTRAS=sim (default) adds the renderer (numba, scipy) for the simulated stack; the
-#           robot image is built with EXTRAS="" (compose.robot.yaml) and needs /dev/video0.
+#   camera  EXTRAS=sim (default) adds the renderer (numba, scipy) and the world-file readers
+#           (trimesh, pycollada) for the simulated stack; the robot image is built with
+#           EXTRAS="" (compose.robot.yaml) and needs /dev/video0.
 #   drive   EXTRAS="" (default) is the simulated drive; the robot image is built with EXTRAS=hw
 #           (smbus2 for the PCA9685 on /dev/i2c-1, evdev for a gamepad on /dev/input/*).
 #
