@@ -179,3 +179,17 @@ def test_a_world_in_the_wrong_units_is_warned_of(tmp_path, caplog, kit):
         world_from_file(tmp_path / "garden_mm.stl", scale=0.001)
         world_from_file(seville, scale=30.0)
     assert caplog.text == ""
+
+
+def test_a_world_too_big_to_render_quickly_is_warned_of(tmp_path, caplog, monkeypatch):
+    import antcar_camera.sim.world as world_module
+
+    _post().export(tmp_path / "post.ply")  # 12 triangles
+    monkeypatch.setattr(world_module, "MANY_TRIANGLES", 12)
+    with caplog.at_level(logging.WARNING):
+        world_from_file(tmp_path / "post.ply")
+    assert caplog.text == ""
+    monkeypatch.setattr(world_module, "MANY_TRIANGLES", 11)
+    with caplog.at_level(logging.WARNING):
+        world_from_file(tmp_path / "post.ply")
+    assert "post.ply has 12 triangles, and every view draws them all" in caplog.text

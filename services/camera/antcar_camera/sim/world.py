@@ -42,6 +42,10 @@ BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a w
 # is (0.48 m at scale 1; the suite's families 10-16 m). Both are warned of.
 WIDEST_PLAUSIBLE_M = 10_000.0
 LOW_WORLD_TOP_M = 0.6
+# Every view draws every triangle: about 0.1 ms per 1,000 on the 2-core x86 development machine
+# (city seed 3 tiled to 12,000-620,000 triangles, 64 px views), so a scan of millions of
+# triangles renders a paper-scale run in hours. Above this many the loader says so.
+MANY_TRIANGLES = 500_000
 
 
 class _Footprints:
@@ -550,7 +554,7 @@ def world_from_file(path: str | Path, scale: float = 1.0,
             raise WorldFileError(f"{path}: a .mat world is z-up (X, Y, Z); up={up!r} is for "
                                  "mesh files")
         world = load_mat(path, scale)
-        _warn_if_units_look_wrong(path, world)
+        _warn_of_a_doubtful_world(path, world)
         return _with_nest(path, world, nest)
     if suffix in MESH_SUFFIXES:
         world = load_mesh(path, scale, up=up)
@@ -558,7 +562,7 @@ def world_from_file(path: str | Path, scale: float = 1.0,
         world = load_obj(path, scale, up=up)
     if suffix not in Y_UP_SUFFIXES:
         _warn_if_below_ground(path, world, up)
-    _warn_if_units_look_wrong(path, world)
+    _warn_of_a_doubtful_world(path, world)
     return _with_nest(path, world, nest)
 
 
@@ -573,12 +577,18 @@ def _warn_if_below_ground(path: Path, world: World, up: str) -> None:
                     path, 100 * below, up, other, other)
 
 
-def _warn_if_units_look_wrong(path: Path, world: World) -> None:
-    """A world of the wrong size loads and runs, and its figures mean nothing: say so."""
+def _warn_of_a_doubtful_world(path: Path, world: World) -> None:
+    """A world of the wrong size loads and runs, and its figures mean nothing; a huge one
+    renders slowly: say so."""
     x_min, y_min, x_max, y_max = world.bounds
     across = max(x_max - x_min, y_max - y_min)
     obstacles = world.obstacles()
     tops = float(np.percentile(obstacles[..., 2].max(axis=1), 90)) if len(obstacles) else 0.0
+    if len(world.triangles) > MANY_TRIANGLES:
+        log.warning("%s has %d triangles, and every view draws them all (about 0.1 ms per "
+                    "1,000 on a 2-core x86 machine): decimating it to a few hundred thousand "
+                    "(Blender's Decimate modifier, MeshLab) keeps the runs short", path,
+                    len(world.triangles))
     if across > WIDEST_PLAUSIBLE_M:
         log.warning("%s is %.0f m across: if its units are millimetres, pass --world-scale "
                     "0.001 ([sim] world_scale), centimetres 0.01", path, across)
