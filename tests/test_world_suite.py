@@ -250,3 +250,36 @@ def test_antcar_worlds_names_a_missing_kit_file(tmp_path, monkeypatch, capsys):
     assert antcar(["worlds", "--family", "seville"]) == 1
     missing = tmp_path / "worlds" / "seville2009" / "world5000_gray.mat"
     assert str(missing) in capsys.readouterr().err
+
+
+def test_antcar_worlds_checks_a_world_file_before_any_run(tmp_path, capsys, kit):
+    """A user's world: the kit's Seville written as a PLY at its robot scale is roomy; the
+    .mat at scale 1 (grass for an ant's eye, 10 m across) is not, and the text names the
+    options that fix it."""
+    import trimesh
+
+    seville = kit / "worlds" / "seville2009" / "world5000_gray.mat"
+    world = get_world("seville", 0)
+    flat = world.triangles.reshape(-1, 3).astype(float)
+    trimesh.Trimesh(flat, np.arange(len(flat)).reshape(-1, 3), process=False).export(
+        tmp_path / "seville.ply")
+    assert antcar(["worlds", "--world-file", str(tmp_path / "seville.ply"), "--json",
+                   "--seed", "3", "--render", str(tmp_path / "pictures")]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["triangles"] == len(world.triangles) and row["seed"] == 3
+    assert row["size_m"] == pytest.approx([world.bounds[2] - world.bounds[0],
+                                           world.bounds[3] - world.bounds[1]], abs=0.01)
+    nest = np.array([row["nest"]])
+    assert row["nest_clearance_m"] == pytest.approx(world.clearance(nest)[0], abs=0.01)
+    assert row["walks_clear"] and row["nest_clearance_m"] >= 8.0 and row["releases_fit"]
+    for part in ("view", "top"):
+        assert (tmp_path / "pictures" / f"seville_{part}.png").read_bytes()[:4] == b"\x89PNG"
+
+    assert antcar(["worlds", "--world-file", str(seville)]) == 0
+    text = capsys.readouterr().out
+    assert "10.4 x 10.3 m" in text and "0.48 m (9 in 10)" in text
+    assert "--nest X,Y chooses another spot" in text and "--reach M brings them in" in text
+    assert antcar(["worlds", "--world-file", str(seville), "--nest", "50,50"]) == 1
+    assert "the nest (50, 50) lies outside" in capsys.readouterr().err
+    assert antcar(["worlds", "--world-file", str(tmp_path / "none.ply")]) == 1
+    assert "none.ply" in capsys.readouterr().err

@@ -2,6 +2,8 @@
 
     antcar worlds [--json]                 # list the families
     antcar worlds --render docs/worlds     # and draw each: panorama, fisheye view, top view
+    antcar worlds --world-file garden.ply [--world-up y] [--world-scale S] [--render DIR]
+                                           # check a world of one's own before running on it
 
 The listing gives each family's name, role (development: parameters may be chosen on it;
 held-out: never used for choosing), development and test seeds, triangles and bounds of its
@@ -16,6 +18,14 @@ releases out to 18 m):
   to the zenith), beside the 64 px fisheye view the robot gets there;
 - ``NAME_top.png``: the triangles seen from above (lowest first, so tall things cover low
   ones) round the nest, with the 8 m and 18 m circles and the arena bounds.
+
+``--world-file F`` describes that world instead, as the experiments will load it (the
+loader's warnings included): its triangles, bounds and size, how tall its obstacles stand
+against the lens, a nest chosen for ``--seed`` as the closed-loop experiments choose theirs
+(`choose_nest` with 8 m walks and releases to 18 m; each experiment's own walk radius and reach
+may pick another spot) or ``--nest``, how clear of objects it is against the walks' 8 m, and
+how much room it leaves to the bounds against the releases' 18 m (less needs ``--reach``).
+With ``--render`` it draws the same two pictures for it.
 """
 
 from __future__ import annotations
@@ -31,6 +41,7 @@ import numpy as np
 
 from antcar_camera.sim import suite
 from antcar_camera.sim.render import FisheyeRenderer
+from antcar_lab.cli_options import add_world_up, point
 
 WALK_RADIUS_M = 8.0  # the paper-scale learning walks
 REACH_M = 18.0  # the farthest release points
@@ -50,6 +61,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "test seed)")
     parser.add_argument("--family", action="append", choices=suite.NAMES,
                         help="only this family (repeatable; default: all)")
+    parser.add_argument("--world-file", type=Path, metavar="PATH",
+                        help="describe (and with --render draw) this world file instead: .mat, "
+                             ".obj, .ply, .stl, .off, .glb/.gltf or .dae")
+    parser.add_argument("--world-scale", type=float, help="the --world-file's scale (default 1)")
+    add_world_up(parser, "[sim] world_up")
+    parser.add_argument("--nest", type=point, metavar="X,Y",
+                        help="the --world-file's nest (default: the one the closed-loop "
+                             "experiments choose for --seed)")
 
 
 def describe(family: suite.Family) -> dict:
@@ -88,19 +107,25 @@ def _save(fig, path: Path) -> None:
 
 def render_family(family: suite.Family, seed: int, out: Path) -> list[Path]:
     """Write the family's view and top-view PNGs; returns their paths."""
+    from antcar_lab.closed_loop.protocol import choose_nest
+
+    world = family.build(seed, None)
+    nest = choose_nest(world, WALK_RADIUS_M, REACH_M, seed)
+    return render_world(world, family.name, f"seed {seed}, {family.role}", nest, out)
+
+
+def render_world(world, name: str, about: str, nest: tuple[float, float], out: Path
+                 ) -> list[Path]:
+    """Write NAME_view.png and NAME_top.png of `world` round `nest`; returns their paths."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
 
-    from antcar_lab.closed_loop.protocol import choose_nest
-
-    world = family.build(seed, None)
-    nest = choose_nest(world, WALK_RADIUS_M, REACH_M, seed)
     view = FisheyeRenderer(world, size=VIEW_SIZE, supersample=2,
                            camera_height=CAMERA_HEIGHT_M).render(*nest, 0.0)
-    title = f"{family.name} (seed {seed}, {family.role}), nest ({nest[0]:.1f}, {nest[1]:.1f})"
+    title = f"{name} ({about}), nest ({nest[0]:.1f}, {nest[1]:.1f})"
 
     fig, (pano_ax, view_ax) = plt.subplots(1, 2, figsize=(10, 2.2),
                                            gridspec_kw={"width_ratios": [720 / 220, 1]})
@@ -110,7 +135,7 @@ def render_family(family: suite.Family, seed: int, out: Path) -> list[Path]:
     view_ax.imshow(view, interpolation="nearest")
     view_ax.set(title=f"{VIEW_SIZE} px fisheye", xticks=[], yticks=[])
     fig.tight_layout()
-    paths = [out / f"{family.name}_view.png", out / f"{family.name}_top.png"]
+    paths = [out / f"{name}_view.png", out / f"{name}_top.png"]
     _save(fig, paths[0])
     plt.close(fig)
 
@@ -131,11 +156,80 @@ def render_family(family: suite.Family, seed: int, out: Path) -> list[Path]:
     ax.set(xlim=(nest[0] - TOP_HALF_M, nest[0] + TOP_HALF_M),
            ylim=(nest[1] - TOP_HALF_M, nest[1] + TOP_HALF_M), aspect="equal",
            xlabel="x (m)", ylabel="y (m)",
-           title=f"{family.name} seed {seed}: nest, 8 m and 18 m circles, bounds")
+           title=f"{name}: nest, 8 m and 18 m circles, bounds")
     fig.tight_layout()
     _save(fig, paths[1])
     plt.close(fig)
     return paths
+
+
+def describe_file(world, path: Path, seed: int, nest: tuple[float, float] | None) -> dict:
+    """What the experiments will make of a world file (see the module docstring)."""
+    from antcar_lab.closed_loop.protocol import choose_nest
+
+    if nest is None:
+        nest = choose_nest(world, WALK_RADIUS_M, REACH_M, seed)
+    world.check_nest(nest)
+    x_min, y_min, x_max, y_max = world.bounds
+    obstacles = world.obstacles()
+    tops = obstacles[..., 2].max(axis=1) if len(obstacles) else np.zeros(1)
+    clearance = float(world.clearance(np.array([nest], float))[0])
+    room = float(min(nest[0] - x_min, x_max - nest[0], nest[1] - y_min, y_max - nest[1]))
+    return {"file": str(path), "triangles": int(len(world.triangles)),
+            "obstacle_triangles": int(len(obstacles)),
+            "bounds": [round(b, 2) for b in world.bounds],
+            "size_m": [round(x_max - x_min, 2), round(y_max - y_min, 2)],
+            "obstacle_top_m": {"median": round(float(np.median(tops)), 2),
+                               "p90": round(float(np.percentile(tops, 90)), 2),
+                               "max": round(float(tops.max()), 2)},
+            "lens_height_m": CAMERA_HEIGHT_M,
+            "nest": [round(float(c), 2) for c in nest], "seed": seed,
+            "nest_clearance_m": round(clearance, 2) if math.isfinite(clearance) else None,
+            "walk_radius_m": WALK_RADIUS_M, "walks_clear": clearance >= WALK_RADIUS_M,
+            "room_to_bounds_m": round(room, 2), "reach_m": REACH_M,
+            "releases_fit": room >= REACH_M}
+
+
+def _file_text(row: dict) -> str:
+    tops = row["obstacle_top_m"]
+    clearance = ("no obstacle" if row["nest_clearance_m"] is None
+                 else f"{row['nest_clearance_m']:.2f} m")
+    return "\n".join([
+        f"{row['file']}: {row['triangles']} triangles ({row['obstacle_triangles']} obstacles), "
+        f"{row['size_m'][0]:.1f} x {row['size_m'][1]:.1f} m, bounds "
+        f"({', '.join(f'{b:g}' for b in row['bounds'])})",
+        f"  obstacles top out at {tops['median']:.2f} m (median), {tops['p90']:.2f} m (9 in 10), "
+        f"{tops['max']:.2f} m (highest); the lens is {row['lens_height_m']:g} m up",
+        f"  nest ({row['nest'][0]:.2f}, {row['nest'][1]:.2f}) (seed {row['seed']}): "
+        f"{clearance} from the nearest object, "
+        + ("clear of the 8 m walks" if row["walks_clear"] else
+           f"so the {row['walk_radius_m']:g} m walks pass through objects (--nest X,Y chooses "
+           "another spot)"),
+        f"  {row['room_to_bounds_m']:.1f} m to the bounds: "
+        + ("room for the releases out to 18 m" if row["releases_fit"] else
+           f"the farthest releases (8-{row['reach_m']:g} m) start off the world; --reach M "
+           "brings them in"),
+    ])
+
+
+def _run_file(args: argparse.Namespace) -> int:
+    from antcar_camera.sim.world import world_from_file
+
+    scale = 1.0 if args.world_scale is None else args.world_scale
+    seed = 0 if args.seed is None else args.seed
+    try:
+        world = world_from_file(args.world_file, scale, up=args.world_up or "z")
+        row = describe_file(world, args.world_file, seed, args.nest)
+        if args.render:
+            args.render.mkdir(parents=True, exist_ok=True)
+            paths = render_world(world, args.world_file.stem, args.world_file.name,
+                                 tuple(row["nest"]), args.render)
+            print(f"antcar worlds: {', '.join(str(p) for p in paths)}", file=sys.stderr)
+    except (OSError, ValueError) as error:  # the loader's errors name the file
+        print(f"antcar worlds: {error}", file=sys.stderr)
+        return 1
+    print(json.dumps(row, indent=2) if args.json else _file_text(row))
+    return 0
 
 
 def _table(rows: list[dict]) -> str:
@@ -150,6 +244,8 @@ def _table(rows: list[dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.world_file is not None:
+        return _run_file(args)
     chosen = [suite.family(name) for name in (args.family or suite.NAMES)]
     try:
         rows = [describe(family) for family in chosen]
