@@ -147,7 +147,7 @@ def test_replay_cli_prints_json_and_writes_the_plot(kit, tmp_path):
 
 
 @pytest.mark.slow
-def test_replay_cli_names_a_bad_nest_a_missing_file_and_one_with_no_epoch(tmp_path):
+def test_replay_cli_names_a_bad_nest_a_missing_file_and_one_with_no_epoch(kit, tmp_path):
     done = run_cli("replay", str(tmp_path / "missing.log"))
     assert done.returncode == 2 and "missing.log" in done.stderr
     (tmp_path / "empty.log").write_bytes(b"")
@@ -158,6 +158,12 @@ def test_replay_cli_names_a_bad_nest_a_missing_file_and_one_with_no_epoch(tmp_pa
     done = run_cli("replay", str(tmp_path / "photo.log"), "--nest", "43.2,5.4")
     assert done.returncode == 1 and "holds no receiver epoch" in done.stderr
     assert "bytes were neither NMEA nor UBX" in done.stderr and "epochs" in done.stdout
+    # a logger that strips the checksums: every sentence refused, said once per kind and count
+    sentences = (kit / "gps" / "gpsd_haicom-305N.log").read_bytes()
+    (tmp_path / "stripped.log").write_bytes(re.sub(rb"\*[0-9A-F]{2}", b"", sentences))
+    done = run_cli("replay", str(tmp_path / "stripped.log"), "--nest", "43.2,5.4")
+    assert done.returncode == 1 and "220 messages rejected (220 truncated;" in done.stderr
+    assert done.stderr.count("no checksum (cut short?)") == 5  # 3 in full, the 10th, the 100th
 
 
 @pytest.mark.parametrize("answer", ["ACK-ACK", "ACK-NAK", None])

@@ -93,13 +93,15 @@ def _replay(args) -> int:
                   f"{verdict}")
     if summary["epochs"] == 0:
         counts = summary["receiver"]["rejected"]
-        rejected = sum(n for kind, n in counts.items()
-                       if kind not in ("garbage_bytes", "comment_lines"))
+        rejects = {kind: n for kind, n in counts.items()
+                   if n and kind not in ("garbage_bytes", "comment_lines")}
+        why = (" (" + ", ".join(f"{n:,} {kind}" for kind, n in rejects.items()) + "; the log "
+               "above has the first of each)") if rejects else ""
         skipped = sum(summary["receiver"]["skipped"].values())
         print(f"antcar gnss replay: {args.file} holds no receiver epoch (NMEA GGA, GNS or RMC, "
               f"UBX NAV): {counts['garbage_bytes']:,} bytes were neither NMEA nor UBX, "
-              f"{rejected:,} messages rejected, {skipped:,} skipped as unused. Is it a "
-              "receiver log?", file=sys.stderr)
+              f"{sum(rejects.values()):,} messages rejected{why}, {skipped:,} skipped as "
+              "unused. Is it a receiver log?", file=sys.stderr)
         return 1
     return 0
 
