@@ -20,6 +20,7 @@ from antcar.bus import (
     topic_key,
 )
 from antcar.messages import Control, MBState
+from antcar.repeats import repeat_note
 
 
 @pytest.fixture()
@@ -58,6 +59,27 @@ def test_typed_pub_sub_counts_and_drops_garbage(router):
         assert wait_until(lambda: received and listener.rejected)
         assert [msg.steering for msg in received] == [0.5]
         assert listener.rejected[topic_key("bustest", "mb_state")] == 1
+
+
+def test_a_flood_of_bad_messages_is_counted_whole_and_logged_a_few_times(router, caplog):
+    """A publisher that keeps sending garbage must not write a log line per message (on the
+    robot that fills the journal): the first three, then the 10th, 100th, ..."""
+    with Bus("talker", router) as talker, Bus("listener", router) as listener:
+        listener.subscribe("mb_state", MBState, lambda msg: None)
+        time.sleep(0.2)
+        with caplog.at_level("WARNING", logger="antcar.bus"):
+            for _ in range(120):
+                talker.put_bytes("mb_state", b"\x00not a message", command=True)  # no drops
+            topic = topic_key("bustest", "mb_state")
+            assert wait_until(lambda: listener.rejected[topic] == 120)
+    lines = [r.getMessage() for r in caplog.records if "dropped a message" in r.getMessage()]
+    assert len(lines) == 5
+    assert "counted in the status" in lines[2] and "the 100th so far" in lines[4]
+
+
+def test_repeat_note_logs_the_first_three_then_each_power_of_ten():
+    logged = [n for n in range(1, 100_001) if repeat_note(n) is not None]
+    assert logged == [1, 2, 3, 10, 100, 1000, 10_000, 100_000]
 
 
 def test_latest_keeps_only_the_newest(router):

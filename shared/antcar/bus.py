@@ -45,6 +45,7 @@ import zenoh
 
 from antcar import intake
 from antcar.messages import Message, MessageError
+from antcar.repeats import repeat_note
 from antcar.topics import TOPICS, key, topic_key  # noqa: F401 (the bus's names)
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
@@ -270,7 +271,9 @@ class Bus:
         except MessageError as exc:
             self.rejected[topic] += 1
             self.rejected_fields[f"{exc.message_type}.{exc.field}"] += 1
-            log.warning("%s: dropped a message on %s: %s", self.service, topic, exc)
+            note = repeat_note(self.rejected[topic])
+            if note is not None:
+                log.warning("%s: dropped a message on %s: %s%s", self.service, topic, exc, note)
             return None
 
     # --- queries --------------------------------------------------------------

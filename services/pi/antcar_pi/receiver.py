@@ -50,6 +50,8 @@ import pynmea2
 from pyubx2 import NMEA_PROTOCOL, UBX_PROTOCOL, UBXReader
 from pyubx2.ubxhelpers import calc_checksum
 
+from antcar.repeats import repeat_note
+
 log = logging.getLogger("antcar_pi.receiver")
 
 KNOT = 0.514444  # m/s
@@ -63,7 +65,6 @@ NAV_PVT = 0x0107
 # NAV-POSLLH, NAV-STATUS, NAV-SOL, NAV-VELNED, NAV-TIMEGPS, NAV-TIMEUTC
 NAV_SET = (0x0102, 0x0103, 0x0106, 0x0112, 0x0120, 0x0121)
 GPS_UTC_LEAP_S = 18  # GPS time - UTC, unchanged since 2017-01-01
-REJECTS_LOGGED_IN_FULL = 3  # of each kind; then one line at each power of ten (_log_reject)
 MAX_LEAP_S = 60  # a receiver's GPS - UTC beyond this is garbage, not a leap second count
 GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
 # The kinds of reject, in `counters`; `skipped` (known but unused messages) is apart.
@@ -254,24 +255,12 @@ class StreamReceiver:
             epochs = handle(*inputs)
         except RejectedInput as exc:
             self.counters[exc.kind] += 1
-            self._log_reject(exc)
+            note = repeat_note(self.counters[exc.kind])
+            if note is not None:
+                log.warning("%s: rejected (%s): %s%s", self.name, exc.kind, exc, note)
             return
         self.epochs_out += len(epochs)
         yield from epochs
-
-    def _log_reject(self, exc: RejectedInput) -> None:
-        """The first rejects of a kind in full, then one line at each power of ten: a fault
-        that lasts (a receiver that sends no checksums, a wrong field) would otherwise log a
-        line a message for as long as the robot runs. Every one is counted in the status."""
-        count = self.counters[exc.kind]
-        if count <= REJECTS_LOGGED_IN_FULL:
-            log.warning("%s: rejected (%s): %s", self.name, exc.kind, exc)
-            if count == REJECTS_LOGGED_IN_FULL:
-                log.warning("%s: more %s rejects are counted in the status and logged at the "
-                            "10th, 100th, ...", self.name, exc.kind)
-        elif 10 ** round(math.log10(count)) == count:
-            log.warning("%s: %d messages rejected (%s) so far; the latest: %s", self.name, count,
-                        exc.kind, exc)
 
     def status(self) -> dict:
         counters = dict(self.counters)
