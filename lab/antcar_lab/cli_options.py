@@ -17,8 +17,23 @@ def point(text: str) -> tuple[float, float]:
     return x, y
 
 
-def add_world_up(parser: argparse.ArgumentParser, config_key: str) -> None:
-    """`--world-up`: the up axis of a `--world-file` .obj, defaulting to ``config_key``."""
+WORLD_FILE_FORMATS = ".mat (Seville layout), .obj, .ply, .stl, .off, .glb/.gltf or .dae"
+
+
+def add_world_file(parser, what: str) -> None:
+    """`--world-file` (on a parser or a mutually exclusive group): ``what`` it is for."""
+    parser.add_argument("--world-file", metavar="PATH", help=f"{what}: {WORLD_FILE_FORMATS}")
+
+
+def add_world_placement(parser: argparse.ArgumentParser, config_table: str, nest_help: str,
+                        scale_flag: str = "--world-scale",
+                        scale_help: str = "scale of the world (default: its own)") -> None:
+    """How a world is read and where its nest is: the scale option, `--world-up` (the up
+    axis of a `--world-file` .obj or mesh, defaulting to ``config_table``'s world_up) and
+    `--nest X,Y`."""
+    parser.add_argument(scale_flag, type=float, help=scale_help)
     parser.add_argument("--world-up", choices=("z", "y"),
                         help="the --world-file's up axis: y for an .obj exported from Blender "
-                             f"(default: the config's {config_key}, z; a glTF is always y-up)")
+                             f"(default: the config's {config_table} world_up, z; a glTF is "
+                             "always y-up)")
+    parser.add_argument("--nest", type=point, metavar="X,Y", help=nest_help)

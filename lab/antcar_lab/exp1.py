@@ -44,7 +44,7 @@ from pathlib import Path
 
 from antcar.config import ConfigError
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
-from antcar_lab.cli_options import add_world_up, point
+from antcar_lab.cli_options import add_world_file, add_world_placement
 from antcar_lab.exp1_config import (
     MODELS,
     PAPER_TABLE,
@@ -70,14 +70,10 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     world.add_argument("--world", choices=WORLD_NAMES,
                        help="a family of the world suite, see `antcar worlds` (default from the "
                             "config: seville)")
-    world.add_argument("--world-file", metavar="PATH",
-                       help="a world file: .mat (Seville layout), .obj, .ply, .stl, .off, "
-                            ".glb/.gltf or .dae")
-    parser.add_argument("--scale", type=float, help="world scale factor (Seville default 30)")
-    add_world_up(parser, "[exp1] world_up")
-    parser.add_argument("--nest", type=point, metavar="X,Y",
-                        help="use this one nest (world metres) instead of n_nests spots drawn "
-                             "by seed")
+    add_world_file(world, "a world file instead")
+    add_world_placement(parser, "[exp1]", "use this one nest (world metres) instead of n_nests "
+                        "spots drawn by seed", scale_flag="--scale",
+                        scale_help="world scale factor (Seville default 30)")
     parser.add_argument("--nests", type=int, metavar="N", help="number of nests (default 5)")
     parser.add_argument("--seed", type=int, help="seed of the nests and the MB wiring")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")

@@ -41,7 +41,7 @@ import numpy as np
 
 from antcar_camera.sim import suite
 from antcar_camera.sim.render import FisheyeRenderer
-from antcar_lab.cli_options import add_world_up, point
+from antcar_lab.cli_options import add_world_file, add_world_placement
 
 WALK_RADIUS_M = 8.0  # the paper-scale learning walks
 REACH_M = 18.0  # the farthest release points
@@ -61,14 +61,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "test seed)")
     parser.add_argument("--family", action="append", choices=suite.NAMES,
                         help="only this family (repeatable; default: all)")
-    parser.add_argument("--world-file", type=Path, metavar="PATH",
-                        help="describe (and with --render draw) this world file instead: .mat, "
-                             ".obj, .ply, .stl, .off, .glb/.gltf or .dae")
-    parser.add_argument("--world-scale", type=float, help="the --world-file's scale (default 1)")
-    add_world_up(parser, "[sim] world_up")
-    parser.add_argument("--nest", type=point, metavar="X,Y",
-                        help="the --world-file's nest (default: the one the closed-loop "
-                             "experiments choose for --seed)")
+    add_world_file(parser, "describe (and with --render draw) this world file instead")
+    add_world_placement(parser, "[sim]", "the --world-file's nest (default: the one the "
+                        "closed-loop experiments choose for --seed)",
+                        scale_help="the --world-file's scale (default 1)")
 
 
 def describe(family: suite.Family) -> dict:
@@ -218,11 +214,12 @@ def _run_file(args: argparse.Namespace) -> int:
     scale = 1.0 if args.world_scale is None else args.world_scale
     seed = 0 if args.seed is None else args.seed
     try:
-        world = world_from_file(args.world_file, scale, up=args.world_up or "z")
-        row = describe_file(world, args.world_file, seed, args.nest)
+        path = Path(args.world_file)
+        world = world_from_file(path, scale, up=args.world_up or "z")
+        row = describe_file(world, path, seed, args.nest)
         if args.render:
             args.render.mkdir(parents=True, exist_ok=True)
-            paths = render_world(world, args.world_file.stem, args.world_file.name,
+            paths = render_world(world, path.stem, path.name,
                                  tuple(row["nest"]), args.render)
             print(f"antcar worlds: {', '.join(str(p) for p in paths)}", file=sys.stderr)
     except (OSError, ValueError) as error:  # the loader's errors name the file

@@ -12,7 +12,7 @@ from pathlib import Path
 from antcar.config import ConfigError
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_drive.teleop import WalkTimeout
-from antcar_lab.cli_options import add_world_up, point
+from antcar_lab.cli_options import add_world_file, add_world_placement
 from antcar_lab.closed_loop.harness import Interrupted, run_protocol, summary_text
 from antcar_lab.closed_loop.protocol import Protocol
 from antcar_lab.stack import StackError
@@ -27,19 +27,15 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
                         help="a family of the world suite, see `antcar worlds` (default: "
                         + (f"{world}, this command's own" if world
                            else "the config file's [sim] world") + ")")
-    parser.add_argument("--world-file", help="a world file instead of --world: .mat (Seville "
-                        "layout), .obj, .ply, .stl, .off, .glb/.gltf or .dae")
-    parser.add_argument("--world-scale", type=float, help="scale of the world (default: its own)")
-    add_world_up(parser, "[sim] world_up")
+    add_world_file(parser, "a world file instead of --world")
+    add_world_placement(parser, "[sim]", "the nest in world metres (default: a seeded open spot "
+                        "of the world; with --attach the config's [sim] nest_x, nest_y)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seeds the world, the nest spot, the releases and the walks")
     parser.add_argument("--out", type=Path, default=Path("out") / protocol.name,
                         help=f"results.json, plots and logs go here (default out/{protocol.name})")
     parser.add_argument("--realtime", action="store_true",
                         help="run on wall time at the paper's rates (default: lockstep)")
-    parser.add_argument("--nest", type=point, metavar="X,Y",
-                        help="the nest in world metres (default: a seeded open spot of the "
-                             "world; with --attach the config's [sim] nest_x, nest_y)")
     parser.add_argument("--releases", type=int,
                         help=f"number of release points (default {protocol.releases})")
     parser.add_argument("--reach", type=float, metavar="M",

@@ -21,6 +21,7 @@ import numpy as np
 from antcar.lockstep import StepAnswers
 from antcar.messages import MODES, HomeVector, Thumbnail
 from antcar.pn_code import PNCode
+from antcar.repeats import repeat_note
 from antcar_mushroom.labelling import Labeller, ViewSpacing
 from antcar_mushroom.labels import MBON_NAMES, Label
 from antcar_mushroom.memory_file import MemoryFileError
@@ -241,9 +242,9 @@ class MushroomCore:
 
     def _reject(self, step: int, problem: str) -> bool:
         self.counts["rejected_thumbnails"] += 1
-        rejected = self.counts["rejected_thumbnails"]
-        if rejected in (1, 10, 100, 1000) or rejected % 10000 == 0:
-            log.error("dropped thumbnail step %d (%d so far): %s", step, rejected, problem)
+        note = repeat_note(self.counts["rejected_thumbnails"])
+        if note is not None:
+            log.error("dropped thumbnail step %d: %s%s", step, problem, note)
         return False
 
     # --- throttle calibration ---------------------------------------------------------------

@@ -40,6 +40,7 @@ from antcar.messages import (
     MessageError,
     Thumbnail,
 )
+from antcar.repeats import repeat_note
 from antcar.service import main
 from antcar_mushroom.core import Answer
 from antcar_mushroom.fleet_core import FleetCore
@@ -128,7 +129,9 @@ class FleetService:
             return intake.accepted(cls, payload, config.max_payload_bytes, config.max_future_s)
         except MessageError as exc:
             self.rejected[cls.TYPE] += 1
-            log.warning("dropped a message on %s: %s", key, exc)
+            note = repeat_note(self.rejected[cls.TYPE])
+            if note is not None:
+                log.warning("dropped a message on %s: %s%s", key, exc, note)
             return None
 
     def _robot(self, key: str):
@@ -136,7 +139,9 @@ class FleetService:
             return self.fleet.robot(robot_of(key))
         except ValueError as exc:
             self.rejected["robot_name"] += 1
-            log.warning("ignored %s: %s", key, exc)
+            note = repeat_note(self.rejected["robot_name"])
+            if note is not None:
+                log.warning("ignored %s: %s%s", key, exc, note)
             return None
 
     def on_home_vector(self, key: str, payload: bytes) -> None:
