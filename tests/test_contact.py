@@ -115,6 +115,20 @@ def test_the_bumper_reports_each_new_touching_pose_and_counts_each_run_into_the_
     assert bumper.check(x[-1], 0.0, len(x))  # a new step, still there
 
 
+def test_the_bumper_checks_the_stretch_between_poses_but_not_a_placement():
+    """In realtime the camera sees only the newest pose when it falls behind: poses 0.8 m
+    apart straddle the thin wall at x = 5.5, and the bumper reports the first past it. A jump
+    of metres is the car being placed, not driven through the wall."""
+    bumper = Bumper(Contacts(world_of(wall(5.5, -3, 5.5, 3, 1.0)), CAR))
+    assert [bumper.check(px, 0.0, stamp) for stamp, px in enumerate([4.2, 5.0, 5.8])] == \
+        [False, False, True]
+    assert bumper.count == 1
+    assert not bumper.check(6.5, 0.0, 3)  # driven on, clear of it again
+    placed = Bumper(bumper.contacts)
+    assert not placed.check(4.0, 0.0, 0) and not placed.check(7.0, 0.0, 1)  # a release
+    assert placed.count == 0
+
+
 def test_a_contact_ends_the_run_and_is_in_its_metrics():
     """A straight drive to the nest that touches something 2 m out: it ends there, has not
     reached the nest, and its metrics say where; without the contact it reaches."""

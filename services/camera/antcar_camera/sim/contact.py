@@ -13,9 +13,12 @@ Two users:
   (`homing_metrics.run_metrics`);
 - the simulated camera (`Bumper`) checks every new pose it is sent and, with `contact = "end"`,
   reports each one that touches the world on the `contact` topic; the drive then refuses
-  autonomous commands until the car is placed or teleop drives it (antcar_drive.core). Poses
-  are checked one by one, not the path between them: at the simulator's step (0.1 m at top
-  speed and dt 0.125 s, less than the body's radius) the body cannot cross a wall between two.
+  autonomous commands until the car is placed or teleop drives it (antcar_drive.core). It
+  checks the path from the pose it checked last as `first` does, because in realtime it sees
+  only the newest pose when it falls behind, and a skipped stretch could cross a thin wall
+  (before the sixteenth session it checked the poses alone). A jump of more than
+  `PLACEMENT_JUMP_M` is the car being placed (a release, `set_pose`), not driven: only the
+  new pose is checked.
 """
 
 from __future__ import annotations
@@ -23,6 +26,10 @@ from __future__ import annotations
 import numpy as np
 
 from antcar.sim_settings import SimSettings
+
+# The car's top speed (0.8 m/s) covers this in 1.25 s, far more than the camera ever falls
+# behind; a release moves it metres.
+PLACEMENT_JUMP_M = 1.0
 
 
 class Contacts:
@@ -91,6 +98,7 @@ class Bumper:
         self.count = 0
         self.touching = False
         self._last_stamp_ns: int | None = None
+        self._last_xy: tuple[float, float] | None = None
 
     def check(self, x: float, y: float, stamp_ns: int) -> bool:
         """Whether the pose stamped `stamp_ns` at (x, y) is to be reported: it touches the world
@@ -99,7 +107,12 @@ class Bumper:
         if stamp_ns == self._last_stamp_ns:
             return False
         self._last_stamp_ns = stamp_ns
-        touching = self.contacts.touches(x, y)
+        last, self._last_xy = self._last_xy, (x, y)
+        placed = last is None or np.hypot(x - last[0], y - last[1]) > PLACEMENT_JUMP_M
+        if placed or self.touching:  # already against the world: is it still?
+            touching = self.contacts.touches(x, y)
+        else:  # clear at the last pose: did the stretch driven since touch anything?
+            touching = self.contacts.first([last[0], x], [last[1], y]) is not None
         if touching and not self.touching:
             self.count += 1
         self.touching = touching
