@@ -169,3 +169,23 @@ def test_the_summary_says_which_run_ran_into_the_world():
     text = summary_text(results)
     assert "stop distances: 0.50, 5.00 (ran into the world), 7.00 (no stop) m" in text
     assert "ran into the world (sim): 1/3 runs" in text
+
+
+@pytest.mark.parametrize("family", ["seville", "city", "woodland"])
+def test_the_touch_test_gives_the_distance_tests_answer_without_the_distance(family):
+    """`World.body_touches` (the contact check) measures only the footprints that could be
+    near: its answers are those of `body_clearance < radius`, in the open and against things."""
+    from antcar_camera.sim.world import get_world
+
+    world = get_world(family, 10)
+    rng = np.random.default_rng(3)
+    x_min, y_min, x_max, y_max = world.bounds
+    anywhere = np.column_stack([rng.uniform(x_min, x_max, 200), rng.uniform(y_min, y_max, 200)])
+    obstacles = world.obstacles()
+    against = obstacles[rng.integers(len(obstacles), size=200), 0, :2] + rng.normal(0, 0.3,
+                                                                                   (200, 2))
+    for points in (anywhere, against):
+        for radius in (0.15, 0.4):
+            expected = world.body_clearance(points, *BAND) < radius
+            np.testing.assert_array_equal(world.body_touches(points, *BAND, radius), expected)
+            assert expected.any() or points is anywhere

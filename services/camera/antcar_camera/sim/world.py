@@ -85,6 +85,29 @@ class _Footprints:
             nearest[i] = _distance_to(p, self.footprints[near])
         return nearest
 
+    def within(self, points: np.ndarray, distance: float) -> np.ndarray:
+        """Whether each (x, y) point (N, 2) lies nearer than `distance` to a footprint: the
+        same answer as `distances(points) < distance`, but only the footprints that could be
+        that near are measured (their centroid within `distance` plus their reach), so a point
+        in the open costs a share of one nearest-centroid query with a short cut-off."""
+        points = np.asarray(points, float).reshape(-1, 2)
+        near_any = np.zeros(len(points), bool)
+        if self.tree is None:
+            return near_any
+        reach = distance + self.reach[~self.wide].max(initial=0.0) + 1e-9
+        wide = np.flatnonzero(self.wide)
+        centroid_m = self.tree.query(points, distance_upper_bound=reach)[0]
+        wide_m = (np.linalg.norm(points[:, None] - self.centroids[wide], axis=-1)
+                  - self.reach[wide]).min(axis=1, initial=np.inf)
+        for i in np.flatnonzero(np.isfinite(centroid_m) | (wide_m < distance + 1e-9)):
+            p = points[i]
+            near = np.concatenate([np.asarray(self.tree.query_ball_point(p, reach), np.intp),
+                                   wide])
+            near = near[np.linalg.norm(p - self.centroids[near], axis=-1)
+                        - self.reach[near] < distance + 1e-9]
+            near_any[i] = near.size > 0 and _distance_to(p, self.footprints[near]) < distance
+        return near_any
+
 
 def _centroids_and_reach(footprints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each footprint's (K, 3, 2) centroid (K, 2) and reach (K,): its farthest corner's
@@ -225,10 +248,19 @@ class World:
         """As `clearance`, but only to the parts of triangles between heights `low_m` and
         `high_m` (`slab_footprints`): what a car body spanning that band runs into. A tree's
         crown above the car, or leaf litter below its chassis, is not in its way."""
+        return self._slab(low_m, high_m).distances(points)
+
+    def body_touches(self, points: np.ndarray, low_m: float, high_m: float,
+                     radius_m: float) -> np.ndarray:
+        """Whether a body of `radius_m` spanning `low_m`..`high_m` at each point touches the
+        world: `body_clearance(...) < radius_m`, computed without the full distance."""
+        return self._slab(low_m, high_m).within(points, radius_m)
+
+    def _slab(self, low_m: float, high_m: float) -> _Footprints:
         key = (float(low_m), float(high_m))
         if key not in self._slabs:
             self._slabs[key] = _Footprints(slab_footprints(self.triangles, *key))
-        return self._slabs[key].distances(points)
+        return self._slabs[key]
 
     @functools.cached_property
     def _obstacle(self) -> np.ndarray:
