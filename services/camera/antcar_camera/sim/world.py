@@ -586,13 +586,11 @@ def world_from_file(path: str | Path, scale: float = 1.0,
             raise WorldFileError(f"{path}: a .mat world is z-up (X, Y, Z); up={up!r} is for "
                                  "mesh files")
         world = load_mat(path, scale)
-        _warn_of_a_doubtful_world(path, world)
-        return _with_nest(path, world, nest)
-    if suffix in MESH_SUFFIXES:
+    elif suffix in MESH_SUFFIXES:
         world = load_mesh(path, scale, up=up)
     else:
         world = load_obj(path, scale, up=up)
-    if suffix not in Y_UP_SUFFIXES:
+    if suffix not in (".mat", *Y_UP_SUFFIXES):  # the axis is the user's choice
         _warn_if_below_ground(path, world, up)
     _warn_of_a_doubtful_world(path, world)
     return _with_nest(path, world, nest)
