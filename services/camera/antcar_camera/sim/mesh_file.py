@@ -13,14 +13,11 @@ formats have no rule (scans are mostly z-up, Blender's exports y-up), so ``up`` 
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 import numpy as np
 
 from .world import DEFAULT_GREY, World, WorldFileError, check_up, checked_world, z_up
-
-log = logging.getLogger(__name__)
 
 MESH_SUFFIXES = (".ply", ".stl", ".off", ".glb", ".gltf", ".dae")
 Y_UP_SUFFIXES = (".glb", ".gltf")
