@@ -193,3 +193,25 @@ def test_a_world_too_big_to_render_quickly_is_warned_of(tmp_path, caplog, monkey
     with caplog.at_level(logging.WARNING):
         world_from_file(tmp_path / "post.ply")
     assert "post.ply has 12 triangles, and every view draws them all" in caplog.text
+
+
+def test_a_world_in_survey_heights_is_warned_of(tmp_path, caplog):
+    """A scan's terrain 100 m up floats over the ground plane, under the lens; one 50 m down is
+    under it, which an up axis would not fix: each says to move it."""
+    ground = trimesh.creation.box(extents=(20.0, 20.0, 0.2)).subdivide().subdivide()  # terrain
+    for name, shift in (("floating", 100.0), ("sunk", -50.0), ("level", 0.0)):
+        scene = trimesh.util.concatenate([_post(), ground])
+        scene.apply_translation((0.0, 0.0, shift))
+        scene.export(tmp_path / f"{name}.ply")
+    with caplog.at_level(logging.WARNING):
+        world_from_file(tmp_path / "floating.ply")
+    assert "floating.ply: 19 in 20 of its vertices lie more than 99.90 m above" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        world_from_file(tmp_path / "sunk.ply")
+    assert "sunk.ply: 100 % of its vertices lie below the ground plane" in caplog.text
+    assert "--world-up" not in caplog.text and "move it up" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        world_from_file(tmp_path / "level.ply")
+    assert caplog.text == ""

@@ -38,10 +38,17 @@ GROUND_SURFACE_REACH_M = 1.0
 BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a warning)
 # A world file has no units. One wider than this is most likely in millimetres or centimetres
 # (an STL from CAD); one where 9 in 10 obstacle triangles top out lower than twice the robot's
-# lens (the [camera.sim] camera_height default, 0.3 m) is built for an ant's eye, as Seville
-# is (0.48 m at scale 1; the suite's families 10-16 m). Both are warned of.
+# lens (the [camera.sim] camera_height default, 0.3 m) and nothing stands 2 m tall is built for
+# an ant's eye, as Seville is (0.48 m and 1.63 m at scale 1; the suite's families 10-16 m). A
+# scan's terrain makes most triangles low, so the tallest thing has the last word. Both are
+# warned of.
 WIDEST_PLAUSIBLE_M = 10_000.0
 LOW_WORLD_TOP_M = 0.6
+LOW_WORLD_TALLEST_M = 2.0
+# A file in survey heights (a scan's terrain 100 m up) floats over the renderer's ground plane
+# z = 0, or sinks under it: 19 in 20 vertices above this, or 9 in 10 below the ground.
+FLOATING_M = 1.0
+SUNK_SHARE = 0.9
 # Every view draws every triangle: about 0.1 ms per 1,000 on the 2-core x86 development machine
 # (city seed 3 tiled to 12,000-620,000 triangles, 64 px views), so a scan of millions of
 # triangles renders a paper-scale run in hours. Above this many the loader says so.
@@ -597,11 +604,21 @@ def world_from_file(path: str | Path, scale: float = 1.0,
 
 
 def _warn_if_below_ground(path: Path, world: World, up: str) -> None:
-    """A world stands on the ground; read with the wrong up axis, it lies on it, and about half
-    its vertices are below z = 0."""
+    """A world stands on the ground; read with the wrong up axis, it lies on it or under it,
+    and read with the other it stands. One that is under the ground either way is in other
+    heights (a survey's)."""
     below = float(np.mean(world.triangles[..., 2] < -BELOW_GROUND_M))
-    if below > 0.25:
-        other = "y" if up == "z" else "z"
+    if below <= 0.25:
+        return
+    other = "y" if up == "z" else "z"
+    # The other axis's heights: a file's y is our y when read z-up, our -y when read y-up.
+    other_z = world.triangles[..., 1] * (1.0 if up == "z" else -1.0)
+    if below > SUNK_SHARE and np.mean(other_z < -BELOW_GROUND_M) > 0.25:
+        log.warning("%s: %.0f %% of its vertices lie below the ground plane z = 0 (the highest "
+                    "tenth from %.2f m), read either way up: if its heights are a survey's, "
+                    "move it up so its ground is at z = 0", path, 100 * below,
+                    float(np.percentile(world.triangles[..., 2], 90)))
+    else:
         log.warning("%s: %.0f %% of its vertices lie below the ground (z < 0) when read "
                     "%s-up; if the file is %s-up, pass --world-up %s ([sim] world_up)",
                     path, 100 * below, up, other, other)
@@ -614,6 +631,12 @@ def _warn_of_a_doubtful_world(path: Path, world: World) -> None:
     across = max(x_max - x_min, y_max - y_min)
     obstacles = world.obstacles()
     tops = float(np.percentile(obstacles[..., 2].max(axis=1), 90)) if len(obstacles) else 0.0
+    tallest = float(world.triangles[..., 2].max())
+    lowest = float(np.percentile(world.triangles[..., 2], 5))
+    if lowest > FLOATING_M:
+        log.warning("%s: 19 in 20 of its vertices lie more than %.2f m above the ground plane "
+                    "z = 0, where the lens is 0.3 m up: if its heights are a survey's, move it "
+                    "down so its ground is at z = 0", path, lowest)
     if len(world.triangles) > MANY_TRIANGLES:
         log.warning("%s has %d triangles, and every view draws them all (about 0.1 ms per "
                     "1,000 on a 2-core x86 machine): decimating it to a few hundred thousand "
@@ -622,11 +645,12 @@ def _warn_of_a_doubtful_world(path: Path, world: World) -> None:
     if across > WIDEST_PLAUSIBLE_M:
         log.warning("%s is %.0f m across: if its units are millimetres, pass --world-scale "
                     "0.001 ([sim] world_scale), centimetres 0.01", path, across)
-    elif tops < LOW_WORLD_TOP_M:
+    elif tops < LOW_WORLD_TOP_M and tallest < LOW_WORLD_TALLEST_M:
         log.warning("%s: 9 in 10 of its triangles top out below %.2f m, under twice the "
-                    "robot's lens height (0.3 m), so its views are mostly sky: if it is in "
-                    "other units or built for an ant's eye, scale it up with --world-scale S "
-                    "([sim] world_scale; the kit's Seville needs 30)", path, tops)
+                    "robot's lens height (0.3 m), and the tallest thing stands %.2f m, so its "
+                    "views are mostly sky: if it is in other units or built for an ant's eye, "
+                    "scale it up with --world-scale S ([sim] world_scale; the kit's Seville "
+                    "needs 30)", path, tops, tallest)
 
 
 def _with_nest(path: Path, world: World, nest: tuple[float, float] | None) -> World:
