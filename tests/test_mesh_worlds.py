@@ -205,7 +205,7 @@ def test_a_world_in_survey_heights_is_warned_of(tmp_path, caplog):
         scene.export(tmp_path / f"{name}.ply")
     with caplog.at_level(logging.WARNING):
         world_from_file(tmp_path / "floating.ply")
-    assert "floating.ply: 19 in 20 of its vertices lie more than 99.90 m above" in caplog.text
+    assert "floating.ply: nothing in it comes nearer than 99.90 m to the ground" in caplog.text
     caplog.clear()
     with caplog.at_level(logging.WARNING):
         world_from_file(tmp_path / "sunk.ply")

@@ -46,7 +46,8 @@ WIDEST_PLAUSIBLE_M = 10_000.0
 LOW_WORLD_TOP_M = 0.6
 LOW_WORLD_TALLEST_M = 2.0
 # A file in survey heights (a scan's terrain 100 m up) floats over the renderer's ground plane
-# z = 0, or sinks under it: 19 in 20 vertices above this, or 9 in 10 below the ground.
+# z = 0, or sinks under it: its lowest vertex above this (a tree model's trunk stands on the
+# ground), or 9 in 10 below the ground.
 FLOATING_M = 1.0
 SUNK_SHARE = 0.9
 # Every view draws every triangle: about 0.1 ms per 1,000 on the 2-core x86 development machine
@@ -632,11 +633,11 @@ def _warn_of_a_doubtful_world(path: Path, world: World) -> None:
     obstacles = world.obstacles()
     tops = float(np.percentile(obstacles[..., 2].max(axis=1), 90)) if len(obstacles) else 0.0
     tallest = float(world.triangles[..., 2].max())
-    lowest = float(np.percentile(world.triangles[..., 2], 5))
+    lowest = float(world.triangles[..., 2].min())
     if lowest > FLOATING_M:
-        log.warning("%s: 19 in 20 of its vertices lie more than %.2f m above the ground plane "
-                    "z = 0, where the lens is 0.3 m up: if its heights are a survey's, move it "
-                    "down so its ground is at z = 0", path, lowest)
+        log.warning("%s: nothing in it comes nearer than %.2f m to the ground plane z = 0, "
+                    "where the lens is 0.3 m up: if its heights are a survey's, move it down "
+                    "so its ground is at z = 0", path, lowest)
     if len(world.triangles) > MANY_TRIANGLES:
         log.warning("%s has %d triangles, and every view draws them all (about 0.1 ms per "
                     "1,000 on a 2-core x86 machine): decimating it to a few hundred thousand "
