@@ -283,3 +283,6 @@ def test_antcar_worlds_checks_a_world_file_before_any_run(tmp_path, capsys, kit)
     assert "the nest (50, 50) lies outside" in capsys.readouterr().err
     assert antcar(["worlds", "--world-file", str(tmp_path / "none.ply")]) == 1
     assert "none.ply" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # a file or families, not both
+        antcar(["worlds", "--world-file", str(seville), "--family", "city"])
+    assert "not allowed with argument" in capsys.readouterr().err

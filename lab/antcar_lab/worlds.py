@@ -59,9 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int,
                         help="world and nest seed to render (default: each family's first "
                              "test seed)")
-    parser.add_argument("--family", action="append", choices=suite.NAMES,
-                        help="only this family (repeatable; default: all)")
-    add_world_file(parser, "describe (and with --render draw) this world file instead")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--family", action="append", choices=suite.NAMES,
+                       help="only this family (repeatable; default: all)")
+    add_world_file(which, "describe (and with --render draw) this world file instead")
     add_world_placement(parser, "[sim]", "the --world-file's nest (default: the one the "
                         "closed-loop experiments choose for --seed)",
                         scale_help="the --world-file's scale (default 1)")
