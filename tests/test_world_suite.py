@@ -272,6 +272,7 @@ def test_antcar_worlds_checks_a_world_file_before_any_run(tmp_path, capsys, kit)
     nest = np.array([row["nest"]])
     assert row["nest_clearance_m"] == pytest.approx(world.clearance(nest)[0], abs=0.01)
     assert row["walks_clear"] and row["nest_clearance_m"] >= 8.0 and row["releases_fit"]
+    assert row["warnings"] == []
     for part in ("view", "top"):
         assert (tmp_path / "pictures" / f"seville_{part}.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -279,6 +280,7 @@ def test_antcar_worlds_checks_a_world_file_before_any_run(tmp_path, capsys, kit)
     text = capsys.readouterr().out
     assert "10.4 x 10.3 m" in text and "0.48 m (9 in 10)" in text
     assert "--nest X,Y chooses another spot" in text and "--reach M brings them in" in text
+    assert "warning: " in text and "built for an ant's eye" in text  # the loader's, in the report
     assert antcar(["worlds", "--world-file", str(seville), "--nest", "50,50"]) == 1
     assert "the nest (50, 50) lies outside" in capsys.readouterr().err
     assert antcar(["worlds", "--world-file", str(tmp_path / "none.ply")]) == 1

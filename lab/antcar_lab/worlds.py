@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 import time
@@ -206,7 +207,19 @@ def _file_text(row: dict) -> str:
         + ("room for the releases out to 18 m" if row["releases_fit"] else
            f"the farthest releases (8-{row['reach_m']:g} m) start off the world; --reach M "
            "brings them in"),
+        *(f"  warning: {message}" for message in row["warnings"]),
     ])
+
+
+class _Warnings(logging.Handler):
+    """The warnings logged while a world file is loaded and its nest chosen, for the report."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(record.getMessage())
 
 
 def _run_file(args: argparse.Namespace) -> int:
@@ -214,10 +227,15 @@ def _run_file(args: argparse.Namespace) -> int:
 
     scale = 1.0 if args.world_scale is None else args.world_scale
     seed = 0 if args.seed is None else args.seed
+    warnings = _Warnings()
+    loggers = [logging.getLogger(name) for name in
+               ("antcar_camera.sim.world", "antcar_lab.closed_loop.protocol")]
+    for logger in loggers:
+        logger.addHandler(warnings)
     try:
         path = Path(args.world_file)
         world = world_from_file(path, scale, up=args.world_up or "z")
-        row = describe_file(world, path, seed, args.nest)
+        row = describe_file(world, path, seed, args.nest) | {"warnings": warnings.messages}
         if args.render:
             args.render.mkdir(parents=True, exist_ok=True)
             paths = render_world(world, path.stem, path.name,
@@ -226,6 +244,9 @@ def _run_file(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as error:  # the loader's errors name the file
         print(f"antcar worlds: {error}", file=sys.stderr)
         return 1
+    finally:
+        for logger in loggers:
+            logger.removeHandler(warnings)
     print(json.dumps(row, indent=2) if args.json else _file_text(row))
     return 0
 
