@@ -45,7 +45,7 @@ import zenoh
 
 from antcar import intake
 from antcar.messages import Message, MessageError
-from antcar.repeats import repeat_note
+from antcar.repeats import count_repeat
 from antcar.topics import TOPICS, key, topic_key  # noqa: F401 (the bus's names)
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
@@ -269,9 +269,8 @@ class Bus:
             return intake.accepted(cls, sample.payload.to_bytes(), self.config.max_payload_bytes,
                                    self.config.max_future_s)
         except MessageError as exc:
-            self.rejected[topic] += 1
             self.rejected_fields[f"{exc.message_type}.{exc.field}"] += 1
-            note = repeat_note(self.rejected[topic])
+            note = count_repeat(self.rejected, topic)
             if note is not None:
                 log.warning("%s: dropped a message on %s: %s%s", self.service, topic, exc, note)
             return None

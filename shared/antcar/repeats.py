@@ -9,6 +9,7 @@ journal. So the first `IN_FULL` occurrences of one fault are logged, then the 10
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 IN_FULL = 3
 
@@ -23,3 +24,9 @@ def repeat_note(count: int) -> str | None:
     if 10 ** round(math.log10(count)) == count:
         return f" (the {count:,}th so far)"
     return None
+
+
+def count_repeat(counter: Counter, key: str) -> str | None:
+    """Count one more occurrence of fault `key` in `counter`; its `repeat_note`."""
+    counter[key] += 1
+    return repeat_note(counter[key])

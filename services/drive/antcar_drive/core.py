@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 from antcar.lockstep import FREE_RUNNING, SimClock
 from antcar.messages import Control, DriveCommand, Pose
-from antcar.repeats import repeat_note
+from antcar.repeats import count_repeat
 from antcar_drive.arbiter import CONTACT, ESTOP, WATCHDOG, CommandArbiter, Decision
 from antcar_drive.lateness import Lateness
 from antcar_drive.motors import Motors, SimMotors
@@ -166,8 +166,7 @@ class DriveCore:
         return False
 
     def _drop(self, reason: str, text: str) -> bool:
-        self.dropped[reason] += 1
-        note = repeat_note(self.dropped[reason])
+        note = count_repeat(self.dropped, reason)
         if note is not None:
             log.warning("dropped: %s%s", text, note)
         return False

@@ -21,7 +21,7 @@ import numpy as np
 from antcar.lockstep import StepAnswers
 from antcar.messages import MODES, HomeVector, Thumbnail
 from antcar.pn_code import PNCode
-from antcar.repeats import repeat_note
+from antcar.repeats import count_repeat
 from antcar_mushroom.labelling import Labeller, ViewSpacing
 from antcar_mushroom.labels import MBON_NAMES, Label
 from antcar_mushroom.memory_file import MemoryFileError
@@ -241,8 +241,7 @@ class MushroomCore:
         return True
 
     def _reject(self, step: int, problem: str) -> bool:
-        self.counts["rejected_thumbnails"] += 1
-        note = repeat_note(self.counts["rejected_thumbnails"])
+        note = count_repeat(self.counts, "rejected_thumbnails")
         if note is not None:
             log.error("dropped thumbnail step %d: %s%s", step, problem, note)
         return False

@@ -40,7 +40,7 @@ from antcar.messages import (
     MessageError,
     Thumbnail,
 )
-from antcar.repeats import repeat_note
+from antcar.repeats import count_repeat
 from antcar.service import main
 from antcar_mushroom.core import Answer
 from antcar_mushroom.fleet_core import FleetCore
@@ -128,8 +128,7 @@ class FleetService:
             config = self._bus.config
             return intake.accepted(cls, payload, config.max_payload_bytes, config.max_future_s)
         except MessageError as exc:
-            self.rejected[cls.TYPE] += 1
-            note = repeat_note(self.rejected[cls.TYPE])
+            note = count_repeat(self.rejected, cls.TYPE)
             if note is not None:
                 log.warning("dropped a message on %s: %s%s", key, exc, note)
             return None
@@ -138,8 +137,7 @@ class FleetService:
         try:
             return self.fleet.robot(robot_of(key))
         except ValueError as exc:
-            self.rejected["robot_name"] += 1
-            note = repeat_note(self.rejected["robot_name"])
+            note = count_repeat(self.rejected, "robot_name")
             if note is not None:
                 log.warning("ignored %s: %s%s", key, exc, note)
             return None

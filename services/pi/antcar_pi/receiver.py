@@ -50,7 +50,7 @@ import pynmea2
 from pyubx2 import NMEA_PROTOCOL, UBX_PROTOCOL, UBXReader
 from pyubx2.ubxhelpers import calc_checksum
 
-from antcar.repeats import repeat_note
+from antcar.repeats import count_repeat
 
 log = logging.getLogger("antcar_pi.receiver")
 
@@ -254,8 +254,7 @@ class StreamReceiver:
         try:
             epochs = handle(*inputs)
         except RejectedInput as exc:
-            self.counters[exc.kind] += 1
-            note = repeat_note(self.counters[exc.kind])
+            note = count_repeat(self.counters, exc.kind)
             if note is not None:
                 log.warning("%s: rejected (%s): %s%s", self.name, exc.kind, exc, note)
             return
