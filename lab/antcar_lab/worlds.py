@@ -42,11 +42,11 @@ import numpy as np
 
 from antcar_camera.sim import suite
 from antcar_camera.sim.render import FisheyeRenderer
+from antcar_camera.sim.world import LENS_HEIGHT_M
 from antcar_lab.cli_options import add_world_file, add_world_placement
 
 WALK_RADIUS_M = 8.0  # the paper-scale learning walks
 REACH_M = 18.0  # the farthest release points
-CAMERA_HEIGHT_M = 0.3
 VIEW_SIZE = 64
 PANORAMA_DEG_PER_PX = 0.5
 TOP_HALF_M = 40.0  # the top view shows the nest's surroundings out to this distance
@@ -84,7 +84,7 @@ def panorama(world, x: float, y: float, heading: float = 0.0) -> np.ndarray:
     about ``heading``), resampled from a 512 px fisheye render at (x, y)."""
     size = 512
     fisheye = FisheyeRenderer(world, size=size, supersample=1,
-                              camera_height=CAMERA_HEIGHT_M).render(x, y, heading)
+                              camera_height=LENS_HEIGHT_M).render(x, y, heading)
     azimuth = np.radians(np.arange(180.0, -180.0, -PANORAMA_DEG_PER_PX))
     zenith = np.radians(np.arange(0.0, 110.0, PANORAMA_DEG_PER_PX))
     rho = zenith[:, None] / math.radians(110.0) * (size / 2)
@@ -122,7 +122,7 @@ def render_world(world, name: str, about: str, nest: tuple[float, float], out: P
     from matplotlib.collections import PolyCollection
 
     view = FisheyeRenderer(world, size=VIEW_SIZE, supersample=2,
-                           camera_height=CAMERA_HEIGHT_M).render(*nest, 0.0)
+                           camera_height=LENS_HEIGHT_M).render(*nest, 0.0)
     title = f"{name} ({about}), nest ({nest[0]:.1f}, {nest[1]:.1f})"
 
     fig, (pano_ax, view_ax) = plt.subplots(1, 2, figsize=(10, 2.2),
@@ -169,18 +169,19 @@ def describe_file(world, path: Path, seed: int, nest: tuple[float, float] | None
         nest = choose_nest(world, WALK_RADIUS_M, REACH_M, seed)
     world.check_nest(nest)
     x_min, y_min, x_max, y_max = world.bounds
-    obstacles = world.obstacles()
-    tops = obstacles[..., 2].max(axis=1) if len(obstacles) else np.zeros(1)
+    tops = world.obstacle_tops()
+    obstacle_triangles = len(tops)
+    tops = tops if len(tops) else np.zeros(1)
     clearance = float(world.clearance(np.array([nest], float))[0])
     room = float(min(nest[0] - x_min, x_max - nest[0], nest[1] - y_min, y_max - nest[1]))
     return {"file": str(path), "triangles": int(len(world.triangles)),
-            "obstacle_triangles": int(len(obstacles)),
+            "obstacle_triangles": obstacle_triangles,
             "bounds": [round(b, 2) for b in world.bounds],
             "size_m": [round(x_max - x_min, 2), round(y_max - y_min, 2)],
             "obstacle_top_m": {"median": round(float(np.median(tops)), 2),
                                "p90": round(float(np.percentile(tops, 90)), 2),
                                "max": round(float(tops.max()), 2)},
-            "lens_height_m": CAMERA_HEIGHT_M,
+            "lens_height_m": LENS_HEIGHT_M,
             "nest": [round(float(c), 2) for c in nest], "seed": seed,
             "nest_clearance_m": round(clearance, 2) if math.isfinite(clearance) else None,
             "walk_radius_m": WALK_RADIUS_M, "walks_clear": clearance >= WALK_RADIUS_M,
@@ -200,11 +201,11 @@ def _file_text(row: dict) -> str:
         f"{tops['max']:.2f} m (highest); the lens is {row['lens_height_m']:g} m up",
         f"  nest ({row['nest'][0]:.2f}, {row['nest'][1]:.2f}) (seed {row['seed']}): "
         f"{clearance} from the nearest object, "
-        + ("clear of the 8 m walks" if row["walks_clear"] else
+        + (f"clear of the {row['walk_radius_m']:g} m walks" if row["walks_clear"] else
            f"so the {row['walk_radius_m']:g} m walks pass through objects (--nest X,Y chooses "
            "another spot)"),
         f"  {row['room_to_bounds_m']:.1f} m to the bounds: "
-        + ("room for the releases out to 18 m" if row["releases_fit"] else
+        + (f"room for the releases out to {row['reach_m']:g} m" if row["releases_fit"] else
            f"the farthest releases (8-{row['reach_m']:g} m) start off the world; --reach M "
            "brings them in"),
         *(f"  warning: {message}" for message in row["warnings"]),

@@ -36,14 +36,14 @@ DEFAULT_GREY = 0.5
 GROUND_SURFACE_M = 0.02
 GROUND_SURFACE_REACH_M = 1.0
 BELOW_GROUND_M = 0.05  # vertices lower than this count as below the ground (a warning)
+LENS_HEIGHT_M = 0.3  # the robot's lens above the ground ([camera.sim] camera_height's default)
 # A world file has no units. One wider than this is most likely in millimetres or centimetres
-# (an STL from CAD); one where 9 in 10 obstacle triangles top out lower than twice the robot's
-# lens (the [camera.sim] camera_height default, 0.3 m) and nothing stands 2 m tall is built for
-# an ant's eye, as Seville is (0.48 m and 1.63 m at scale 1; the suite's families 10-16 m). A
-# scan's terrain makes most triangles low, so the tallest thing has the last word. Both are
-# warned of.
+# (an STL from CAD); one where 9 in 10 obstacle triangles top out lower than twice the lens and
+# nothing stands 2 m tall is built for an ant's eye, as Seville is (0.48 m and 1.63 m at scale
+# 1; the suite's families 10-16 m). A scan's terrain makes most triangles low, so the tallest
+# thing has the last word. Both are warned of.
 WIDEST_PLAUSIBLE_M = 10_000.0
-LOW_WORLD_TOP_M = 0.6
+LOW_WORLD_TOP_M = 2 * LENS_HEIGHT_M
 LOW_WORLD_TALLEST_M = 2.0
 # A file in survey heights (a scan's terrain 100 m up) floats over the renderer's ground plane
 # z = 0, or sinks under it: its lowest vertex above this (a tree model's trunk stands on the
@@ -245,6 +245,10 @@ class World:
         `GROUND_SURFACE_REACH_M` (a file's ground plane or a path; without this every spot of a
         world that models its ground lies inside an obstacle's footprint)."""
         return self.triangles[self._obstacle]
+
+    def obstacle_tops(self) -> np.ndarray:
+        """The height (M,) of each obstacle triangle's highest corner (`obstacles`)."""
+        return self.obstacles()[..., 2].max(axis=1)
 
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """Horizontal distance (m) from each (x, y) point (N, 2) to the nearest obstacle's
@@ -630,14 +634,14 @@ def _warn_of_a_doubtful_world(path: Path, world: World) -> None:
     renders slowly: say so."""
     x_min, y_min, x_max, y_max = world.bounds
     across = max(x_max - x_min, y_max - y_min)
-    obstacles = world.obstacles()
-    tops = float(np.percentile(obstacles[..., 2].max(axis=1), 90)) if len(obstacles) else 0.0
+    tops = world.obstacle_tops()
+    tops = float(np.percentile(tops, 90)) if len(tops) else 0.0
     tallest = float(world.triangles[..., 2].max())
     lowest = float(world.triangles[..., 2].min())
     if lowest > FLOATING_M:
         log.warning("%s: nothing in it comes nearer than %.2f m to the ground plane z = 0, "
-                    "where the lens is 0.3 m up: if its heights are a survey's, move it down "
-                    "so its ground is at z = 0", path, lowest)
+                    "where the lens is %g m up: if its heights are a survey's, move it down "
+                    "so its ground is at z = 0", path, lowest, LENS_HEIGHT_M)
     if len(world.triangles) > MANY_TRIANGLES:
         log.warning("%s has %d triangles, and every view draws them all (about 0.1 ms per "
                     "1,000 on a 2-core x86 machine): decimating it to a few hundred thousand "
@@ -648,10 +652,10 @@ def _warn_of_a_doubtful_world(path: Path, world: World) -> None:
                     "0.001 ([sim] world_scale), centimetres 0.01", path, across)
     elif tops < LOW_WORLD_TOP_M and tallest < LOW_WORLD_TALLEST_M:
         log.warning("%s: 9 in 10 of its triangles top out below %.2f m, under twice the "
-                    "robot's lens height (0.3 m), and the tallest thing stands %.2f m, so its "
+                    "robot's lens height (%g m), and the tallest thing stands %.2f m, so its "
                     "views are mostly sky: if it is in other units or built for an ant's eye, "
                     "scale it up with --world-scale S ([sim] world_scale; the kit's Seville "
-                    "needs 30)", path, tops, tallest)
+                    "needs 30)", path, tops, LENS_HEIGHT_M, tallest)
 
 
 def _with_nest(path: Path, world: World, nest: tuple[float, float] | None) -> World:
