@@ -136,14 +136,13 @@ def release_points(world, nest: tuple[float, float], count: int, inner: float,
                         "%.2f m: taking the most open one, %.2f m clear", distance, nest,
                         clearance_m, clearance)
         points.append((float(x), float(y), float(rng.uniform(-math.pi, math.pi))))
-    x_min, y_min, x_max, y_max = world.bounds
-    outside = [p for p in points if not (x_min <= p[0] <= x_max and y_min <= p[1] <= y_max)]
+    outside = int((~world.contains([p[:2] for p in points])).sum())
     if outside:
+        x_min, y_min, x_max, y_max = world.bounds
         log.warning("%d of %d release points (up to %.1f m from the nest) lie outside the "
                     "world's bounds, %.0f x %.0f m: the car starts off the world and sees it from "
                     "outside. A smaller world needs shorter releases (--reach, or --quick)",
-                    len(outside), count, max_distance, x_max - x_min,
-                    y_max - y_min)
+                    outside, count, max_distance, x_max - x_min, y_max - y_min)
     return points
 
 

@@ -223,6 +223,13 @@ class World:
                              "(x_min, y_min, x_max, y_max) with min < max")
         self.bounds = (x_min, y_min, x_max, y_max)
 
+    def contains(self, points) -> np.ndarray:
+        """Whether each (x, y) of `points` (N, 2) lies within the bounds (edges included)."""
+        points = np.asarray(points, float).reshape(-1, 2)
+        x_min, y_min, x_max, y_max = self.bounds
+        return ((x_min <= points[:, 0]) & (points[:, 0] <= x_max)
+                & (y_min <= points[:, 1]) & (points[:, 1] <= y_max))
+
     def check_nest(self, nest: tuple[float, float]) -> None:
         """Refuse a nest (x, y) that is not a finite point within the bounds: views from off
         the world are of its edge or of the sky, and no homing figure means anything there."""
@@ -230,7 +237,7 @@ class World:
         x_min, y_min, x_max, y_max = self.bounds
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"the nest ({x}, {y}) must be a finite point in metres")
-        if not (x_min <= x <= x_max and y_min <= y <= y_max):
+        if not self.contains([x, y])[0]:
             raise ValueError(f"the nest ({x:g}, {y:g}) lies outside the world {self.name}, whose "
                              f"bounds are x {x_min:g} to {x_max:g} and y {y_min:g} to {y_max:g} m")
 
