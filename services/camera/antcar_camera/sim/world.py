@@ -68,7 +68,9 @@ class _Footprints:
         self.centroids, self.reach = _centroids_and_reach(self.footprints)
         self.tree = cKDTree(self.centroids) if len(self.footprints) else None
         cutoff = np.quantile(self.reach, 0.999) if len(self.reach) else 0.0
-        self.wide = self.reach > max(cutoff, 1e-9)
+        wide = self.reach > max(cutoff, 1e-9)
+        self.wide = np.flatnonzero(wide)
+        self.narrow_reach = float(self.reach[~wide].max(initial=0.0))
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         """Horizontal distance from each (x, y) point (N, 2) to the nearest footprint (0 inside
@@ -82,12 +84,10 @@ class _Footprints:
         # bound plus the narrow triangles' largest reach holds every narrow one that can pass;
         # the few wide ones, which would make that ball as wide as the world, always are.
         bound = self.tree.query(points)[0] + 1e-9
-        narrow_reach = self.reach[~self.wide].max(initial=0.0)
-        wide = np.flatnonzero(self.wide)
         nearest = np.empty(len(points))
         for i, (p, near) in enumerate(zip(points, self.tree.query_ball_point(
-                points, bound + narrow_reach), strict=True)):
-            near = np.concatenate([np.asarray(near, dtype=np.intp), wide])
+                points, bound + self.narrow_reach), strict=True)):
+            near = np.concatenate([np.asarray(near, dtype=np.intp), self.wide])
             near = near[np.linalg.norm(p - self.centroids[near], axis=-1)
                         - self.reach[near] <= bound[i]]
             nearest[i] = _distance_to(p, self.footprints[near])
@@ -102,15 +102,14 @@ class _Footprints:
         near_any = np.zeros(len(points), bool)
         if self.tree is None:
             return near_any
-        reach = distance + self.reach[~self.wide].max(initial=0.0) + 1e-9
-        wide = np.flatnonzero(self.wide)
+        reach = distance + self.narrow_reach + 1e-9
         centroid_m = self.tree.query(points, distance_upper_bound=reach)[0]
-        wide_m = (np.linalg.norm(points[:, None] - self.centroids[wide], axis=-1)
-                  - self.reach[wide]).min(axis=1, initial=np.inf)
+        wide_m = (np.linalg.norm(points[:, None] - self.centroids[self.wide], axis=-1)
+                  - self.reach[self.wide]).min(axis=1, initial=np.inf)
         for i in np.flatnonzero(np.isfinite(centroid_m) | (wide_m < distance + 1e-9)):
             p = points[i]
             near = np.concatenate([np.asarray(self.tree.query_ball_point(p, reach), np.intp),
-                                   wide])
+                                   self.wide])
             near = near[np.linalg.norm(p - self.centroids[near], axis=-1)
                         - self.reach[near] < distance + 1e-9]
             near_any[i] = near.size > 0 and _distance_to(p, self.footprints[near]) < distance
