@@ -22,7 +22,7 @@ Two users:
 
 Both ask `World.body_touches`, which measures only the footprints that could be within a
 radius, rather than each pose's distance to the nearest (`body_clearance`): the same answers,
-20-38 times faster along the development runs' tracks (sixteenth session).
+with less work.
 """
 
 from __future__ import annotations

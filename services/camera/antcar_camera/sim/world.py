@@ -50,9 +50,8 @@ LOW_WORLD_TALLEST_M = 2.0
 # ground), or 9 in 10 below the ground.
 FLOATING_M = 1.0
 SUNK_SHARE = 0.9
-# Every view draws every triangle: about 0.1 ms per 1,000 on the 2-core x86 development machine
-# (city seed 3 tiled to 12,000-620,000 triangles, 64 px views), so a scan of millions of
-# triangles renders a paper-scale run in hours. Above this many the loader says so.
+# Every view draws every triangle, so a view's time grows with their count, and a scan of
+# millions of triangles renders a paper-scale run in hours. Above this many the loader says so.
 MANY_TRIANGLES = 500_000
 
 
@@ -649,10 +648,9 @@ def _warn_of_a_doubtful_world(path: Path, world: World) -> None:
                     "where the lens is %g m up: if its heights are a survey's, move it down "
                     "so its ground is at z = 0", path, lowest, LENS_HEIGHT_M)
     if len(world.triangles) > MANY_TRIANGLES:
-        log.warning("%s has %d triangles, and every view draws them all (about 0.1 ms per "
-                    "1,000 on a 2-core x86 machine): decimating it to a few hundred thousand "
-                    "(Blender's Decimate modifier, MeshLab) keeps the runs short", path,
-                    len(world.triangles))
+        log.warning("%s has %d triangles, and every view draws them all: decimating it to a "
+                    "few hundred thousand (Blender's Decimate modifier, MeshLab) keeps the runs "
+                    "short", path, len(world.triangles))
     if across > WIDEST_PLAUSIBLE_M:
         log.warning("%s is %.0f m across: if its units are millimetres, pass --world-scale "
                     "0.001 ([sim] world_scale), centimetres 0.01", path, across)
