@@ -69,25 +69,25 @@ def test_fast_car_over_nmea_in_either_sentence_order(tmp_path, protocol):
 
 
 def test_a_logger_that_sends_rmc_alone_has_its_positions_taken_from_the_rmc(tmp_path):
-    """No GGA, GNS or NAV-PVT: every RMC after the first is an epoch, with no HDOP (so the
-    filter takes the receiver for a poor one) and its own speed and course."""
+    """No GGA, GNS or NAV-PVT: every RMC is an epoch (the first once the second shows that no
+    GGA of its time came), with no HDOP (so the filter takes the receiver for a poor one) and
+    its own speed and course."""
     run, result = replay_car(tmp_path, 6, protocol="nmea-rmc")
     summary = result.summary()
     assert set(result.receiver["used"]) == {"RMC", "VTG"}
-    # the first RMC waits for a GGA that never comes
-    assert summary["fixes"] == result.receiver["epochs"] == len(run.truth) - 1
+    assert summary["fixes"] == result.receiver["epochs"] == len(run.truth)
     assert summary["valid_moving_share"] >= 0.95 and summary["restarts"] <= 2
     errors = np.degrees([abs((math.radians(r.heading_deg) - truth[3] + math.pi) % (2 * math.pi)
                              - math.pi)
-                         for r, truth in zip(result.records, run.truth[1:], strict=True)
+                         for r, truth in zip(result.records, run.truth, strict=True)
                          if r.valid])
     assert np.median(errors) <= 5.0
     assert abs(summary["filtered_path_m"] / summary["fixes_path_m"] - 1) <= 0.10
 
 
-def test_an_rmc_is_never_a_position_in_a_stream_with_gga(tmp_path):
-    """In the u-blox order the first RMC comes before any GGA: it must not become an epoch of
-    its own, nor make the GGA of its time a duplicate."""
+def test_an_rmc_with_the_gga_of_its_time_is_never_a_position_of_its_own(tmp_path):
+    """In the u-blox order each RMC comes before the GGA of its time, the first before any GGA:
+    none may become an epoch of its own, nor make the GGA of its time a duplicate."""
     run, result = replay_car(tmp_path, 6, protocol="nmea")
     assert result.receiver["epochs"] == result.receiver["used"]["GGA"] == len(run.truth)
     assert result.receiver["rejected"]["duplicate_epoch"] == 0
@@ -160,14 +160,17 @@ def test_a_car_that_halts_at_junctions_keeps_its_heading_and_its_path(tmp_path):
 
 
 def test_the_replay_summary_marks_each_target_met_missed_or_not_measurable():
-    def summary(valid_share, heading, filtered, fixes):
+    def summary(valid_share, heading, filtered, fixes, moving=10):
         return {"valid_moving_share": valid_share, "heading_vs_course_median_deg": heading,
-                "filtered_path_m": filtered, "fixes_path_m": fixes}
+                "filtered_path_m": filtered, "fixes_path_m": fixes, "moving_epochs": moving}
 
     met = {name: t["met"] for name, t in targets(summary(0.95, 5.0, 90.0, 100.0)).items()}
     assert met == dict.fromkeys(TARGETS, True)  # each limit is inclusive
     missed = targets(summary(0.94, 5.1, 111.0, 100.0))
     assert [t["met"] for t in missed.values()] == [False, False, False]
     assert missed["path_vs_fixes"]["measured"] == pytest.approx(0.11)
-    static = targets(summary(None, None, 0.0, 0.0))  # no moving epoch, no path
+    static = targets(summary(None, None, 0.0, 0.0, moving=0))  # no moving epoch, no path
     assert [t["met"] for t in static.values()] == [None, None, None]
+    # a receiver that never moves: its fixes' jitter is no path for the filter to follow
+    jitter = targets(summary(None, None, 3.0, 5.0, moving=0))
+    assert jitter["path_vs_fixes"] == {"measured": None, "limit": 0.1, "met": None}

@@ -120,7 +120,7 @@ def test_nav_pvt_gives_rtk_quality_and_hacc():
     pvt = UBXMessage("NAV", "NAV-PVT", GET, year=2024, month=5, day=1, hour=10, min=0,
                      second=1, validDate=1, validTime=1, fixType=3, gnssFixOk=1, carrSoln=2,
                      numSV=25, lat=43.2333123, lon=5.4369456, hMSL=12000, hAcc=14)
-    # the same epoch also as GGA: the first message wins, the other is a duplicate
+    # the same epoch also as GGA: the first message wins, the other is skipped, not a fault
     data = pvt.serialize() + gga("100001.00")
     epochs, receiver = read(data)
     assert len(epochs) == 1
@@ -129,7 +129,10 @@ def test_nav_pvt_gives_rtk_quality_and_hacc():
     assert epoch.sigma_east == pytest.approx(0.014) and epoch.altitude == pytest.approx(12.0)
     assert epoch.latitude == pytest.approx(43.2333123)
     assert epoch.receiver_time_s == 36001.0
-    assert receiver.status()["rejected"]["duplicate_epoch"] == 1
+    status = receiver.status()
+    assert status["rejected"]["duplicate_epoch"] == 0
+    assert status["skipped"] == {"GGA (epoch given by NAV-PVT)": 1}
+    assert status["used"] == {"NAV-PVT": 1}
 
 
 def test_receiver_clock_counts_midnight_but_not_a_step_back():
@@ -182,20 +185,22 @@ def test_nav_pvt_carries_its_speed_accuracy():
 
 
 def test_an_rmc_only_stream_takes_its_fix_quality_from_status_then_mode():
-    """From the second RMC of a stream without GGA: status V (void) is no fix whatever the mode
-    says (the Haicom's void RMCs carry mode A), A with mode D is DGPS, A without a mode (NMEA
-    before 2.3) autonomous; speed and course are of the same sentence."""
+    """In a stream without GGA: status V (void) is no fix whatever the mode says (the Haicom's
+    void RMCs carry mode A), A with mode D is DGPS, A without a mode (NMEA before 2.3)
+    autonomous; speed and course are of the same sentence. The first RMC, a fix, is an epoch
+    once the next sentence shows that no GGA of its time came."""
     def rmc_of(time: str, status: str, mode: str) -> bytes:
         return nmea(f"GPRMC,{time},{status},4313.99800,N,00526.21400,E,3.0,45.0,010626,,,{mode}"
                     .rstrip(","))
 
     epochs, receiver = read(rmc_of("120000.00", "A", "A") + rmc_of("120001.00", "V", "A")
                             + rmc_of("120002.00", "A", "D") + rmc_of("120003.00", "A", ""))
-    assert [(e.source, e.quality, e.has_position) for e in epochs] == [
-        ("RMC", 0, False), ("RMC", 2, True), ("RMC", 1, True)]
-    assert epochs[1].receiver_course_deg == 45.0 and epochs[1].motion_age_s == 0.0
-    assert epochs[1].receiver_speed == pytest.approx(3.0 * 0.514444)
-    assert epochs[1].utc_unix_s is not None and receiver.status()["epochs"] == 3
+    assert [(e.source, e.receiver_time_s, e.quality, e.has_position) for e in epochs] == [
+        ("RMC", 43200.0, 1, True), ("RMC", 43201.0, 0, False), ("RMC", 43202.0, 2, True),
+        ("RMC", 43203.0, 1, True)]
+    assert epochs[2].receiver_course_deg == 45.0 and epochs[2].motion_age_s == 0.0
+    assert epochs[2].receiver_speed == pytest.approx(3.0 * 0.514444)
+    assert epochs[2].utc_unix_s is not None and receiver.status()["epochs"] == 4
 
 
 def test_gns_is_a_position_with_the_best_constellation_mode():
@@ -203,7 +208,40 @@ def test_gns_is_a_position_with_the_best_constellation_mode():
     void = nmea("GNGNS,120001.00,,,,,NN,03,99.0,,,,,V")
     epochs, receiver = read(gns + void + gga("120001.00"))
     assert [(e.source, e.quality, e.hdop) for e in epochs] == [("GNS", 4, 0.9), ("GNS", 0, 99.0)]
-    assert receiver.status()["rejected"]["duplicate_epoch"] == 1  # the GGA of the same epoch
+    status = receiver.status()  # the GGA of the same epoch: the same solution told twice
+    assert status["rejected"]["duplicate_epoch"] == 0
+    assert status["skipped"]["GGA (epoch given by GNS)"] == 1 and "GGA" not in status["used"]
+
+
+def test_a_repeated_sentence_is_a_duplicate_but_another_talkers_is_skipped():
+    """GPGGA, then GAGGA of the same time (a receiver that sends one a constellation, as the
+    Telit PLS83-W of gpsd's logs), then the GPGGA again."""
+    galileo = nmea("GA" + gga("120000.00")[3:-5].decode())  # GNGGA body as GAGGA
+    epochs, receiver = read(gga("120000.00") + galileo + gga("120000.00"))
+    assert len(epochs) == 1
+    status = receiver.status()
+    assert status["skipped"] == {"GGA (epoch given by GGA)": 1}
+    assert status["rejected"]["duplicate_epoch"] == 1 and status["used"]["GGA"] == 1
+
+
+def test_empty_sentences_of_a_receiver_without_a_fix_are_skipped_not_malformed():
+    """The empty GGA and RMC a searching receiver sends (gpsd's BT-451, Foretrex 201, Telit
+    HE910 logs) are valid NMEA; a fix without a time still is a malformed sentence, and an
+    empty GGA quality (the MyGuide 3100's) is no fix."""
+    empty = (nmea("GPGGA,,,,,,0,00,99.99,,,,,,") + nmea("GPRMC,,V,,,,,,,,,,N")
+             + nmea("GPGGA,,,,,,,,,,M,,M,,") + nmea("GNGNS,,,,,,NN,00,,,,,,V")
+             + nmea("GPGST,,,,,,,,"))
+    no_quality = gga("120001.00", quality="")
+    fix_without_time = gga("", quality=1)
+    epochs, receiver = read(empty + no_quality + fix_without_time)
+    status = receiver.status()
+    assert status["skipped"] == {"GGA (empty: no fix, no time)": 2,
+                                 "RMC (empty: no fix, no time)": 1,
+                                 "GNS (empty: no fix, no time)": 1,
+                                 "GST (empty: no fix, no time)": 1}
+    assert [(e.receiver_time_s, e.quality, e.has_position) for e in epochs] == [
+        (43201.0, 0, False)]
+    assert status["rejected"]["malformed"] == 1 and status["used"] == {"GGA": 1}
 
 
 def nav(name: str, itow_ms: int, **fields) -> bytes:
@@ -292,4 +330,42 @@ def test_an_rmc_with_a_garbled_date_is_rejected_and_the_date_kept():
     garbled = nmea("GPRMC,120001.00,A,4313.99800,N,00526.21400,E,3.0,45.0,nan,,,A")
     epochs, receiver = read(good + garbled + gga("120002.00"))
     assert receiver.status()["rejected"]["malformed"] == 1
-    assert [e.source for e in epochs] == ["GGA"] and epochs[0].utc_unix_s == 1780315202.0
+    # the good RMC had no GGA of its time: a fix of its own
+    assert [e.source for e in epochs] == ["RMC", "GGA"] and epochs[1].utc_unix_s == 1780315202.0
+
+
+def boat_rmc(time: str, status: str = "A") -> bytes:
+    """An RMC at the GGA helper's position, 5.2 kn on 77.3°."""
+    return nmea(f"GPRMC,{time},{status},4313.99800,N,00526.21400,E,5.2,77.3,010626,,,A")
+
+
+def test_an_rmc_between_the_ggas_is_a_fix_of_its_own():
+    """GGA every 4 s, RMC every 2 s between them (the Humminbird of gpsd's logs): each RMC with
+    no GGA of its time is an epoch, with the newest GGA's HDOP; one with its GGA is not."""
+    data = (boat_rmc("120001.00") + gga("120002.00", hdop="0.9") + boat_rmc("120003.00")
+            + boat_rmc("120005.00") + gga("120006.00") + boat_rmc("120006.00", status="V"))
+    epochs, receiver = read(data)
+    assert [(e.source, e.receiver_time_s) for e in epochs] == [
+        ("RMC", 43201.0), ("GGA", 43202.0), ("RMC", 43203.0), ("RMC", 43205.0),
+        ("GGA", 43206.0)]
+    assert epochs[2].hdop == 0.9 and epochs[2].satellites == 12
+    assert epochs[2].motion_age_s == 0.0 and epochs[2].receiver_course_deg == 77.3
+    assert receiver.status()["epochs"] == 5
+
+
+def test_an_rmc_that_is_not_of_its_gga_time_never_stands_in_for_a_gga(caplog):
+    """A B&G Zeus chartplotter stamps its RMC with the time after its position's: once an RMC
+    lies more than a metre from the GGA of its time, before it or after it, a missing GGA is
+    not filled in."""
+    moved = "4313.99900"  # 1.85 m north of the RMC's position
+    for rmc_first in (True, False):
+        pair = ((boat_rmc("120000.00") + gga("120000.00", lat=moved)) if rmc_first
+                else (gga("120000.00", lat=moved) + boat_rmc("120000.00")))
+        epochs, _ = read(pair + boat_rmc("120001.00") + gga("120002.00"))
+        assert [e.source for e in epochs] == ["GGA", "GGA"], rmc_first
+        assert "1.9 m from the GGA/GNS of its time" in caplog.text
+        caplog.clear()
+    # with the RMC at its GGA's position, the missing GGA is filled in
+    epochs, _ = read(gga("120000.00") + boat_rmc("120000.00") + boat_rmc("120001.00")
+                     + gga("120002.00"))
+    assert [e.source for e in epochs] == ["GGA", "RMC", "GGA"]

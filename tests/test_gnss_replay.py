@@ -12,6 +12,7 @@ import threading
 
 import numpy as np
 import pytest
+from helpers_gnss import nmea
 from pyubx2 import SET, UBXMessage, UBXReader
 
 from antcar_pi.replay import replay_log
@@ -122,6 +123,66 @@ def test_walking_log_legs_come_out_west_then_south(kit):
         assert abs((mean - displacement + 180) % 360 - 180) < tolerance, (mean, displacement)
         moved = math.hypot(window[-1].x - window[0].x, window[-1].y - window[0].y)
         assert moved > 0.5 * math.hypot(dx, dy)
+
+
+def nmea_drive(path, rows, rmc_every: int = 1) -> None:
+    """Write a log of (t, x, y, speed, course, fix) rows: exact positions, metres east and
+    north of 43.2 N 5.4 E, each a GGA (quality 0 and no position where `fix` is false), every
+    `rmc_every`-th row preceded by the RMC of its own time (the u-blox order)."""
+    def sentence_time(t):
+        return f"{int(t // 3600) + 10:02d}{int(t % 3600 // 60):02d}{t % 60:05.2f}"
+
+    def latitude_longitude(x, y):
+        lat = 43.2 + math.degrees(y / EARTH_RADIUS)
+        lon = 5.4 + math.degrees(x / (EARTH_RADIUS * math.cos(math.radians(43.2))))
+        return (f"{int(lat):02d}{(lat % 1) * 60:08.5f},N,"
+                f"{int(lon):03d}{(lon % 1) * 60:08.5f},E")
+
+    lines = []
+    for k, (t, x, y, speed, course, fix) in enumerate(rows):
+        at = latitude_longitude(x, y)
+        if k % rmc_every == 0 and fix:
+            lines.append(nmea(f"GPRMC,{sentence_time(t)},A,{at},{speed / 0.514444:.3f},"
+                              f"{course % 360:.2f},010626,,,A"))
+        lines.append(nmea(f"GPGGA,{sentence_time(t)},{at},1,12,0.8,50.0,M,48.0,M,," if fix
+                          else f"GPGGA,{sentence_time(t)},,,,,0,00,99.0,,M,,M,,"))
+    path.write_bytes(b"".join(lines))
+
+
+def test_the_heading_is_scored_against_the_course_of_its_own_time(tmp_path):
+    """GGA at 10 Hz, RMC at 1 Hz (an OxTS RT in gpsd's rst39 log), a car turning at 18°/s: the
+    nine fixes after each RMC carry its course, up to 16° behind the car by the ninth. Each
+    course is scored once, against the filtered heading at its own time."""
+    speed, rate, radius = 5.0, math.radians(18.0), 5.0 / math.radians(18.0)
+    rows = []
+    for k in range(300):
+        t = k * 0.1
+        angle = rate * t  # counter-clockwise round (0, radius)
+        rows.append((t, radius * math.sin(angle), radius - radius * math.cos(angle), speed,
+                     90.0 - math.degrees(angle), True))
+    nmea_drive(tmp_path / "turning.log", rows, rmc_every=10)
+    summary = replay_log(tmp_path / "turning.log").summary()
+    assert summary["moving_epochs"] >= 290 and summary["valid_moving_share"] >= 0.95
+    assert summary["heading_vs_course_median_deg"] <= 2.0
+    courses = [r for r in replay_log(tmp_path / "turning.log").records
+               if r.receiver_motion_age_s == 0.0]
+    assert len(courses) == 30  # one a second: the whole-second fixes carry their own
+
+
+def test_the_filtered_path_is_summed_at_the_fixes_it_took_not_over_a_lost_fix(tmp_path):
+    """A car driving east at 5 m/s loses its fix for 4 s and halts meanwhile: the filter runs on
+    at 5 m/s through the outage, a guess the path must not count (the Motorola T805 of gpsd's
+    logs: +245 % before)."""
+    rows = [(t, 5.0 * t, 0.0, 5.0, 90.0, True) for t in range(10)]
+    rows += [(t, 45.0, 0.0, 0.0, 90.0, False) for t in range(10, 14)]
+    rows += [(t, 45.0, 0.0, 0.0, 90.0, True) for t in range(14, 24)]
+    nmea_drive(tmp_path / "outage.log", rows)
+    result = replay_log(tmp_path / "outage.log")
+    during = [r for r in result.records if r.outcome == "no_fix"]
+    assert max(r.x for r in during) > 55.0  # the filter's own guess ran past the halt
+    summary = result.summary()
+    assert summary["fixes_path_m"] == pytest.approx(45.0, rel=0.01)
+    assert abs(summary["targets"]["path_vs_fixes"]["measured"]) <= 0.1
 
 
 def run_cli(*args, timeout=120):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -152,6 +153,38 @@ def test_outlier_is_gated_and_leaves_the_estimate_alone():
                                       sigma_north=0.014))
     assert outcome == "gated"
     assert (integrator.tracker.kf.x == state).all()
+
+
+def fixes_east(sim, steps, clock_offset_s=0.0):
+    """The simulated receiver's epochs over `steps` more control steps east at 0.8 m/s, each
+    stamped `clock_offset_s` off the simulated time (a receiver clock of its own)."""
+    start = round(sim.next_fix_t / DT)
+    return [dataclasses.replace(epoch, receiver_time_s=epoch.receiver_time_s + clock_offset_s)
+            for k in range(start, start + steps) for epoch in sim.fixes(k * DT, 0.8 * k * DT, 0.0)]
+
+
+def test_a_receiver_clock_that_goes_back_and_stays_back_restarts_the_filter():
+    """Two logs joined into one (gpsd's BT-451) or a receiver leaving a placeholder time: every
+    later epoch is an hour "back". The first is refused, the second confirms a new clock."""
+    settings = PiSettings()
+    sim, integrator = driven_east(settings, 80)
+    assert integrator.home_vector().valid
+    outcomes = [integrator.update(epoch) for epoch in fixes_east(sim, 80, -3600.0)]
+    assert outcomes[:2] == ["time_backwards", "init"]
+    assert set(outcomes[2:]) == {"accepted"} and integrator.counters["clock_reset"] == 1
+    assert integrator.home_vector().valid  # moving on the new clock gives a heading again
+
+
+def test_one_stray_time_back_is_only_refused():
+    settings = PiSettings()
+    sim, integrator = driven_east(settings, 80)
+    state = integrator.tracker.kf.x.copy()
+    stray, *later = fixes_east(sim, 40)
+    assert integrator.update(dataclasses.replace(
+        stray, receiver_time_s=stray.receiver_time_s - 3600.0)) == "time_backwards"
+    assert (integrator.tracker.kf.x == state).all()
+    assert {integrator.update(epoch) for epoch in later} == {"accepted"}
+    assert integrator.counters["clock_reset"] == 0 and integrator.counters["init"] == 1
 
 
 def test_set_nest_here_moves_the_origin_and_persists(tmp_path):

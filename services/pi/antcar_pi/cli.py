@@ -70,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _replay(args) -> int:
+    from antcar_pi.receiver import EMPTY_SENTENCE
     from antcar_pi.replay import parse_nest, replay_log
 
     settings = PiSettings.from_config(load(args.config, args.overrides))
@@ -97,11 +98,14 @@ def _replay(args) -> int:
                    if n and kind not in ("garbage_bytes", "comment_lines")}
         why = (" (" + ", ".join(f"{n:,} {kind}" for kind, n in rejects.items()) + "; the log "
                "above has the first of each)") if rejects else ""
-        skipped = sum(summary["receiver"]["skipped"].values())
+        skipped = summary["receiver"]["skipped"]
+        empty = sum(n for kind, n in skipped.items() if kind.endswith(EMPTY_SENTENCE))
+        hint = (f" {empty:,} of them were empty position sentences: the receiver had no fix "
+                "and no time yet." if empty else " Is it a receiver log?")
         print(f"antcar gnss replay: {args.file} holds no receiver epoch (NMEA GGA, GNS or RMC, "
               f"UBX NAV): {counts['garbage_bytes']:,} bytes were neither NMEA nor UBX, "
-              f"{sum(rejects.values()):,} messages rejected{why}, {skipped:,} skipped as "
-              "unused. Is it a receiver log?", file=sys.stderr)
+              f"{sum(rejects.values()):,} messages rejected{why}, "
+              f"{sum(skipped.values()):,} skipped as unused.{hint}", file=sys.stderr)
         return 1
     return 0
 

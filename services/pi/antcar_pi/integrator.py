@@ -15,7 +15,12 @@ A vector is valid only when all of these hold; otherwise it says why
 Epochs whose time is not after the previous epoch are rejected ("time_backwards",
 "duplicate"), as are fixes of a quality that is not a measurement (6 dead
 reckoning, 7 manual, 8 simulator), and gated outliers. A rejected epoch leaves
-the estimate exactly as it was.
+the estimate exactly as it was. A receiver clock that goes back more than `restart_gap_s`
+and stays back (two epochs in a row, the second at most `restart_gap_s` after the first) is a
+new clock, not an epoch out of order: a receiver that started on a placeholder time (the SiRF
+TN-200's 2020-01-26 00:04, then the real time), or two logs joined into one (gpsd's BT-451).
+The filter restarts on it ("clock_reset" is counted); without that, every later epoch would be
+refused. One stray time is only rejected.
 
 Measurement noise: the receiver's own per-axis σ (GST or NAV-PVT hAcc) when it gave
 one, else HDOP × UERE for the fix quality, times the fix-to-fix ("white") fraction
@@ -34,6 +39,7 @@ from antcar_pi.settings import PiSettings
 from antcar_pi.tracker import Tracker, Velocity, wrap
 
 MEASURED_QUALITIES = (1, 2, 3, 4, 5)
+TIME_REJECTS = ("time_backwards", "duplicate", "invalid_time")  # the epoch's time is refused
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,7 @@ class PathIntegrator:
         self.frame: LocalFrame | None = None
         self.counters: Counter[str] = Counter()
         self.last_epoch_t: float | None = None
+        self._back_t: float | None = None  # the newest epoch refused as too far back
         self.fix_quality = 0
         if nest is not None:
             self.set_nest(nest)
@@ -79,13 +86,14 @@ class PathIntegrator:
         t = epoch.receiver_time_s
         if not math.isfinite(t):
             return "invalid_time"
-        if self.last_epoch_t is not None and t < self.last_epoch_t:
-            return "time_backwards"
         if self.last_epoch_t is not None and t == self.last_epoch_t:
             return "duplicate"
-        if self.tracker.t is not None and t <= self.tracker.t:
+        if self.last_epoch_t is not None and t < self.last_epoch_t:
+            if not self._new_receiver_clock(t):
+                return "time_backwards"
+        elif self.tracker.t is not None and t <= self.tracker.t:
             return "time_backwards"
-        self.last_epoch_t = t
+        self.last_epoch_t, self._back_t = t, None
         if not epoch.has_position or epoch.quality not in MEASURED_QUALITIES:
             self.fix_quality = 0
             return "no_fix"
@@ -99,6 +107,18 @@ class PathIntegrator:
         if outcome != "gated":
             self.fix_quality = epoch.quality
         return outcome
+
+    def _new_receiver_clock(self, t: float) -> bool:
+        """Whether epoch time `t`, before the last epoch's, confirms a new receiver clock (see
+        the module docstring); if so the filter is restarted for it."""
+        gap = self.settings.restart_gap_s
+        previous, self._back_t = self._back_t, t
+        if (self.last_epoch_t - t <= gap or previous is None
+                or not 0 < t - previous <= gap):
+            return False
+        self.counters["clock_reset"] += 1
+        self.tracker.reset()
+        return True
 
     def measurement_sigma(self, epoch: Epoch) -> tuple[float, float]:
         """Per-axis (east, north) measurement noise of a fix, from the receiver's accuracy."""

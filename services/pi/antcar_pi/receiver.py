@@ -64,6 +64,9 @@ NAV_PVT = 0x0107
 # The older NAV messages of one solution, read where a receiver sends no NAV-PVT (`NavSet`):
 # NAV-POSLLH, NAV-STATUS, NAV-SOL, NAV-VELNED, NAV-TIMEGPS, NAV-TIMEUTC
 NAV_SET = (0x0102, 0x0103, 0x0106, 0x0112, 0x0120, 0x0121)
+# m: an RMC and a GGA of the same epoch give the same position, to their decimals
+RMC_GGA_AGREE_M = 1.0
+EMPTY_SENTENCE = " (empty: no fix, no time)"  # the `skipped` key's suffix for those
 GPS_UTC_LEAP_S = 18  # GPS time - UTC, unchanged since 2017-01-01
 MAX_LEAP_S = 60  # a receiver's GPS - UTC beyond this is garbage, not a leap second count
 GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
@@ -106,6 +109,14 @@ class RejectedInput(ValueError):
     def __init__(self, kind: str, text: str):
         super().__init__(text)
         self.kind = kind
+
+
+class SkippedInput(Exception):
+    """A valid message that gives nothing: counted under `skipped` as `key`, never logged."""
+
+    def __init__(self, key: str):
+        super().__init__(key)
+        self.key = key
 
 
 class ReceiverClock:
@@ -226,10 +237,20 @@ class StreamReceiver:
         # takes that of the sentence before it
         self._motion: tuple[float | None, float | None, float | None] = (None, None, None)
         self._sentence_tod: float | None = None
+        self._sentence_id = ""  # the NMEA sentence being read: talker and type (GPGGA)
+        # time, message (sentence id or "NAV") and source of the newest epoch given
         self._last_tod: float | None = None
+        self._last_message = self._last_source = ""
         self._position_messages = False  # a GGA, GNS or NAV-PVT has arrived
         self._nav_set_positions = False  # a NAV set has given an epoch
         self._lone_rmcs = 0  # RMCs while neither has
+        # a fixed RMC of a time no GGA or GNS has given yet: it is an epoch of its own unless
+        # the GGA or GNS of its time follows (its time, the sentence, its speed and course)
+        self._pending_rmc: tuple[float, object, float | None, float | None] | None = None
+        self._rmc_fixes: list[Epoch] = []  # pending RMCs that turned out to be fixes
+        self._rmc_fills = True  # until an RMC's position is not its GGA's (see the settling)
+        self._last_position: tuple[float, float] | None = None  # the newest GGA/GNS fix's
+        self._dop: tuple[float | None, int] = (None, 0)  # the newest GGA/GNS HDOP, satellites
         self._nav_set = NavSet()
         self._leap_s = GPS_UTC_LEAP_S
 
@@ -245,6 +266,7 @@ class StreamReceiver:
                 continue
             if raw is None:
                 yield from self._accepted(self._nav_set_epochs, self._nav_set.flush())
+                yield from self._rmc_fixes_due(end_of_stream=True)
                 return
             self._message_bytes += len(raw)
             yield from self._accepted(self._handle, raw, parsed)
@@ -281,12 +303,16 @@ class StreamReceiver:
         log.debug("%s: framing: %s", self.name, err)
 
     def _handle(self, raw: bytes, parsed) -> list[Epoch]:
-        if raw[:1] == b"$":
-            self.protocols.add("NMEA")
-            epoch = self._handle_nmea(raw)
-            return [] if epoch is None else [epoch]
-        self.protocols.add("UBX")
-        return self._handle_ubx(raw, parsed)
+        try:
+            if raw[:1] == b"$":
+                self.protocols.add("NMEA")
+                epoch = self._handle_nmea(raw)
+                return self._rmc_fixes_due() + ([] if epoch is None else [epoch])
+            self.protocols.add("UBX")
+            return self._handle_ubx(raw, parsed)
+        except SkippedInput as skipped:
+            self.skipped[skipped.key] += 1
+            return []
 
     def _handle_ubx(self, raw: bytes, parsed) -> list[Epoch]:
         if parsed is None:
@@ -296,9 +322,10 @@ class StreamReceiver:
             return []
         name = parsed.identity
         if name == "NAV-PVT":
-            self.used[name] += 1
             self._position_messages = True
-            return [self._nav_pvt(parsed)]
+            epoch = self._nav_pvt(parsed)
+            self.used[name] += 1
+            return [epoch]
         if self._position_messages:  # NAV-PVT or NMEA fixes give this stream's epochs
             self.skipped[name] += 1
             return []
@@ -325,18 +352,24 @@ class StreamReceiver:
             raise RejectedInput("bad_checksum", f"{text[:12]}: {exc.args[0]}") from exc
         except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
             raise RejectedInput("malformed", f"{text[:12]}: {exc}") from exc
-        self.used[kind] += 1
+        if kind != "VTG" and _untimed_void(kind, msg):
+            # a receiver without a fix often sends its sentences empty, time included
+            raise SkippedInput(f"{kind}{EMPTY_SENTENCE}")
         if kind in POSITION_SENTENCES:
             self._position_messages = True
         handler = {"GGA": self._gga, "GNS": self._gns, "RMC": self._rmc, "GST": self._gst,
                    "VTG": self._vtg}
-        return handler[kind](msg)
+        self._sentence_id = text[1:6]  # talker and type: GPGGA, GAGGA, GNGNS ...
+        epoch = handler[kind](msg)
+        self.used[kind] += 1
+        return epoch
 
     # --- NMEA sentences ---------------------------------------------------------
     def _gga(self, msg) -> Epoch | None:
         tod = _time_of_day(msg.timestamp, "GGA.timestamp")
         self._sentence_tod = tod
-        quality = _int_field(msg, "gps_qual", "GGA.quality", 0, 9)
+        # an empty quality is no fix (the MyGuide 3100 leaves it empty while its RMC is void)
+        quality = _int_field(msg, "gps_qual", "GGA.quality", 0, 9, default=0)
         return self._position(msg, "GGA", tod, quality, "horizontal_dil")
 
     def _gns(self, msg) -> Epoch | None:
@@ -351,10 +384,15 @@ class StreamReceiver:
         """The epoch of a GGA or GNS, with the newest GST and RMC/VTG of its time."""
         satellites = _int_field(msg, "num_sats", f"{kind}.satellites", 0, 255, default=0)
         hdop = _float_field(msg, hdop_field, f"{kind}.hdop", 0.0, 100.0)
+        self._dop = (hdop, satellites)
         if quality == 0:
+            self._settle_pending_rmc(tod)
+            self._last_position = None
             return self._emit(Epoch(self._clock.continuous(tod), 0, satellites=satellites,
                                     hdop=hdop, source=kind), tod)
         latitude, longitude = _latitude_longitude(msg, kind, f"quality {quality}")
+        self._settle_pending_rmc(tod, (latitude, longitude))
+        self._last_position = (latitude, longitude)
         altitude = _float_field(msg, "altitude", f"{kind}.altitude", -1000.0, 100000.0)
         sigma_east = sigma_north = None
         if self._accuracy is not None and 0 <= tod - self._accuracy[0] <= self.accuracy_max_age_s:
@@ -378,29 +416,96 @@ class StreamReceiver:
         self._sentence_tod = tod
         speed = _float_field(msg, "spd_over_grnd", "RMC.speed", 0.0, 1000.0)
         course = _float_field(msg, "true_course", "RMC.course", 0.0, 360.0)
-        self._motion = (tod, None if speed is None else speed * KNOT, course)
-        if self._position_messages or self._nav_set_positions:
+        if msg.status != "A":  # a void RMC's speed is no measurement (a Garmin's demo mode)
+            speed = course = None
+        speed = None if speed is None else speed * KNOT
+        self._settle_pending_rmc(tod)
+        self._motion = (tod, speed, course)
+        if "NAV-PVT" in self.used or self._nav_set_positions:
+            return None
+        if self._position_messages:  # only a fix stands in for a GGA: a void one says less
+            if msg.status == "A" and tod == self._last_tod:  # after its GGA (the Haicom order)
+                self._check_rmc_position(msg, self._last_position)
+            elif msg.status == "A":
+                self._pending_rmc = (tod, msg, speed, course, self._sentence_id)
             return None
         self._lone_rmcs += 1
-        # The first RMC may come before the GGA of its epoch (the u-blox order).
-        return self._rmc_position(msg, tod) if self._lone_rmcs > 1 else None
+        if self._lone_rmcs == 1:  # it may come before the GGA of its epoch (the u-blox order)
+            if msg.status == "A":  # a fix if none follows (as in a GGA stream, see above)
+                self._pending_rmc = (tod, msg, speed, course, self._sentence_id)
+            return None
+        return self._rmc_position(msg, tod, speed, course)
 
-    def _rmc_position(self, msg, tod: float) -> Epoch | None:
-        """An RMC-only receiver's epoch: no HDOP, no satellites, its own speed and course."""
+    def _settle_pending_rmc(self, tod: float | None,
+                            position: tuple[float, float] | None = None) -> None:
+        """A GGA, GNS or RMC of time `tod` has come (None: the stream ended), with its fix's
+        `position` if it is a GGA or GNS with one. A pending RMC of that time was the same
+        epoch; one of an earlier time was a fix the GGAs do not give. A receiver that sends GGA
+        every 4 s and RMC every 2 s (the Humminbird of gpsd's logs) then has the RMC fixes in
+        between, a sentence late; one that sends both each epoch loses nothing. A receiver
+        whose RMC position is not that of its GGA of the same time (a B&G Zeus chartplotter's
+        is the second before) never has its RMC positions used."""
+        if self._pending_rmc is None:
+            return
+        pending_tod, msg, speed, course, sentence = self._pending_rmc
+        self._pending_rmc = None
+        if pending_tod == tod:
+            self._check_rmc_position(msg, position)
+            return
+        if not self._rmc_fills and self._position_messages:
+            return
+        try:
+            fix = self._rmc_position(msg, pending_tod, speed, course, *self._dop,
+                                     sentence=sentence)
+        except RejectedInput as exc:
+            note = count_repeat(self.counters, exc.kind)
+            if note is not None:
+                log.warning("%s: rejected (%s): %s%s", self.name, exc.kind, exc, note)
+        except SkippedInput as skipped:
+            self.skipped[skipped.key] += 1
+        else:
+            self._rmc_fixes += [] if fix is None else [fix]
+
+    def _check_rmc_position(self, msg, position: tuple[float, float] | None) -> None:
+        """An RMC and the GGA/GNS fix of its time: RMC fixes stand in for missing GGAs only
+        while the two agree."""
+        if position is None or not self._rmc_fills or not (msg.lat and msg.lon):
+            return
+        gap = _distance_m(position, (float(msg.latitude), float(msg.longitude)))
+        if gap > RMC_GGA_AGREE_M:
+            self._rmc_fills = False
+            log.warning("%s: an RMC lies %.1f m from the GGA/GNS of its time: its RMC "
+                        "positions will not stand in for a missing GGA", self.name, gap)
+
+    def _rmc_fixes_due(self, end_of_stream: bool = False) -> list[Epoch]:
+        """The RMC fixes settled since the last call (at the end of the stream, with the one
+        still pending: no GGA of its time can follow)."""
+        if end_of_stream:
+            self._settle_pending_rmc(None)
+        fixes, self._rmc_fixes = self._rmc_fixes, []
+        self.epochs_out += len(fixes) if end_of_stream else 0
+        return fixes
+
+    def _rmc_position(self, msg, tod: float, speed: float | None, course: float | None,
+                      hdop: float | None = None, satellites: int = 0, sentence: str = ""
+                      ) -> Epoch | None:
+        """An RMC's epoch: its own speed and course, and the HDOP and satellites of the newest
+        GGA or GNS if any (an RMC-only receiver has none)."""
         mode = getattr(msg, "mode_indicator", None)  # NMEA 2.3 on; before it, status alone
         quality = 0 if msg.status != "A" else MODE_QUALITY.get(str(mode), 0) if mode else 1
         if quality == 0:
             return self._emit(Epoch(self._clock.continuous(tod), 0, source="RMC"), tod)
         latitude, longitude = _latitude_longitude(msg, "RMC", f"status {msg.status}")
-        _, speed, course = self._motion
         return self._emit(Epoch(self._clock.continuous(tod), quality, latitude, longitude,
-                                receiver_speed=speed, receiver_course_deg=course,
-                                utc_unix_s=self._unix(tod), source="RMC", motion_age_s=0.0),
-                          tod)
+                                satellites=satellites, hdop=hdop, receiver_speed=speed,
+                                receiver_course_deg=course, utc_unix_s=self._unix(tod),
+                                source="RMC", motion_age_s=0.0), tod, sentence)
 
     def _vtg(self, msg) -> None:
         speed = _float_field(msg, "spd_over_grnd_kmph", "VTG.speed", 0.0, 4000.0)
         course = _float_field(msg, "true_track", "VTG.course", 0.0, 360.0)
+        if getattr(msg, "faa_mode", None) == "N":  # NMEA 2.3 on: "data not valid"
+            speed = course = None
         self._motion = (self._sentence_tod, None if speed is None else speed / 3.6, course)
 
     def _gst(self, msg) -> None:
@@ -495,10 +600,16 @@ class StreamReceiver:
             self._date = date
 
     # --- helpers ----------------------------------------------------------------
-    def _emit(self, epoch: Epoch, tod: float) -> Epoch | None:
+    def _emit(self, epoch: Epoch, tod: float, sentence: str = "") -> Epoch | None:
+        """The epoch, unless one of its time was given: then the same message again is a
+        duplicate (rejected), another one (GNS beside GGA, a Galileo GGA beside the GPS one,
+        GGA beside NAV-PVT) is the same solution told twice (skipped)."""
+        message = "NAV" if epoch.source.startswith("NAV-") else sentence or self._sentence_id
         if tod == self._last_tod:
+            if message != self._last_message:
+                raise SkippedInput(f"{epoch.source} (epoch given by {self._last_source})")
             raise RejectedInput("duplicate_epoch", f"{epoch.source} repeats epoch {tod:.3f} s")
-        self._last_tod = tod
+        self._last_tod, self._last_message, self._last_source = tod, message, epoch.source
         return epoch
 
     def _unix(self, tod: float) -> float | None:
@@ -531,6 +642,27 @@ def _check_range(name: str, value: float, lo: float, hi: float) -> float:
     if not lo <= value <= hi:
         raise RejectedInput("invalid_value", f"{name}: {value} outside [{lo}, {hi}]")
     return value
+
+
+def _distance_m(a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Metres between two nearby (latitude, longitude) points (equirectangular)."""
+    north = math.radians(b[0] - a[0]) * 6371000.0
+    east = math.radians(b[1] - a[1]) * 6371000.0 * math.cos(math.radians(a[0]))
+    return math.hypot(north, east)
+
+
+def _untimed_void(kind: str, msg) -> bool:
+    """Whether a GGA, GNS, RMC or GST has no time and says no fix: the empty sentences of a
+    receiver still searching (SiRF, ANTARIS, Garmin, Telit), not a malformed one."""
+    if msg.timestamp is not None:
+        return False
+    if kind == "GGA":
+        return str(msg.gps_qual or "0") == "0"
+    if kind == "GNS":
+        return not any(mode in MODE_QUALITY for mode in str(msg.mode_indicator or ""))
+    if kind == "RMC":
+        return msg.status != "A"
+    return not (msg.std_dev_latitude or msg.std_dev_longitude)  # GST
 
 
 def _time_of_day(timestamp, name: str) -> float:

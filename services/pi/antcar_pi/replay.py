@@ -23,6 +23,10 @@ MOVING_SPEED = 1.0
 # What a real log's replay must show (docs/gnss.md): a vector on this share of the moving
 # epochs, the filtered heading this close (median, degrees) to the receiver's own course, and
 # the filtered path within this fraction of the fixes' path.
+# s: a course is scored against an epoch at most this far from its own time (a 1 Hz
+# receiver's next fix; the Humminbird of gpsd's logs sends RMC between its 4 s GGAs)
+COURSE_MATCH_S = 1.0
+TAKEN = ("init", "accepted")  # the filter's outcomes for a fix it took
 TARGETS = {"valid_moving_share": 0.95, "heading_vs_course_median_deg": 5.0,
            "path_vs_fixes": 0.10}
 
@@ -49,6 +53,7 @@ class EpochRecord:
     label: str
     receiver_course_deg: float | None  # the receiver's own course, degrees from north
     receiver_speed: float | None  # and its own speed over ground, m/s
+    receiver_motion_age_s: float | None  # how much older than the fix the two are
 
 
 @dataclass
@@ -68,10 +73,16 @@ class ReplayResult:
         first_fix = next((r.t for r in records if r.raw_x is not None), None)
         first_vector = next((r.t for r in valid), None)
         filtered = [r for r in records if r.x is not None]
+        # the filtered positions where it took a fix: not its extrapolations while the fix
+        # is lost or gated, which are guesses (a car that left an acquisition jump at 12 m/s
+        # ran on for 50 m of no fix in the Motorola T805's log)
+        filtered_at_fixes = [r for r in filtered if r.outcome in TAKEN]
         sigmas = [r.heading_sigma_deg for r in valid]
         moving = [r for r in records if (r.receiver_speed or 0.0) >= MOVING_SPEED]
-        errors = [abs(_course_error(r)) for r in moving if r.valid and r.heading_deg is not None
-                  and r.receiver_course_deg is not None]
+        errors = [abs(_course_error(own.heading_deg, carrier.receiver_course_deg))
+                  for own, carrier in _course_epochs(records)
+                  if (carrier.receiver_speed or 0.0) >= MOVING_SPEED and own.valid
+                  and own.heading_deg is not None]
         summary = {
             "file": self.path,
             "nest": None if self.nest is None else asdict(self.nest),
@@ -88,7 +99,7 @@ class ReplayResult:
             # both paths only between consecutive epochs that have a position: a lost fix
             # is a gap, never a jump to the nest
             "fixes_path_m": round(_path_length([(r.raw_x, r.raw_y) for r in fixes]), 2),
-            "filtered_path_m": round(_path_length([(r.x, r.y) for r in filtered]), 2),
+            "filtered_path_m": round(_path_length([(r.x, r.y) for r in filtered_at_fixes]), 2),
             "restarts": max(0, self.filter.get("init", 0) - 1),
             "moving_epochs": len(moving),  # the receiver's own speed >= MOVING_SPEED
             "valid_moving_share": (round(sum(r.valid for r in moving) / len(moving), 4)
@@ -106,13 +117,15 @@ class ReplayResult:
 
 def targets(summary: dict) -> dict[str, dict]:
     """Each of `TARGETS` measured on a replay's summary, its limit and whether it is met
-    (None where the log cannot say: no moving epoch, no course, no path)."""
+    (None where the log cannot say: no moving epoch, no course, no path). A receiver that never
+    moves has no path to follow: the fixes' "path" is their jitter, which a filter should not
+    retrace, so the path is not scored there either."""
     fixes_path = summary["fixes_path_m"]
     measured = {
         "valid_moving_share": summary["valid_moving_share"],
         "heading_vs_course_median_deg": summary["heading_vs_course_median_deg"],
         "path_vs_fixes": (round(summary["filtered_path_m"] / fixes_path - 1.0, 4)
-                          if fixes_path > 0 else None),
+                          if fixes_path > 0 and summary["moving_epochs"] else None),
     }
     met = {
         "valid_moving_share": lambda value, limit: value >= limit,
@@ -129,9 +142,30 @@ def _path_length(points: list[tuple[float, float]]) -> float:
                      for a, b in zip(points, points[1:], strict=False)))
 
 
-def _course_error(record: EpochRecord) -> float:
-    """Filtered heading minus the receiver's course, degrees (course is CW from north)."""
-    return (record.heading_deg - (90.0 - record.receiver_course_deg) + 180.0) % 360.0 - 180.0
+def _course_epochs(records: list[EpochRecord]) -> list[tuple[EpochRecord, EpochRecord]]:
+    """(the epoch nearest a receiver course's own time, the first epoch that carried it), once
+    a course, where that epoch is at most `COURSE_MATCH_S` from the course's time.
+
+    A receiver that sends its RMC after its GGA (the Haicom) gives each fix the course of the
+    fix before; one that sends RMC at 1 Hz and GGA at 10 Hz (the OxTS RT in gpsd's rst39 log)
+    gives ten fixes the same course. Each course is compared with the filtered heading at its
+    own time, as nearly as the epochs allow, not at a later fix's (the car may have turned).
+    """
+    times = np.array([r.t for r in records])
+    pairs: dict[float, tuple[EpochRecord, EpochRecord]] = {}
+    for carrier in records:
+        if carrier.receiver_course_deg is None or carrier.receiver_motion_age_s is None:
+            continue
+        own_t = round(carrier.t - carrier.receiver_motion_age_s, 3)
+        nearest = int(np.argmin(np.abs(times - own_t)))
+        if abs(times[nearest] - own_t) <= COURSE_MATCH_S and own_t not in pairs:
+            pairs[own_t] = (records[nearest], carrier)
+    return list(pairs.values())
+
+
+def _course_error(heading_deg: float, course_deg: float) -> float:
+    """Filtered heading (ENU yaw) minus the receiver's course (CW from north), degrees."""
+    return (heading_deg - (90.0 - course_deg) + 180.0) % 360.0 - 180.0
 
 
 def _span(headings_deg: list[float]) -> float:
@@ -183,7 +217,7 @@ def replay_log(path: str | Path, settings: PiSettings | None = None,
             heading_sigma_deg=math.degrees(h.heading_sigma), heading_held=h.heading_held,
             speed=h.speed, nest_bearing_deg=math.degrees(h.nest_bearing) if h.valid else None,
             distance=h.distance, label=h.label, receiver_course_deg=epoch.receiver_course_deg,
-            receiver_speed=epoch.receiver_speed,
+            receiver_speed=epoch.receiver_speed, receiver_motion_age_s=epoch.motion_age_s,
         ))
     result.receiver = receiver.status()
     result.filter = dict(integrator.counters)

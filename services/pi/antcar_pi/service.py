@@ -31,7 +31,7 @@ import numpy as np
 from antcar.bus import Bus
 from antcar.lockstep import FREE_RUNNING
 from antcar.messages import Control, DriveCommand, GnssFix, HomeVector, Pose
-from antcar_pi.integrator import HomeEstimate, PathIntegrator
+from antcar_pi.integrator import TIME_REJECTS, HomeEstimate, PathIntegrator
 from antcar_pi.nest import NestStore
 from antcar_pi.projection import GeoPoint
 from antcar_pi.receiver import Epoch
@@ -138,8 +138,7 @@ class PiService:
             except queue.Empty:
                 epoch = None
             with self.lock:
-                if epoch is not None:
-                    self._take(epoch)
+                if epoch is not None and self._take(epoch) not in TIME_REJECTS:
                     self._epoch_clock = (epoch.receiver_time_s, time.monotonic())
                 due = time.monotonic() - last_publish >= self.settings.publish_period_s
                 if epoch is not None or due:
@@ -218,11 +217,13 @@ class PiService:
         self.sim.reset()
         self.integrator = PathIntegrator(self.settings, self.integrator.nest)
 
-    def _take(self, epoch: Epoch, stamp_ns: int | None = None) -> None:
+    def _take(self, epoch: Epoch, stamp_ns: int | None = None) -> str:
+        """One epoch into the filter, its fix published; what the filter did with it."""
         outcome = self.integrator.update(epoch, self.reversing)
-        if outcome not in ("time_backwards", "duplicate", "invalid_time") and epoch.has_position:
+        if outcome not in TIME_REJECTS and epoch.has_position:
             self.pub_fix.put(gnss_fix_message(epoch, self.settings,
                                               self.bus.header("fix", stamp_ns=stamp_ns)))
+        return outcome
 
     def _publish_vector(self, now: float | None, step: int = FREE_RUNNING,
                         stamp_ns: int | None = None) -> None:
