@@ -469,9 +469,13 @@ class StreamReceiver:
     def _check_rmc_position(self, msg, position: tuple[float, float] | None) -> None:
         """An RMC and the GGA/GNS fix of its time: RMC fixes stand in for missing GGAs only
         while the two agree."""
-        if position is None or not self._rmc_fills or not (msg.lat and msg.lon):
+        if position is None or not self._rmc_fills:
             return
-        gap = _distance_m(position, (float(msg.latitude), float(msg.longitude)))
+        try:
+            rmc_position = _latitude_longitude(msg, "RMC", "status A")
+        except RejectedInput:  # its position is not used here: it says nothing of the two
+            return
+        gap = _distance_m(position, rmc_position)
         if gap > RMC_GGA_AGREE_M:
             self._rmc_fills = False
             log.warning("%s: an RMC lies %.1f m from the GGA/GNS of its time: its RMC "
