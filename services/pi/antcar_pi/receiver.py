@@ -14,10 +14,13 @@ NAV-STATUS (fix), NAV-VELNED (speed, course, sAcc); NAV-SOL's week or NAV-TIMEUT
 date. `NavSet` says when such an epoch is complete. Those are used only in a stream that sends no
 GGA, GNS or NAV-PVT, as RMC positions are.
 A receiver that sends neither GGA, GNS nor NAV-PVT (an RMC-only logger) has its RMC taken as the
-position too, from its second RMC on: a stream that has sent a GGA, GNS or NAV-PVT never has
-its RMC positions used, since they carry no HDOP or satellite count. Its fix quality: none
-when the RMC's status is V (void), else from its mode indicator (NMEA 2.3 on), else
-autonomous. Every other sentence or frame is skipped and counted by type. Rejects are
+position too (the first once the next sentence shows that no GGA of its time came). In a GGA or
+GNS stream a fixed RMC of a time no GGA or GNS gives is a fix of its own, with the newest GGA's
+HDOP and satellites (a receiver that sends GGA less often than RMC), unless one of its RMCs lay
+more than `RMC_GGA_AGREE_M` from the GGA of its time; a NAV-PVT stream never has its RMC
+positions used. An RMC's fix quality: none when its status is V (void), else from its mode
+indicator (NMEA 2.3 on), else autonomous. The empty sentences of a receiver without a fix or
+a time are skipped, as is every other sentence or frame, counted by type. Rejects are
 counted by kind (`REJECTS`) and logged with the field that is wrong; they never
 become an epoch.
 
@@ -25,8 +28,9 @@ Timing: an epoch is emitted when its position message arrives (GGA, GNS or NAV-P
 not when the next epoch starts, which would add one fix period of latency (the NAV set: when
 its last message arrives). The
 GST of the same epoch usually comes after the GGA, so the newest GST no older than
-`accuracy_max_age_s` is used. When both GGA and NAV-PVT report an epoch, the first
-one to arrive is used and the other counted as `duplicate_epoch` (GGA and GNS likewise).
+`accuracy_max_age_s` is used. When two messages report an epoch (GGA and NAV-PVT, GGA and
+GNS, a GPGGA and a GAGGA), the first one to arrive is used and the other skipped; the same
+message twice is a `duplicate_epoch`.
 
 Receiver time: NMEA gives UTC time of day; `Epoch.receiver_time_s` is that time
 made continuous across midnight (days counted from the stream's first epoch), so
