@@ -369,3 +369,12 @@ def test_an_rmc_that_is_not_of_its_gga_time_never_stands_in_for_a_gga(caplog):
     epochs, _ = read(gga("120000.00") + boat_rmc("120000.00") + boat_rmc("120001.00")
                      + gga("120002.00"))
     assert [e.source for e in epochs] == ["GGA", "RMC", "GGA"]
+
+
+def test_a_nav_set_of_an_epoch_an_rmc_gave_is_skipped_even_at_the_end_of_the_stream():
+    """An RMC-only start, then the NAV set of the same time, flushed when the stream ends."""
+    epochs, receiver = read(boat_rmc("120000.00") + boat_rmc("120001.00")
+                            + nav_set((43201 + 18) * 1000))
+    assert [(e.source, e.receiver_time_s) for e in epochs] == [("RMC", 43200.0),
+                                                               ("RMC", 43201.0)]
+    assert receiver.status()["skipped"] == {"NAV-POSLLH (epoch given by RMC)": 1}

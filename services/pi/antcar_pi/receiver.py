@@ -279,13 +279,20 @@ class StreamReceiver:
         """The epochs `handle(*inputs)` returns, or none, counted, when it rejects them."""
         try:
             epochs = handle(*inputs)
-        except RejectedInput as exc:
-            note = count_repeat(self.counters, exc.kind)
-            if note is not None:
-                log.warning("%s: rejected (%s): %s%s", self.name, exc.kind, exc, note)
+        except (RejectedInput, SkippedInput) as exc:
+            self._count(exc)
             return
         self.epochs_out += len(epochs)
         yield from epochs
+
+    def _count(self, exc: RejectedInput | SkippedInput) -> None:
+        """A skip counted, or a reject counted and logged (the first few of its kind)."""
+        if isinstance(exc, SkippedInput):
+            self.skipped[exc.key] += 1
+            return
+        note = count_repeat(self.counters, exc.kind)
+        if note is not None:
+            log.warning("%s: rejected (%s): %s%s", self.name, exc.kind, exc, note)
 
     def status(self) -> dict:
         counters = dict(self.counters)
@@ -307,16 +314,12 @@ class StreamReceiver:
         log.debug("%s: framing: %s", self.name, err)
 
     def _handle(self, raw: bytes, parsed) -> list[Epoch]:
-        try:
-            if raw[:1] == b"$":
-                self.protocols.add("NMEA")
-                epoch = self._handle_nmea(raw)
-                return self._rmc_fixes_due() + ([] if epoch is None else [epoch])
-            self.protocols.add("UBX")
-            return self._handle_ubx(raw, parsed)
-        except SkippedInput as skipped:
-            self.skipped[skipped.key] += 1
-            return []
+        if raw[:1] == b"$":
+            self.protocols.add("NMEA")
+            epoch = self._handle_nmea(raw)
+            return self._rmc_fixes_due() + ([] if epoch is None else [epoch])
+        self.protocols.add("UBX")
+        return self._handle_ubx(raw, parsed)
 
     def _handle_ubx(self, raw: bytes, parsed) -> list[Epoch]:
         if parsed is None:
@@ -461,12 +464,8 @@ class StreamReceiver:
         try:
             fix = self._rmc_position(msg, pending_tod, speed, course, *self._dop,
                                      sentence=sentence)
-        except RejectedInput as exc:
-            note = count_repeat(self.counters, exc.kind)
-            if note is not None:
-                log.warning("%s: rejected (%s): %s%s", self.name, exc.kind, exc, note)
-        except SkippedInput as skipped:
-            self.skipped[skipped.key] += 1
+        except (RejectedInput, SkippedInput) as exc:
+            self._count(exc)
         else:
             self._rmc_fixes += [] if fix is None else [fix]
 
