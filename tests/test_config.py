@@ -235,11 +235,34 @@ def test_programs_set_typed_values_and_the_file_is_still_named(tmp_path):
     changed = with_values(base, {"sim.seed": 4, "mushroom.throttle.max_throttle": 0.25})
     assert sim_settings(changed).seed == 4 and base["sim"]["seed"] == 1  # a copy
     assert MushroomSettings.from_config(changed).model.throttle.max_throttle == 0.25
-    assert changed.source == base.source and apply_overrides(changed, []).source == base.source
+    # an error names the file and the values the program set (from a command's options)
+    assert changed.source == (f"{base.source} and the command's options sim.seed=4, "
+                              "mushroom.throttle.max_throttle=0.25")
+    assert apply_overrides(changed, []).source == changed.source
+    again = apply_overrides(changed, ["sim.dt=0.2"])
+    assert again.source == f"{changed.source} with --set sim.dt=0.2"
     with pytest.raises(ConfigError, match="value sim.seed.x: seed is not a table"):
         with_values(base, {"sim.seed.x": 1})
-    with pytest.raises(ConfigError, match=re.escape(f"{base.source}: sim.dt='slow'")):
+    with pytest.raises(ConfigError, match=re.escape(
+            f"{base.source} and the command's options sim.dt='slow': sim.dt='slow'")):
         sim_settings(with_values(base, {"sim.dt": "slow"}))
+
+
+def test_an_unknown_table_or_a_value_outside_a_table_names_itself_and_the_file(tmp_path):
+    """A typo'd table or a --set without its table would be read by no one."""
+    typo = tmp_path / "typo.toml"
+    typo.write_text("[simm]\nseed = 3\n")
+    with pytest.raises(ConfigError, match=re.escape(f"{typo}: unknown table [simm]; the tables "
+                                                    "are [sim], [camera]")):
+        load(typo)
+    with pytest.raises(ConfigError, match=r"with --set world=city: world = 'city' is not a "
+                                          r"table; write world\.KEY = VALUE"):
+        load(typo, ["world=city"], tables=("simm", "world"))
+    with pytest.raises(ConfigError, match="unknown table \\[world\\]"):
+        load(None, ["world=city"])
+    with pytest.raises(ConfigError, match="is a directory, not a TOML file"):
+        load(tmp_path)
+    assert load(typo, tables=("simm",))["simm"]["seed"] == 3  # a command with tables of its own
 
 
 @dataclass(frozen=True)

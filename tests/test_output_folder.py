@@ -62,3 +62,37 @@ def test_the_demo_stops_before_its_stack_starts_when_out_is_unwritable(unwritabl
     assert f"runs as uid {uid}" in done.stderr
     # Nothing was started: no logs of a stack, no memory, no results.
     assert list(folder.iterdir()) == []
+
+
+def test_an_output_folder_is_made_or_its_obstacle_named(tmp_path):
+    from antcar.files import OutputFolderError, output_folder
+
+    assert output_folder(tmp_path / "a" / "b") == tmp_path / "a" / "b"
+    assert (tmp_path / "a" / "b").is_dir()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputFolderError, match="a file of that name is there"):
+        output_folder(tmp_path / "file")
+    with pytest.raises(OutputFolderError, match="a part of its path is a file"):
+        output_folder(tmp_path / "file" / "sub")
+
+
+def test_a_run_deletes_only_a_state_folder_a_run_made(tmp_path):
+    """`--out .` in the repository must not delete the robot's own memory and nest."""
+    from antcar.files import RUN_STATE_MARK, OutputFolderError, fresh_run_state
+
+    robot = tmp_path / "robot"
+    (robot / "state" / "pi").mkdir(parents=True)
+    (robot / "state" / "pi" / "nest.json").write_text("{}")
+    with pytest.raises(OutputFolderError, match="no run made it"):
+        fresh_run_state(robot, "results.json")
+    assert (robot / "state" / "pi" / "nest.json").read_text() == "{}"
+    # a run's own state is emptied for the next run, and so is one an older run left (it
+    # had no mark then, but its results.json is beside it)
+    run = tmp_path / "run"
+    state = fresh_run_state(run, "results.json")
+    (state / "memory.acmb").write_bytes(b"old")
+    again = fresh_run_state(run, "results.json")
+    assert again == state and sorted(p.name for p in again.iterdir()) == [RUN_STATE_MARK]
+    (robot / "results.json").write_text("{}")
+    assert sorted(p.name for p in fresh_run_state(robot, "results.json").iterdir()) == [
+        RUN_STATE_MARK]

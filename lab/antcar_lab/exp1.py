@@ -43,6 +43,7 @@ import time
 from pathlib import Path
 
 from antcar.config import ConfigError
+from antcar.files import output_folder
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_lab.cli_options import add_world_file, add_world_placement
 from antcar_lab.exp1_config import (
@@ -171,7 +172,7 @@ def run_experiment(config: Exp1Config, out: Path, jobs: int = 1,
 
     from antcar_lab import plots
 
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     world = config_world(config)
     nests = draw_nests(world, config)
     started = time.perf_counter()

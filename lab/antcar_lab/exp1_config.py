@@ -162,7 +162,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Ex
     service_items = [item for item in overrides if _is_service_override(item)]
     service = load_toml(None, service_items)
     document = load_toml(path, [f"exp1.{item}" for item in overrides
-                                if item not in service_items])
+                                if item not in service_items], tables=("exp1",))
     if "exp1" not in document:
         raise ConfigError(f"{path} has no [exp1] table")
     table = dict(document["exp1"])

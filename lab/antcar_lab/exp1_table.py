@@ -27,8 +27,8 @@ import argparse
 import dataclasses
 import sys
 import time
-from pathlib import Path
 
+from antcar.files import output_folder
 from antcar_lab.exp1 import add_common_arguments, checked_config
 from antcar_lab.exp1_config import PAPER_TABLE, Exp1Config
 from antcar_lab.exp1_evaluation import nest_tasks, run_tasks, summarize
@@ -154,8 +154,7 @@ def run(args: argparse.Namespace) -> int:
                           lambda config: config.replace(test_stride=args.stride))
     if base is None:
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out)
     started = time.perf_counter()
     if args.ablation:
         rows = ABLATION_ROWS

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from antcar.files import output_folder
 from antcar_lab import exp1, exp1_evaluation, mb_diagnostics_figures
 from antcar_lab.exp1_config import MODELS, Exp1Config
 from antcar_lab.exp1_evaluation import evaluate, learning_set, make_memory
@@ -185,7 +186,7 @@ def run_diagnostics(config: Exp1Config, out: Path, jobs: int = 1,
     """Diagnose every nest of the config; writes diagnostics.json and the figures."""
     from tqdm import tqdm
 
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     world = config_world(config)
     nests = draw_nests(world, config)
     started = time.perf_counter()

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from antcar.config import ConfigError
+from antcar.files import output_folder
 from antcar_lab.nest_familiarity import (
     distance_profile,
     facing_poses,
@@ -230,6 +231,7 @@ def run(args: argparse.Namespace) -> int:
         if args.spin_heading is not None and not math.isfinite(args.spin_heading):
             raise ValueError(f"--spin-heading {args.spin_heading} must be finite")
         config = run_config(args)
+        output_folder(args.out)  # before the views are rendered, not after
         document = diagnose(config, args, not args.quiet)
     except (ConfigError, ValueError, OSError) as error:
         print(f"antcar diagnose-nest: {error}", file=sys.stderr)

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 import threading
 from pathlib import Path
@@ -37,7 +36,7 @@ import numpy as np
 
 from antcar import config as antcar_config
 from antcar.bus import Bus
-from antcar.files import write_atomically
+from antcar.files import fresh_run_state, output_folder, write_atomically
 from antcar.messages import LABELS, MBON_NAMES, MBState, Pose, Thumbnail
 from antcar_lab.raw_views import views_from_frames
 from antcar_lab.recording import RecordingError
@@ -157,9 +156,7 @@ def relearn(path: Path, out: Path, overrides: list[str], config_path: str | None
     for item in items:
         if topic_name(item) == "mb_state":
             recorded.add(item.message)
-    out.mkdir(parents=True, exist_ok=True)
-    state = out / "state"
-    shutil.rmtree(state, ignore_errors=True)  # a fresh memory for every re-run
+    state = fresh_run_state(output_folder(out), "relearn.json")  # a fresh memory every re-run
     settings = [*overrides, *override_strings(
         {"mushroom.memory_path": str((state / "memory.acmb").resolve())})]
     rerun = States()

@@ -48,7 +48,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
-from antcar.files import write_atomically
+from antcar.files import output_folder, write_atomically
 from antcar_camera.sim.suite import DEVELOPMENT, HELD_OUT, NAMES, families, family
 from antcar_lab import report_readme
 from antcar_lab.exp1_config import PAPER_TABLE
@@ -113,8 +113,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from tqdm import tqdm
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out: Path = output_folder(args.out)
     units = plan(args.families, args.experiments, args.quick, args.all_seeds)
     started = time.perf_counter()
     done: dict[tuple, dict] = {}

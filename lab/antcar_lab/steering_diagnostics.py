@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from antcar.files import output_folder
 from antcar_lab import homing_metrics
 from antcar_lab.nest_familiarity import separation_auc
 from antcar_mushroom.outputs import SIDE_MBONS
@@ -231,6 +232,9 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--headings {args.headings} must be at least 3")
         if not all(math.isfinite(d) and d >= 0 for d in args.distances):
             raise ValueError(f"--distances {args.distances} must be finite and >= 0")
+        if not args.run.is_dir():
+            raise ValueError(f"{args.run}: no such run folder")
+        output_folder(args.out or args.run / "diagnose-steering")  # before the work
         document = diagnose(args.run, args.memory, sorted(set(args.distances)), args.bearings,
                             args.headings, not args.quiet)
     except (ConfigError, ValueError, OSError) as error:  # a bad memory file: a ValueError

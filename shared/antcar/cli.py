@@ -16,6 +16,9 @@ import sys
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 
+from antcar.config import ConfigError
+from antcar.files import OutputFolderError
+
 ENTRY_POINT_GROUP = "antcar.commands"
 
 
@@ -90,7 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"antcar {name}", description=command.help)
     module.add_arguments(parser)
     args = parser.parse_args(rest)
-    return int(module.run(args) or 0)
+    try:
+        return int(module.run(args) or 0)
+    except (ConfigError, OutputFolderError) as exc:  # a typo or a folder: one line, no trace
+        print(f"antcar {name}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -54,10 +54,32 @@ class Config(dict):
         self.source = source
 
 
-def load(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
+# The tables of the services' configuration (config/antcar.toml); each service reads its own.
+SERVICE_TABLES = ("sim", "camera", "pi", "mushroom", "drive", "teleop")
+
+
+def load(path: str | Path | None = None, overrides: list[str] = (),
+         tables: tuple[str, ...] = SERVICE_TABLES) -> Config:
+    """The configuration file (default `default_path()`) with `overrides`; a top-level name
+    that is not one of `tables` raises ConfigError (see `check_tables`)."""
     path = Path(path) if path else default_path()
     source = f"{path} with --set {' '.join(overrides)}" if overrides else str(path)
-    return Config(apply_overrides(_read_toml(path, "config file"), overrides), source)
+    return check_tables(Config(apply_overrides(_read_toml(path, "config file"), overrides),
+                               source), tables)
+
+
+def check_tables(config: Config, tables: tuple[str, ...] = SERVICE_TABLES) -> Config:
+    """`config`, once every top-level name in it is one of `tables` and a table: a typo'd
+    table (`[simm]`) or a `--set` without its table (`--set world=city`) would otherwise be
+    read by no one, and the run go on with the defaults."""
+    for name, value in config.items():
+        if name not in tables:
+            raise ConfigError(f"{config.source}: unknown table [{name}]; the tables are "
+                              + ", ".join(f"[{t}]" for t in tables))
+        if not isinstance(value, dict):
+            raise ConfigError(f"{config.source}: {name} = {value!r} is not a table; "
+                              f"write {name}.KEY = VALUE")
+    return config
 
 
 def _read_toml(path: Path, what: str) -> dict:
@@ -65,6 +87,8 @@ def _read_toml(path: Path, what: str) -> dict:
         return tomllib.loads(path.read_text())
     except FileNotFoundError as exc:
         raise ConfigError(f"{what} not found: {path}") from exc
+    except IsADirectoryError as exc:
+        raise ConfigError(f"{what} {path} is a directory, not a TOML file") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{what} {path} is not valid TOML: {exc}") from exc
 
@@ -88,6 +112,8 @@ def apply_overrides(config: dict, overrides: list[str]) -> dict:
         except tomllib.TOMLDecodeError:
             value = raw  # a bare word is taken as a string
         _set(config, dotted, value, f"override {item!r}")
+    if overrides and isinstance(config, Config):  # `load` names them in the source it makes
+        config.source += f" with --set {' '.join(overrides)}"
     return config
 
 
@@ -97,6 +123,9 @@ def with_values(config: Config, values: Mapping[str, object]) -> Config:
     config = copy.deepcopy(config)
     for dotted, value in values.items():
         _set(config, dotted, value, f"value {dotted}")
+    if values and isinstance(config, Config):  # an error then names the options, not the file
+        config.source += " and the command's options " + ", ".join(
+            f"{dotted}={value!r}" for dotted, value in values.items())
     return config
 
 

@@ -8,7 +8,6 @@ import json
 import logging
 import math
 import shlex
-import shutil
 import sys
 import threading
 import time
@@ -20,8 +19,8 @@ import numpy as np
 import tomlkit
 
 from antcar.bus import Bus, BusConfig
-from antcar.config import Config, apply_overrides, load, with_values
-from antcar.files import check_writable, write_atomically
+from antcar.config import Config, apply_overrides, check_tables, load, with_values
+from antcar.files import fresh_run_state, output_folder, write_atomically
 from antcar.messages import Pose
 from antcar.sim_settings import sim_settings
 from antcar_camera.sim.contact import Contacts
@@ -205,7 +204,8 @@ def experiment_config(protocol: Protocol, args: argparse.Namespace) -> Config:
         chosen["sim.world_up"] = args.world_up
     if args.realtime:
         chosen["sim.lockstep"] = False
-    return apply_overrides(with_values(load(args.config), chosen), args.overrides)
+    return check_tables(apply_overrides(with_values(load(args.config), chosen),
+                                        args.overrides))
 
 
 def run_protocol(protocol: Protocol, args: argparse.Namespace,
@@ -218,9 +218,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     if n_releases < 1:
         raise ValueError(f"--releases {n_releases} must be at least 1")
     started = time.monotonic()
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    check_writable(out)  # now, not when results.json is written at the end
+    out: Path = output_folder(args.out)  # now, not when results.json is written at the end
     config = load(args.config) if args.attach else experiment_config(protocol, args)
     world = load_world(sim_settings(config))
     walk_radius = float(getattr(teleop_settings(config)[0], protocol.radius_setting))
@@ -237,8 +235,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     else:
         nest = args.nest or choose_nest(world, walk_radius, reach, args.seed)
         world.check_nest(nest)  # before the stack starts: a nest off the world fails in it
-        state = out / "state"
-        shutil.rmtree(state, ignore_errors=True)  # a fresh memory and nest for every run
+        state = fresh_run_state(out, "results.json")  # a fresh memory and nest every run
         config = with_values(config, {
             "sim.nest_x": nest[0], "sim.nest_y": nest[1],
             "mushroom.memory_path": str((state / "memory.acmb").resolve()),
