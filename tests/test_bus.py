@@ -149,3 +149,34 @@ def test_lossless_streams_block_under_congestion_and_keep_their_priority():
     command = _put_options(True)
     assert command["congestion_control"] == zenoh.CongestionControl.BLOCK
     assert command["priority"] == zenoh.Priority.INTERACTIVE_HIGH and command["express"]
+
+
+def test_a_bus_with_no_router_says_so_within_its_timeout_and_a_malformed_one_at_once():
+    """`antcar status` with no router waited for ever; a malformed --router was a traceback."""
+    import time as clock
+
+    from antcar.bus import BusRefused, BusUnreachable
+    from antcar.cli import main
+
+    started = clock.monotonic()
+    with pytest.raises(BusUnreachable, match=r"no zenoh router answered at tcp/127\.0\.0\.1:1 "
+                                             r"within 0\.5 s"):
+        Bus("probe", BusConfig(router=["tcp/127.0.0.1:1"])).open(timeout_s=0.5)
+    assert clock.monotonic() - started < 5.0
+    with pytest.raises(BusRefused, match="router foo"):
+        Bus("probe", BusConfig(router=["foo"])).open(timeout_s=5.0)
+    assert main(["status", "--router", "tcp/127.0.0.1:1", "--timeout", "0.5"]) == 2
+    assert main(["status", "--timeout", "nan"]) == 2
+
+
+def test_record_refuses_an_existing_file_and_a_bad_duration_before_any_bus(tmp_path, capsys):
+    from antcar.cli import main
+
+    existing = tmp_path / "run.mcap"
+    existing.write_bytes(b"keep me")
+    assert main(["record", "--out", str(existing), "--router", "tcp/127.0.0.1:1"]) == 2
+    assert existing.read_bytes() == b"keep me" and "exists" in capsys.readouterr().err
+    assert main(["record", "--out", str(tmp_path / "new.mcap"), "--duration", "-1"]) == 2
+    assert not (tmp_path / "new.mcap").exists()
+    (tmp_path / "afile").write_text("x")
+    assert main(["record", "--out", str(tmp_path / "afile" / "x.mcap")]) == 2

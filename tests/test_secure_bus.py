@@ -169,3 +169,23 @@ def test_secure_init_names_the_installed_location_and_keeps_keys_private(tmp_pat
     names = router.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert "antcar.local" in names.get_values_for_type(x509.DNSName)
     assert main(["secure", "init", str(tmp_path / "p")]) == 2  # never overwritten silently
+
+
+def test_secure_init_writes_only_into_a_new_or_empty_folder_and_leaves_its_mode(tmp_path):
+    """Keys must not land among someone's files, nor the mode of their folder change (a user
+    who typed `antcar secure init /` found / made 0700)."""
+    busy = tmp_path / "busy"
+    busy.mkdir(mode=0o755)
+    (busy / "notes.txt").write_text("mine")
+    assert main(["secure", "init", str(busy)]) == 2
+    assert sorted(p.name for p in busy.iterdir()) == ["notes.txt"]
+    assert busy.stat().st_mode & 0o777 == 0o755
+    (tmp_path / "afile").write_text("x")
+    assert main(["secure", "init", str(tmp_path / "afile")]) == 2
+    assert main(["secure", "init", str(tmp_path / "afile" / "sub")]) == 2
+    empty = tmp_path / "empty"
+    empty.mkdir(mode=0o750)
+    assert main(["secure", "init", str(empty)]) == 0
+    assert empty.stat().st_mode & 0o777 == 0o750 and (empty / "ca.pem").exists()
+    assert main(["secure", "init", str(tmp_path / "new")]) == 0
+    assert (tmp_path / "new").stat().st_mode & 0o777 == 0o700

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import threading
@@ -27,6 +28,7 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from antcar.bus import Bus, BusConfig
+from antcar.files import output_folder
 from antcar.messages import Message, MessageError
 from antcar_lab.recording import (
     MESSAGE_ENCODING,
@@ -142,30 +144,41 @@ def run(args: argparse.Namespace) -> int:
         print(f"antcar record: --chunk-kib must be at least 1, got {args.chunk_kib}",
               file=sys.stderr)
         return 2
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        sink = McapSink(args.out, args.chunk_kib * 1024)
-    except OSError as exc:
-        print(f"antcar record: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
-        return 1
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        print(f"antcar record: --duration {args.duration} must be a positive number of seconds",
+              file=sys.stderr)
+        return 2
+    if args.out.exists():  # a recording is data: never replaced
+        print(f"antcar record: {args.out} exists; choose another name (--out takes strftime "
+              "fields, e.g. run-%Y%m%d-%H%M%S.mcap)", file=sys.stderr)
+        return 2
+    output_folder(args.out.parent)
     config = BusConfig.from_env(robot=args.robot, router=args.router)
-    recorder = Recorder(sink)
-    writer = None
+    recorder: Recorder | None = None
+    bus = Bus("recorder", config, status=lambda: recorder.status() if recorder else {})
+    bus.open()  # before the file: a router that never answers leaves no empty recording
+    writer = sink = None
     try:
-        with Bus("recorder", config, status=recorder.status) as bus:
-            samples = bus.queued_samples(f"antcar/{config.robot}/**", QUEUE_CAPACITY)
-            writer = threading.Thread(target=recorder.write_all, args=(samples,),
-                                      name="mcap-writer")
-            writer.start()
-            log.info("recording robot %r to %s (Ctrl-C stops)", config.robot, args.out)
-            stop.wait(args.duration)
+        stop = threading.Event()
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda *_: stop.set())
+        try:
+            sink = McapSink(args.out, args.chunk_kib * 1024)
+        except OSError as exc:
+            print(f"antcar record: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
+            return 1
+        recorder = Recorder(sink)
+        samples = bus.queued_samples(f"antcar/{config.robot}/**", QUEUE_CAPACITY)
+        writer = threading.Thread(target=recorder.write_all, args=(samples,), name="mcap-writer")
+        writer.start()
+        log.info("recording robot %r to %s (Ctrl-C stops)", config.robot, args.out)
+        stop.wait(args.duration)
     finally:
+        bus.close()
         if writer is not None:
             writer.join()  # the bus is closed: the writer drains what is queued, then ends
-        sink.close()
+        if sink is not None:
+            sink.close()
     print(json.dumps({"file": str(args.out), "messages": dict(sink.counts),
                       "not_recorded": dict(recorder.rejected)}, indent=2))
     return 0

@@ -25,6 +25,7 @@ import secrets
 import sys
 from pathlib import Path
 
+from antcar.files import output_folder
 from antcar_lab import acl, certs
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost")
@@ -47,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         written = init(args.dir, tuple(args.host), args.force, args.installed_at)
-    except FileExistsError as exc:
+    except OSError as exc:  # FileExistsError, OutputFolderError
         print(f"antcar secure init: {exc}", file=sys.stderr)
         return 2
     print(f"secure profile in {args.dir}: {len(written)} files, identities "
@@ -61,11 +62,20 @@ def init(directory: Path, hosts: tuple[str, ...] = (), force: bool = False,
     their certificates and keys under `installed_at` (default: `directory`)."""
     directory = directory.resolve()
     where = str(installed_at or directory)
-    if (directory / "ca.pem").exists() and not force:
-        raise FileExistsError(f"{directory} already holds a profile (ca.pem); "
-                              "--force replaces it (every client needs the new files)")
-    directory.mkdir(parents=True, exist_ok=True)
-    directory.chmod(0o700)
+    if directory.exists() and not directory.is_dir():
+        raise FileExistsError(f"{directory} is a file, not a folder")
+    if (directory / "ca.pem").exists():
+        if not force:
+            raise FileExistsError(f"{directory} already holds a profile (ca.pem); "
+                                  "--force replaces it (every client needs the new files)")
+    elif directory.exists() and any(directory.iterdir()):
+        # keys must not land among someone's files, nor their folder's mode change
+        raise FileExistsError(f"{directory} is not empty and holds no profile: choose a new "
+                              "or empty folder")
+    made = not directory.exists()
+    output_folder(directory)
+    if made:
+        directory.chmod(0o700)  # only a folder made here: the keys in it are 0600 regardless
     written: list[Path] = []
     ca = certs.new_ca()
     written += _pair(directory, "ca", ca.certificate, ca.key)

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from antcar import intake
+from antcar.errors import CommandError
 from antcar.messages import Message, MessageError
 from antcar.repeats import count_repeat
 from antcar.topics import TOPICS, key, topic_key  # noqa: F401 (the bus's names)
@@ -52,6 +53,16 @@ DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 DEFAULT_ROBOT = "antcar"
 
 log = logging.getLogger("antcar.bus")
+
+ROUTER_WAIT_NOTE_S = 3.0  # a session not open after this long says what it waits for
+
+
+class BusUnreachable(CommandError):
+    """No router answered within the time a command gave it."""
+
+
+class BusRefused(CommandError):
+    """zenoh refused the bus's configuration (a malformed --router endpoint, say)."""
 
 
 @dataclass
@@ -144,9 +155,37 @@ class Bus:
         self._lock = threading.Lock()
 
     # --- lifecycle ---------------------------------------------------------
-    def open(self, announce: bool = True) -> Bus:
-        """Open the session; with `announce`, declare liveliness and status at once."""
-        self._session = zenoh.open(self.config.zenoh_config())
+    def open(self, announce: bool = True, timeout_s: float | None = None) -> Bus:
+        """Open the session, waiting for the router (`timeout_s` at most, else as long as it
+        takes, saying so after `ROUTER_WAIT_NOTE_S`); with `announce`, declare liveliness and
+        status at once. zenoh.open waits in a thread of its own, so that Ctrl-C and the
+        caller's signal handlers still run meanwhile."""
+        opened: dict = {}
+
+        def open_session() -> None:
+            try:
+                opened["session"] = zenoh.open(self.config.zenoh_config())
+            except zenoh.ZError as exc:
+                opened["error"] = BusRefused(f"zenoh refused the bus configuration (router "
+                                             f"{', '.join(self.config.router)}): {exc}")
+
+        opener = threading.Thread(target=open_session, name=f"{self.service}-open", daemon=True)
+        opener.start()
+        started, noted = time.monotonic(), False
+        while opener.is_alive():
+            opener.join(0.2)
+            waited = time.monotonic() - started
+            if opener.is_alive() and timeout_s is not None and waited >= timeout_s:
+                raise BusUnreachable(f"no zenoh router answered at "
+                                     f"{', '.join(self.config.router)} within {timeout_s:g} s")
+            if opener.is_alive() and not noted and waited >= ROUTER_WAIT_NOTE_S:
+                log.warning("%s: waiting for the zenoh router at %s (is it running? --router "
+                            "or $ANTCAR_ROUTER names it)", self.service,
+                            ", ".join(self.config.router))
+                noted = True
+        if "error" in opened:
+            raise opened["error"]
+        self._session = opened["session"]
         if announce:
             self.announce()
         return self
@@ -401,8 +440,9 @@ class Latest:
 
 
 def live_services(config: BusConfig | None = None, timeout: float = 1.0) -> list[str]:
-    """The `<robot>/<service>` names whose liveliness tokens are present."""
-    bus = Bus("status", config).open(announce=False)
+    """The `<robot>/<service>` names whose liveliness tokens are present; BusUnreachable when
+    no router answers within `timeout` either."""
+    bus = Bus("status", config).open(announce=False, timeout_s=timeout)
     try:
         return bus.live_services(timeout)
     finally:

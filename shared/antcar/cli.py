@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 
 from antcar.config import ConfigError
-from antcar.files import OutputFolderError
+from antcar.errors import CommandError
 
 ENTRY_POINT_GROUP = "antcar.commands"
 
@@ -95,9 +95,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(rest)
     try:
         return int(module.run(args) or 0)
-    except (ConfigError, OutputFolderError) as exc:  # a typo or a folder: one line, no trace
+    except (ConfigError, CommandError) as exc:  # a typo, a folder, a router: one line
         print(f"antcar {name}: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"antcar {name}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

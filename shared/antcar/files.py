@@ -7,12 +7,14 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from antcar.errors import CommandError
+
 # In a run's own `state` folder (its memory and nest): the next run in the same output folder
 # may delete it. A `state` folder without it is someone's (the robot's) and never deleted.
 RUN_STATE_MARK = ".antcar-run-state"
 
 
-class OutputFolderError(PermissionError):
+class OutputFolderError(PermissionError, CommandError):
     """An output folder that cannot be made, written or emptied; the message names it and why."""
 
 

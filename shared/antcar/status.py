@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import sys
 
 from antcar.bus import BusConfig, live_services
 from antcar.config import add_config_arguments
@@ -15,6 +17,10 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        print(f"antcar status: --timeout {args.timeout} must be a positive number of seconds",
+              file=sys.stderr)
+        return 2
     names = live_services(BusConfig.from_env(args.robot, args.router), args.timeout)
     if args.json:
         print(json.dumps({"live": names}))
