@@ -102,6 +102,9 @@ def test_cli_radius_override_keeps_the_found_centre(tmp_path, capsys):
     ([], "give --device N or --image FILE"),
     (["--center", "12"], "--center"),
     (["--device", "/dev/video-antcar-missing"], "could not be opened"),
+    # a manual circle is written into the config: nothing that is not one may pass
+    (["--center=nan,3", "--radius", "10"], "must be finite"),
+    (["--center", "5,5", "--radius", "inf"], "must be a positive number of pixels"),
 ])
 def test_cli_bad_input_is_a_clear_error(argv, message, capsys):
     assert antcar(["camera", "calibrate", *argv]) == 2

@@ -268,3 +268,16 @@ def test_configure_writes_valset_to_a_serial_device(answer):
 def test_configure_dry_run_needs_no_device():
     done = run_cli("configure", "--port", "/dev/does-not-exist", "--dry-run")
     assert done.returncode == 0 and "CFG_RATE_MEAS = 500" in done.stdout
+
+
+@pytest.mark.slow
+def test_simulate_car_and_the_replay_plot_name_a_bad_option_before_any_work(kit, tmp_path):
+    (tmp_path / "afile").write_text("x")
+    for args, message in (
+            (["simulate-car", str(tmp_path / "c.ubx"), "--minutes", "inf"], "--minutes inf"),
+            (["simulate-car", str(tmp_path), "--minutes", "1"], "is a folder"),
+            (["replay", str(kit / "gps" / "gpsd_haicom-305N.log"), "--plot",
+              str(tmp_path / "afile" / "x.png")], "a file of that name is there")):
+        done = run_cli(*args)
+        assert done.returncode == 2 and message in done.stderr, (args, done.stderr)
+        assert "Traceback" not in done.stderr

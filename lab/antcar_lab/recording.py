@@ -25,6 +25,7 @@ import base64
 import dataclasses
 import json
 import math
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -267,7 +268,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Iterator[Recorded]:
         try:
             records = StreamReader(stream, validate_crcs=True).records
             header = next(records)
-        except (McapError, EOFError, ValueError, StopIteration) as exc:
+        except (McapError, EOFError, ValueError, StopIteration, struct.error) as exc:
             raise RecordingError(f"{path}: not an MCAP file ({exc!r})") from None
         if not isinstance(header, Header) or header.profile != PROFILE:
             raise RecordingError(f"{path}: an MCAP file, but not an antcar recording (profile "
@@ -294,7 +295,7 @@ def _messages(path: Path, records, allow_truncated: bool) -> Iterator[Recorded]:
                 return
     except RecordingError:
         raise
-    except (McapError, EOFError, ValueError, KeyError) as exc:
+    except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:  # struct: a few bytes
         problem = "cut short" if isinstance(exc, EndOfFile) else str(exc) or type(exc).__name__
         if not allow_truncated:
             raise RecordingError(

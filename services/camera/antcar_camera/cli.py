@@ -14,7 +14,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
+from pathlib import Path
 
 import cv2
 
@@ -77,9 +79,16 @@ def calibrate(args: argparse.Namespace) -> int:
         cy=centre[1] if centre else found.cy,
         radius=args.radius if args.radius is not None else found.radius,
     )
-    if not circle.radius > 0:
-        raise ValueError(f"--radius {circle.radius} must be > 0")
+    if not (math.isfinite(circle.radius) and circle.radius > 0):
+        raise ValueError(f"--radius {circle.radius} must be a positive number of pixels")
+    if not (math.isfinite(circle.cx) and math.isfinite(circle.cy)):
+        raise ValueError(f"--center {circle.cx},{circle.cy} must be finite")
     size = (frame.shape[1], frame.shape[0]) if frame is not None else None
+    if size is not None and not (0 <= circle.cx < size[0] and 0 <= circle.cy < size[1]):
+        raise ValueError(f"--center {circle.cx:g},{circle.cy:g} lies outside the "
+                         f"{size[0]} x {size[1]} frame")
+    if args.preview and Path(args.preview).suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise ValueError(f"--preview {args.preview}: name a .png or .jpg file")
     report = {"circle": circle.as_list(), "frame_size": list(size) if size else None,
               "found": found.as_list() if found else None}
     if args.preview and frame is not None:

@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import asdict
+from pathlib import Path
 
 from antcar.config import ConfigError, load
+from antcar.files import output_folder
 from antcar_pi.settings import PiSettings
 
 
@@ -74,6 +77,10 @@ def _replay(args) -> int:
     from antcar_pi.replay import parse_nest, replay_log
 
     settings = PiSettings.from_config(load(args.config, args.overrides))
+    if args.plot:  # checked now, not after the replay
+        if Path(args.plot).is_dir():
+            raise ValueError(f"--plot {args.plot} is a folder: name the PNG to write")
+        output_folder(Path(args.plot).parent)
     result = replay_log(args.file, settings, parse_nest(args.nest))
     summary = result.summary()
     if args.plot:
@@ -115,6 +122,13 @@ def _simulate_car(args) -> int:
 
     if args.stop_every is not None and not args.stop_every > 0.0:
         raise ValueError(f"--stop-every {args.stop_every}: give a positive number of seconds")
+    if not (math.isfinite(args.minutes) and 0.0 < args.minutes <= 24 * 60):
+        raise ValueError(f"--minutes {args.minutes}: give a duration above 0 and up to a day")
+    if args.seed < 0:
+        raise ValueError(f"--seed {args.seed} must be a non-negative integer")
+    output_folder(Path(args.out).parent)
+    if Path(args.out).is_dir():
+        raise ValueError(f"{args.out} is a folder: name the log file to write")
     run = simulate_car_log(args.seed, args.minutes * 60.0, protocol=args.protocol,
                            stop_every_s=args.stop_every)
     with open(args.out, "wb") as out:
