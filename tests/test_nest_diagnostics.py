@@ -223,8 +223,10 @@ def test_diagnose_nest_end_to_end_on_a_small_run(tmp_path, capsys):
 
 
 def test_diagnose_nest_refuses_a_bad_seed_or_setting(tmp_path, capsys):
-    assert main(["diagnose-nest", "--seed", "-1", "--out", str(tmp_path), "-q"]) == 2
-    assert "--seed -1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:  # an argparse error
+        main(["diagnose-nest", "--seed", "-1", "--out", str(tmp_path), "-q"])
+    assert refused.value.code == 2
+    assert "argument --seed: -1: give a whole number at least 0" in capsys.readouterr().err
     assert main(["diagnose-nest", "--set", "mushroom.n_kc=0", "--out", str(tmp_path),
                  "-q"]) == 2
     assert "n_kc" in capsys.readouterr().err

@@ -39,6 +39,7 @@ from antcar.bus import Bus
 from antcar.config import load
 from antcar.messages import Control, DriveCommand, Pose, Thumbnail
 from antcar.sim_settings import sim_settings
+from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_lab.bench import machine
 from antcar_lab.closed_loop.harness import service_status
 from antcar_lab.stack import Stack, override_strings
@@ -56,7 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="short runs (a rough figure, for tests)")
     parser.add_argument("--rate", type=float, default=30.0,
                         help="thumbnails per second for the latency run (default 30)")
-    parser.add_argument("--world", default="seville", help="world of the lockstep run")
+    parser.add_argument("--world", default="seville", choices=WORLD_NAMES,
+                        help="world of the lockstep run")
     parser.add_argument("--n-kc", type=int, default=5000, help="KCs per hemisphere (default 5000)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")

@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
 import time
 
 from antcar_lab.bench import machine
+from antcar_lab.cli_options import whole_number
 
 PAPER_RATE_HZ = 8.0  # the paper's robot at N = 5,000 on a Pi 4
 
@@ -46,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="KCs per hemisphere (default 5000,50000)")
     parser.add_argument("--deg-per-px", type=_numbers(float), default=[7.0, 5.0],
                         metavar="R,R,...", help="PN resolutions in degrees (default 7,5)")
-    parser.add_argument("--core", type=int, default=0, help="the core to pin to (default 0)")
+    parser.add_argument("--core", type=whole_number(0, (os.cpu_count() or 1) - 1), default=0,
+                        help="the core to pin to (default 0)")
     parser.add_argument("--full", action="store_true",
                         help="full bench-loop runs instead of --quick ones (slower)")
 

@@ -17,6 +17,25 @@ def point(text: str) -> tuple[float, float]:
     return x, y
 
 
+def whole_number(lo: int, hi: int | None = None):
+    """An argparse type: an integer from `lo` to `hi` (no upper bound when None). The bounds
+    are a count's sense, not a model's: a seed is not negative, a run has at least one release,
+    and a hundred million releases would run for months before any check of their own."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < lo or (hi is not None and value > hi):
+            bounds = f"at least {lo}" if hi is None else f"from {lo} to {hi}"
+            raise argparse.ArgumentTypeError(f"{value}: give a whole number {bounds}")
+        return value
+    return parse
+
+
+SEED = whole_number(0)
+JOBS = whole_number(1, 256)
+
 WORLD_FILE_FORMATS = ".mat (Seville layout), .obj, .ply, .stl, .off, .glb/.gltf or .dae"
 
 

@@ -45,7 +45,7 @@ from pathlib import Path
 from antcar.config import ConfigError
 from antcar.files import output_folder
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
-from antcar_lab.cli_options import add_world_file, add_world_placement
+from antcar_lab.cli_options import JOBS, SEED, add_world_file, add_world_placement
 from antcar_lab.exp1_config import (
     MODELS,
     PAPER_TABLE,
@@ -76,11 +76,11 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                         "spots drawn by seed", scale_flag="--scale",
                         scale_help="world scale factor (Seville default 30)")
     parser.add_argument("--nests", type=int, metavar="N", help="number of nests (default 5)")
-    parser.add_argument("--seed", type=int, help="seed of the nests and the MB wiring")
+    parser.add_argument("--seed", type=SEED, help="seed of the nests and the MB wiring")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--quick", action="store_true",
                         help="coarse test grid (0.4 m) and sparser walk views: a smoke run")
-    parser.add_argument("--jobs", type=int, default=1,
+    parser.add_argument("--jobs", type=JOBS, default=1,
                         help="worker processes, one nest each (default 1)")
     parser.add_argument("--config", metavar="PATH", help="TOML file with an [exp1] table "
                         "(default config/exp1.toml)")

@@ -38,6 +38,7 @@ import numpy as np
 
 from antcar.config import ConfigError
 from antcar.files import output_folder
+from antcar_lab.cli_options import SEED
 from antcar_lab.nest_familiarity import (
     distance_profile,
     facing_poses,
@@ -96,8 +97,6 @@ def run_config(args: argparse.Namespace):
     from antcar_lab import exp4
     from antcar_lab.closed_loop.harness import experiment_config
 
-    if args.seed < 0:
-        raise ValueError(f"--seed {args.seed} must be a non-negative integer")
     return experiment_config(exp4.PROTOCOL, argparse.Namespace(
         world=args.world, world_file=None, world_scale=None, world_up=None, seed=args.seed,
         realtime=False, config=args.config, overrides=args.overrides))
@@ -202,7 +201,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      "Experiment 4.")
     parser.add_argument("--world", choices=WORLD_NAMES,
                         help="a family of the world suite (default: the config's [sim] world)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=SEED, default=0,
                         help="seeds the world, the nest spot and the views (as exp4's --seed)")
     parser.add_argument("--config", help="TOML config file (default: config/antcar.toml)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],

@@ -51,6 +51,7 @@ from pathlib import Path
 from antcar.files import output_folder, write_atomically
 from antcar_camera.sim.suite import DEVELOPMENT, HELD_OUT, NAMES, families, family
 from antcar_lab import report_readme
+from antcar_lab.cli_options import JOBS
 from antcar_lab.exp1_config import PAPER_TABLE
 from antcar_lab.report_runs import (
     CLOSED_LOOP,
@@ -86,7 +87,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                             f"{','.join(NAMES)})")
     parser.add_argument("--experiments", type=_names(EXPERIMENTS), default=list(EXPERIMENTS),
                         metavar="A,B", help=f"experiments (default all: {','.join(EXPERIMENTS)})")
-    parser.add_argument("--jobs", type=int, default=2,
+    parser.add_argument("--jobs", type=JOBS, default=2,
                         help="processes: exp1's nests, closed-loop runs at a time (2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -34,6 +34,7 @@ from antcar.bus import Bus
 from antcar.config import load
 from antcar.messages import Control, DriveCommand, Pose
 from antcar.sim_settings import sim_settings
+from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_lab.stack import SERVICES, Stack
 
 
@@ -42,7 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate-factor", type=float, default=10.0,
                         help="message rate as a multiple of the configured one (default 10)")
     parser.add_argument("--windows", type=int, default=10, help="windows reported (default 10)")
-    parser.add_argument("--world", default="city", help="simulated world (default city)")
+    parser.add_argument("--world", default="city", choices=WORLD_NAMES,
+                        help="simulated world (default city)")
 
 
 class LoopTimes:

@@ -43,7 +43,7 @@ import numpy as np
 from antcar_camera.sim import suite
 from antcar_camera.sim.render import FisheyeRenderer
 from antcar_camera.sim.world import LENS_HEIGHT_M
-from antcar_lab.cli_options import add_world_file, add_world_placement
+from antcar_lab.cli_options import SEED, add_world_file, add_world_placement
 
 WALK_RADIUS_M = 8.0  # the paper-scale learning walks
 REACH_M = 18.0  # the farthest release points
@@ -57,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the list as one JSON document")
     parser.add_argument("--render", type=Path, metavar="DIR",
                         help="also write each family's view and top-view PNGs into DIR")
-    parser.add_argument("--seed", type=int,
+    parser.add_argument("--seed", type=SEED,
                         help="world and nest seed to render (default: each family's first "
                              "test seed)")
     which = parser.add_mutually_exclusive_group()

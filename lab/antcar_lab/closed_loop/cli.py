@@ -12,7 +12,7 @@ from pathlib import Path
 from antcar.config import ConfigError
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_drive.teleop import WalkTimeout
-from antcar_lab.cli_options import add_world_file, add_world_placement
+from antcar_lab.cli_options import SEED, add_world_file, add_world_placement, whole_number
 from antcar_lab.closed_loop.harness import Interrupted, run_protocol, summary_text
 from antcar_lab.closed_loop.protocol import Protocol
 from antcar_lab.stack import StackError
@@ -30,13 +30,13 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
     add_world_file(parser, "a world file instead of --world")
     add_world_placement(parser, "[sim]", "the nest in world metres (default: a seeded open spot "
                         "of the world; with --attach the config's [sim] nest_x, nest_y)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=SEED, default=0,
                         help="seeds the world, the nest spot, the releases and the walks")
     parser.add_argument("--out", type=Path, default=Path("out") / protocol.name,
                         help=f"results.json, plots and logs go here (default out/{protocol.name})")
     parser.add_argument("--realtime", action="store_true",
                         help="run on wall time at the paper's rates (default: lockstep)")
-    parser.add_argument("--releases", type=int,
+    parser.add_argument("--releases", type=whole_number(1, 1000),
                         help=f"number of release points (default {protocol.releases})")
     parser.add_argument("--reach", type=float, metavar="M",
                         help=f"the farthest release point, metres from the nest (default "
