@@ -222,3 +222,17 @@ def test_pooled_counts_every_seeds_releases_and_exp4_stops():
     assert "ran into the world" not in text
     runs[0]["contacts"], runs[1]["contacts"] = 1, 0
     assert f"ran into the world (simulation) {share(1, 6)}" in pooled("exp4", runs)
+
+
+def test_report_names_a_saved_report_of_another_shape_and_a_missing_readme_before_running(
+        tmp_path, capsys):
+    from antcar.cli import main
+
+    for text in ("[]", '{"experiments": 5}', "{}"):
+        (tmp_path / "report.json").write_text(text)
+        assert main(["report", "--from", str(tmp_path / "report.json")]) == 1
+        assert "not a report.json of `antcar report`" in capsys.readouterr().err
+    assert main(["report", "--quick", "--out", str(tmp_path / "out"),
+                 "--readme", str(tmp_path / "missing.md")]) == 2
+    assert "missing.md: no such file" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # refused before any folder or run

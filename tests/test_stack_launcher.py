@@ -113,3 +113,46 @@ def test_antcar_up_prefixes_logs_and_stops_everything_on_ctrl_c(tmp_path):
     assert "[stack] stopped: mushroom 0, router 0" in seen
     with pytest.raises(OSError):  # the router is gone with it
         socket.create_connection(("127.0.0.1", port), timeout=0.5)
+
+
+def test_sigterm_to_a_command_stops_the_stack_it_started(tmp_path):
+    """A SIGTERM is an exit, not a kill, for an antcar command: its Stack's router and
+    services are stopped (`antcar bench-loop` left them running)."""
+    command = subprocess.Popen([sys.executable, "-m", "antcar.cli", "bench-loop", "--quick",
+                                "--rate", "0.001"], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not _children(command.pid):
+            time.sleep(0.5)
+        started = _children(command.pid)
+        assert started, "the stack never started"
+        time.sleep(2.0)
+        command.send_signal(signal.SIGTERM)
+        assert command.wait(timeout=60) == 128 + signal.SIGTERM
+        assert not [pid for pid in started if _alive(pid)]
+    finally:
+        if command.poll() is None:
+            os.killpg(command.pid, signal.SIGKILL)
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is `pid`."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"

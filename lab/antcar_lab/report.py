@@ -112,6 +112,9 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None:
         print("antcar report: give --out DIR (or --from a saved report.json)", file=sys.stderr)
         return 2
+    if args.readme is not None and not args.readme.is_file():  # now, not after the runs
+        print(f"antcar report: --readme {args.readme}: no such file", file=sys.stderr)
+        return 2
     from tqdm import tqdm
 
     out: Path = output_folder(args.out)
@@ -166,6 +169,10 @@ def _rewrite(saved: Path, readme: Path | None) -> int:
     """`--from`: report.md, the suite figures and (with `readme`) its blocks again, from a
     saved report.json and the run folders beside it; nothing runs."""
     document = json.loads(saved.read_text())
+    if not (isinstance(document, dict) and isinstance(document.get("experiments"), dict)):
+        raise ValueError("not a report.json of `antcar report` (no experiments table)")
+    if readme is not None and not readme.is_file():
+        raise ValueError(f"--readme {readme}: no such file")
     document["figures"] = suite_figures(saved.parent, document)
     write_json(saved, document)
     write_atomically(saved.parent / "report.md", markdown(document))

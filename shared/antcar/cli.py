@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 
@@ -93,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"antcar {name}", description=command.help)
     module.add_arguments(parser)
     args = parser.parse_args(rest)
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _exit) if in_main_thread else None
     try:
         return int(module.run(args) or 0)
     except (ConfigError, CommandError) as exc:  # a typo, a folder, a router: one line
@@ -101,6 +105,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"antcar {name}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _exit(signum: int, frame) -> None:
+    """SIGTERM as an exit, not a kill: the command's `with` blocks and `finally`s run, so the
+    services and router of a Stack it started are stopped (a command that handles SIGTERM
+    itself, as `record` does, replaces this)."""
+    raise SystemExit(128 + signum)
 
 
 if __name__ == "__main__":
