@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from antcar.files import output_folder
 from antcar_camera.sim import suite
 from antcar_camera.sim.render import FisheyeRenderer
 from antcar_camera.sim.world import LENS_HEIGHT_M
@@ -238,7 +239,7 @@ def _run_file(args: argparse.Namespace) -> int:
         world = world_from_file(path, scale, up=args.world_up or "z")
         row = describe_file(world, path, seed, args.nest) | {"warnings": warnings.messages}
         if args.render:
-            args.render.mkdir(parents=True, exist_ok=True)
+            output_folder(args.render)
             paths = render_world(world, path.stem, path.name,
                                  tuple(row["nest"]), args.render)
             print(f"antcar worlds: {', '.join(str(p) for p in paths)}", file=sys.stderr)
@@ -270,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         rows = [describe(family) for family in chosen]
         if args.render:
-            args.render.mkdir(parents=True, exist_ok=True)
+            output_folder(args.render)
             for k, family in enumerate(chosen, start=1):
                 start = time.monotonic()
                 seed = family.test_seeds[0] if args.seed is None else args.seed

@@ -23,11 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
     """The options every closed-loop experiment takes (`--quick` where it has a `quick`
     protocol)."""
     world = protocol.config.get("sim.world")
-    parser.add_argument("--world", choices=WORLD_NAMES,
-                        help="a family of the world suite, see `antcar worlds` (default: "
-                        + (f"{world}, this command's own" if world
-                           else "the config file's [sim] world") + ")")
-    add_world_file(parser, "a world file instead of --world")
+    which = parser.add_mutually_exclusive_group()  # both: the file silently won
+    which.add_argument("--world", choices=WORLD_NAMES,
+                       help="a family of the world suite, see `antcar worlds` (default: "
+                       + (f"{world}, this command's own" if world
+                          else "the config file's [sim] world") + ")")
+    add_world_file(which, "a world file instead of --world")
     add_world_placement(parser, "[sim]", "the nest in world metres (default: a seeded open spot "
                         "of the world; with --attach the config's [sim] nest_x, nest_y)")
     parser.add_argument("--seed", type=SEED, default=0,
