@@ -288,3 +288,11 @@ def test_nested_inline_and_list_settings():
                            ({"measured": 3}, "unknown key(s) n.measured")]:
         with pytest.raises(ConfigError, match=re.escape(message)):
             read_table(Nested, table, "n", source="f.toml")
+
+
+def test_a_config_file_that_is_not_text_names_itself(tmp_path):
+    image = tmp_path / "photo.toml"
+    image.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)))
+    with pytest.raises(ConfigError, match=re.escape(f"config file {image} is not a text (TOML) "
+                                                    "file")):
+        load(image)

@@ -107,3 +107,10 @@ def test_faults_cli_prints_the_figures_as_json(tmp_path, capsys):
     (scenario,) = out["scenarios"]
     assert scenario["name"] == "memory_kill_during_save" and scenario["recovered_s"] is None
     assert main(["faults", "--only", "no_such_fault"]) == 2
+    # bad options are refused before any stack starts
+    capsys.readouterr()
+    for bad in (["--stall-s", "-1"], ["--stall-s", "nan"],
+                ["--workdir", str(tmp_path / "results.json")]):
+        (tmp_path / "results.json").write_text("{}")
+        assert main(["faults", "--only", "link_stall", *bad]) == 2, bad
+        assert "Traceback" not in capsys.readouterr().err

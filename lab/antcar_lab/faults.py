@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import tempfile
 import time
@@ -41,6 +42,7 @@ import numpy as np
 
 from antcar.bus import Bus
 from antcar.config import load
+from antcar.files import output_folder
 from antcar.messages import Thumbnail
 from antcar_drive.settings import drive_settings
 from antcar_lab import netns
@@ -295,7 +297,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"antcar faults: unknown scenarios {unknown}; choose from {', '.join(SCENARIOS)}",
               file=sys.stderr)
         return 2
-    workdir = args.workdir or Path(tempfile.mkdtemp(prefix="antcar-faults-"))
+    if not (math.isfinite(args.stall_s) and args.stall_s >= 1.0):
+        print(f"antcar faults: --stall-s {args.stall_s}: give a stall of at least 1 s (the "
+              "drive must go quiet within it)", file=sys.stderr)
+        return 2
+    workdir = output_folder(args.workdir or Path(tempfile.mkdtemp(prefix="antcar-faults-")))
     results = []
     for name in names:
         scenario = SCENARIOS[name]

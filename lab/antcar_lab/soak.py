@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import tempfile
 import threading
@@ -136,9 +137,9 @@ def soak(minutes: float, rate_factor: float, n_windows: int, world: str) -> dict
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.minutes <= 0 or args.rate_factor <= 0 or args.windows < 2:
-        print("soak: --minutes and --rate-factor must be positive, --windows at least 2",
-              file=sys.stderr)
+    if not (0 < args.minutes < math.inf and 0 < args.rate_factor < math.inf) or args.windows < 2:
+        print("soak: --minutes and --rate-factor must be positive and finite, --windows at "
+              "least 2", file=sys.stderr)
         return 2
     result = soak(args.minutes, args.rate_factor, args.windows, args.world)
     print(json.dumps(result, indent=2))

@@ -15,6 +15,7 @@ import threading
 from pathlib import Path
 
 from antcar.bus import DEFAULT_ROBOT
+from antcar.files import output_folder
 from antcar_lab.stack import SERVICES, Stack, StackError
 
 
@@ -75,7 +76,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         secure = secure_dir(args)
         host, port = parse_router(args.router, secure is not None)
-    except ValueError as exc:
+        if args.log_dir is not None:
+            output_folder(args.log_dir)
+    except (ValueError, OSError) as exc:  # OutputFolderError: the log folder
         print(f"antcar up: {exc}", file=sys.stderr)
         return 2
     services = [s.strip() for s in args.services.split(",") if s.strip()]

@@ -89,6 +89,9 @@ def _read_toml(path: Path, what: str) -> dict:
         raise ConfigError(f"{what} not found: {path}") from exc
     except IsADirectoryError as exc:
         raise ConfigError(f"{what} {path} is a directory, not a TOML file") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{what} {path} is not a text (TOML) file: {exc.reason} at byte "
+                          f"{exc.start}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{what} {path} is not valid TOML: {exc}") from exc
 
