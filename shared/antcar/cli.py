@@ -18,9 +18,6 @@ import threading
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 
-from antcar.config import ConfigError
-from antcar.errors import CommandError
-
 ENTRY_POINT_GROUP = "antcar.commands"
 
 
@@ -95,6 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"antcar {name}", description=command.help)
     module.add_arguments(parser)
     args = parser.parse_args(rest)
+    # imported only now: `antcar --help` loads no module beyond the command tables
+    from antcar.config import ConfigError
+    from antcar.errors import CommandError
+
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _exit) if in_main_thread else None
     try:
