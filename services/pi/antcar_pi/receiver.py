@@ -51,6 +51,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import pynmea2
+from pyproj import Geod
 from pyubx2 import NMEA_PROTOCOL, UBX_PROTOCOL, UBXReader
 from pyubx2.ubxhelpers import calc_checksum
 
@@ -74,6 +75,7 @@ EMPTY_SENTENCE = " (empty: no fix, no time)"  # the `skipped` key's suffix for t
 GPS_UTC_LEAP_S = 18  # GPS time - UTC, unchanged since 2017-01-01
 MAX_LEAP_S = 60  # a receiver's GPS - UTC beyond this is garbage, not a leap second count
 GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
+WGS84 = Geod(ellps="WGS84")  # the distance between an RMC and its GGA
 # The kinds of reject, in `counters`; `skipped` (known but unused messages) is apart.
 REJECTS = ("garbage_bytes", "comment_lines", "bad_checksum", "truncated", "malformed",
            "invalid_value", "duplicate_epoch")
@@ -250,7 +252,7 @@ class StreamReceiver:
         self._lone_rmcs = 0  # RMCs while neither has
         # a fixed RMC of a time no GGA or GNS has given yet: it is an epoch of its own unless
         # the GGA or GNS of its time follows (its time, the sentence, its speed and course)
-        self._pending_rmc: tuple[float, object, float | None, float | None] | None = None
+        self._pending_rmc: tuple[float, object, float | None, float | None, str] | None = None
         self._rmc_fixes: list[Epoch] = []  # pending RMCs that turned out to be fixes
         self._rmc_fills = True  # until an RMC's position is not its GGA's (see the settling)
         self._last_position: tuple[float, float] | None = None  # the newest GGA/GNS fix's
@@ -270,7 +272,7 @@ class StreamReceiver:
                 continue
             if raw is None:
                 yield from self._accepted(self._nav_set_epochs, self._nav_set.flush())
-                yield from self._rmc_fixes_due(end_of_stream=True)
+                yield from self._accepted(self._rmc_fixes_due, True)
                 return
             self._message_bytes += len(raw)
             yield from self._accepted(self._handle, raw, parsed)
@@ -430,18 +432,19 @@ class StreamReceiver:
         self._motion = (tod, speed, course)
         if "NAV-PVT" in self.used or self._nav_set_positions:
             return None
-        if self._position_messages:  # only a fix stands in for a GGA: a void one says less
-            if msg.status == "A" and tod == self._last_tod:  # after its GGA (the Haicom order)
+        if self._position_messages and tod == self._last_tod:  # after its GGA (Haicom order)
+            if msg.status == "A":
                 self._check_rmc_position(msg, self._last_position)
-            elif msg.status == "A":
-                self._pending_rmc = (tod, msg, speed, course, self._sentence_id)
             return None
-        self._lone_rmcs += 1
-        if self._lone_rmcs == 1:  # it may come before the GGA of its epoch (the u-blox order)
-            if msg.status == "A":  # a fix if none follows (as in a GGA stream, see above)
-                self._pending_rmc = (tod, msg, speed, course, self._sentence_id)
-            return None
-        return self._rmc_position(msg, tod, speed, course)
+        if not self._position_messages:
+            self._lone_rmcs += 1
+            if self._lone_rmcs > 1:  # an RMC-only stream: each RMC is its epoch
+                return self._rmc_position(msg, tod, speed, course)
+        # It may come before the GGA of its epoch (the u-blox order): a fix of its own only
+        # if none follows. Only a fix stands in for a GGA; a void one says less.
+        if msg.status == "A":
+            self._pending_rmc = (tod, msg, speed, course, self._sentence_id)
+        return None
 
     def _settle_pending_rmc(self, tod: float | None,
                             position: tuple[float, float] | None = None) -> None:
@@ -478,7 +481,7 @@ class StreamReceiver:
             rmc_position = _latitude_longitude(msg, "RMC", "status A")
         except RejectedInput:  # its position is not used here: it says nothing of the two
             return
-        gap = _distance_m(position, rmc_position)
+        _, _, gap = WGS84.inv(position[1], position[0], rmc_position[1], rmc_position[0])
         if gap > RMC_GGA_AGREE_M:
             self._rmc_fills = False
             log.warning("%s: an RMC lies %.1f m from the GGA/GNS of its time: its RMC "
@@ -490,7 +493,6 @@ class StreamReceiver:
         if end_of_stream:
             self._settle_pending_rmc(None)
         fixes, self._rmc_fixes = self._rmc_fixes, []
-        self.epochs_out += len(fixes) if end_of_stream else 0
         return fixes
 
     def _rmc_position(self, msg, tod: float, speed: float | None, course: float | None,
@@ -649,13 +651,6 @@ def _check_range(name: str, value: float, lo: float, hi: float) -> float:
     if not lo <= value <= hi:
         raise RejectedInput("invalid_value", f"{name}: {value} outside [{lo}, {hi}]")
     return value
-
-
-def _distance_m(a: tuple[float, float], b: tuple[float, float]) -> float:
-    """Metres between two nearby (latitude, longitude) points (equirectangular)."""
-    north = math.radians(b[0] - a[0]) * 6371000.0
-    east = math.radians(b[1] - a[1]) * 6371000.0 * math.cos(math.radians(a[0]))
-    return math.hypot(north, east)
 
 
 def _untimed_void(kind: str, msg) -> bool:
