@@ -155,26 +155,27 @@ def run(args: argparse.Namespace) -> int:
     output_folder(args.out.parent)
     config = BusConfig.from_env(robot=args.robot, router=args.router)
     recorder: Recorder | None = None
-    bus = Bus("recorder", config, status=lambda: recorder.status() if recorder else {})
-    bus.open()  # before the file: a router that never answers leaves no empty recording
     writer = sink = None
     try:
-        stop = threading.Event()
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, lambda *_: stop.set())
-        try:
-            sink = McapSink(args.out, args.chunk_kib * 1024)
-        except OSError as exc:
-            print(f"antcar record: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
-            return 1
-        recorder = Recorder(sink)
-        samples = bus.queued_samples(f"antcar/{config.robot}/**", QUEUE_CAPACITY)
-        writer = threading.Thread(target=recorder.write_all, args=(samples,), name="mcap-writer")
-        writer.start()
-        log.info("recording robot %r to %s (Ctrl-C stops)", config.robot, args.out)
-        stop.wait(args.duration)
+        # the bus before the file: a router that never answers leaves no empty recording
+        with Bus("recorder", config, status=lambda: recorder.status() if recorder else {}) as bus:
+            stop = threading.Event()
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(signum, lambda *_: stop.set())
+            try:
+                sink = McapSink(args.out, args.chunk_kib * 1024)
+            except OSError as exc:
+                print(f"antcar record: cannot write {args.out}: {exc.strerror}",
+                      file=sys.stderr)
+                return 1
+            recorder = Recorder(sink)
+            samples = bus.queued_samples(f"antcar/{config.robot}/**", QUEUE_CAPACITY)
+            writer = threading.Thread(target=recorder.write_all, args=(samples,),
+                                      name="mcap-writer")
+            writer.start()
+            log.info("recording robot %r to %s (Ctrl-C stops)", config.robot, args.out)
+            stop.wait(args.duration)
     finally:
-        bus.close()
         if writer is not None:
             writer.join()  # the bus is closed: the writer drains what is queued, then ends
         if sink is not None:

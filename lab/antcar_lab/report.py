@@ -103,6 +103,9 @@ def _names(choices: tuple[str, ...]):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.readme is not None and not args.readme.is_file():  # now, not after the runs
+        print(f"antcar report: --readme {args.readme}: no such file", file=sys.stderr)
+        return 2
     if args.saved is not None:
         try:
             return _rewrite(args.saved, args.readme)
@@ -111,9 +114,6 @@ def run(args: argparse.Namespace) -> int:
             return 1
     if args.out is None:
         print("antcar report: give --out DIR (or --from a saved report.json)", file=sys.stderr)
-        return 2
-    if args.readme is not None and not args.readme.is_file():  # now, not after the runs
-        print(f"antcar report: --readme {args.readme}: no such file", file=sys.stderr)
         return 2
     from tqdm import tqdm
 
@@ -171,8 +171,6 @@ def _rewrite(saved: Path, readme: Path | None) -> int:
     document = json.loads(saved.read_text())
     if not (isinstance(document, dict) and isinstance(document.get("experiments"), dict)):
         raise ValueError("not a report.json of `antcar report` (no experiments table)")
-    if readme is not None and not readme.is_file():
-        raise ValueError(f"--readme {readme}: no such file")
     document["figures"] = suite_figures(saved.parent, document)
     write_json(saved, document)
     write_atomically(saved.parent / "report.md", markdown(document))

@@ -63,9 +63,8 @@ def load(path: str | Path | None = None, overrides: list[str] = (),
     """The configuration file (default `default_path()`) with `overrides`; a top-level name
     that is not one of `tables` raises ConfigError (see `check_tables`)."""
     path = Path(path) if path else default_path()
-    source = f"{path} with --set {' '.join(overrides)}" if overrides else str(path)
-    return check_tables(Config(apply_overrides(_read_toml(path, "config file"), overrides),
-                               source), tables)
+    file = Config(_read_toml(path, "config file"), str(path))
+    return check_tables(apply_overrides(file, overrides), tables)
 
 
 def check_tables(config: Config, tables: tuple[str, ...] = SERVICE_TABLES) -> Config:
@@ -98,7 +97,8 @@ def _read_toml(path: Path, what: str) -> dict:
 
 def apply_overrides(config: dict, overrides: list[str]) -> dict:
     """`table.key=value` items, in order; an item `@FILE.toml` applies every value of that
-    file (a preset such as config/presets/paper.toml). A `Config` stays one (same source)."""
+    file (a preset such as config/presets/paper.toml). A `Config` stays one, its source then
+    naming the overrides."""
     config = copy.deepcopy(config)
     for item in overrides:
         if item.startswith("@"):
@@ -115,7 +115,7 @@ def apply_overrides(config: dict, overrides: list[str]) -> dict:
         except tomllib.TOMLDecodeError:
             value = raw  # a bare word is taken as a string
         _set(config, dotted, value, f"override {item!r}")
-    if overrides and isinstance(config, Config):  # `load` names them in the source it makes
+    if overrides and isinstance(config, Config):
         config.source += f" with --set {' '.join(overrides)}"
     return config
 

@@ -21,17 +21,11 @@ from aiohttp import web
 
 from antcar.bus import Bus, BusConfig
 from antcar.messages import Control
+from antcar_lab.cli_options import whole_number
 from antcar_lab.monitor.live import LiveView, watch_health
 from antcar_lab.monitor.server import make_app
 
 log = logging.getLogger("antcar_lab.monitor")
-
-
-def port_number(text: str) -> int:
-    port = int(text)
-    if not 1 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"{port} is not a TCP port (1-65535)")
-    return port
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--router", help="router endpoint(s) (default $ANTCAR_ROUTER)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to serve on (0.0.0.0: every interface)")
-    parser.add_argument("--port", type=port_number, default=8080, help="HTTP port (1-65535)")
+    parser.add_argument("--port", type=whole_number(1, 65535), default=8080,
+                        help="HTTP port (1-65535)")
     parser.add_argument("--period", type=float, default=0.25,
                         help="seconds between updates sent to each browser")
 
