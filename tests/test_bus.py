@@ -176,7 +176,9 @@ def test_record_refuses_an_existing_file_and_a_bad_duration_before_any_bus(tmp_p
     existing.write_bytes(b"keep me")
     assert main(["record", "--out", str(existing), "--router", "tcp/127.0.0.1:1"]) == 2
     assert existing.read_bytes() == b"keep me" and "exists" in capsys.readouterr().err
-    assert main(["record", "--out", str(tmp_path / "new.mcap"), "--duration", "-1"]) == 2
+    with pytest.raises(SystemExit) as refused:  # an argparse error
+        main(["record", "--out", str(tmp_path / "new.mcap"), "--duration", "-1"])
+    assert refused.value.code == 2 and "argument --duration: -1" in capsys.readouterr().err
     assert not (tmp_path / "new.mcap").exists()
     (tmp_path / "afile").write_text("x")
     assert main(["record", "--out", str(tmp_path / "afile" / "x.mcap")]) == 2

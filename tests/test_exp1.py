@@ -163,7 +163,10 @@ def test_bad_command_line_values_are_named(tmp_path, capsys):
             main(["exp1", "--nest", bad, "--out", str(tmp_path)])
         assert exit.value.code == 2
         assert "argument --nest" in (err := capsys.readouterr().err) and why in err
-    assert main(["exp1", "--kc", "0", "--out", str(tmp_path)]) == 2
+    with pytest.raises(SystemExit) as exit:
+        main(["exp1", "--kc", "0", "--out", str(tmp_path)])
+    assert exit.value.code == 2 and "argument --kc: 0" in capsys.readouterr().err
+    assert main(["exp1", "--set", "n_kc=0", "--out", str(tmp_path)]) == 2  # the config's check
     assert "n_kc" in capsys.readouterr().err
 
 

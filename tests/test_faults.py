@@ -109,8 +109,13 @@ def test_faults_cli_prints_the_figures_as_json(tmp_path, capsys):
     assert main(["faults", "--only", "no_such_fault"]) == 2
     # bad options are refused before any stack starts
     capsys.readouterr()
-    for bad in (["--stall-s", "-1"], ["--stall-s", "nan"],
-                ["--workdir", str(tmp_path / "results.json")]):
-        (tmp_path / "results.json").write_text("{}")
-        assert main(["faults", "--only", "link_stall", *bad]) == 2, bad
-        assert "Traceback" not in capsys.readouterr().err
+    for bad in ("-1", "nan", "0.5"):  # argparse errors
+        with pytest.raises(SystemExit) as refused:
+            main(["faults", "--only", "link_stall", "--stall-s", bad])
+        assert refused.value.code == 2
+        assert f"argument --stall-s: {bad}: give a finite number at least 1" in \
+            capsys.readouterr().err
+    (tmp_path / "results.json").write_text("{}")
+    assert main(["faults", "--only", "link_stall", "--workdir",
+                 str(tmp_path / "results.json")]) == 2
+    assert "Traceback" not in capsys.readouterr().err

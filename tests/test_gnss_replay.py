@@ -274,7 +274,8 @@ def test_configure_dry_run_needs_no_device():
 def test_simulate_car_and_the_replay_plot_name_a_bad_option_before_any_work(kit, tmp_path):
     (tmp_path / "afile").write_text("x")
     for args, message in (
-            (["simulate-car", str(tmp_path / "c.ubx"), "--minutes", "inf"], "--minutes inf"),
+            (["simulate-car", str(tmp_path / "c.ubx"), "--minutes", "inf"],
+             "argument --minutes: inf"),
             (["simulate-car", str(tmp_path), "--minutes", "1"], "is a folder"),
             (["replay", str(kit / "gps" / "gpsd_haicom-305N.log"), "--plot",
               str(tmp_path / "afile" / "x.png")], "a file of that name is there")):

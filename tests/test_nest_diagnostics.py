@@ -230,8 +230,10 @@ def test_diagnose_nest_refuses_a_bad_seed_or_setting(tmp_path, capsys):
     assert main(["diagnose-nest", "--set", "mushroom.n_kc=0", "--out", str(tmp_path),
                  "-q"]) == 2
     assert "n_kc" in capsys.readouterr().err
-    assert main(["diagnose-nest", "--spin-heading", "nan", "--out", str(tmp_path), "-q"]) == 2
-    assert "--spin-heading nan" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:
+        main(["diagnose-nest", "--spin-heading", "nan", "--out", str(tmp_path), "-q"])
+    assert refused.value.code == 2
+    assert "argument --spin-heading: nan: give a finite number" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["diagnose-nest", "--world", "atlantis"])
     assert not (tmp_path / "results.json").exists()

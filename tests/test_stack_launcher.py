@@ -156,3 +156,33 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+@pytest.mark.parametrize("argv", [
+    ["-m", "antcar_drive", "--backend", "sim"],  # a service (antcar.service.main)
+    ["-m", "antcar.cli", "teleop", "--walk", "spin"],  # a command with its own handler
+])
+def test_sigterm_stops_a_process_still_waiting_for_its_router(argv, tmp_path):
+    """No router at the port: the process waits for it, and a SIGTERM (systemd's or Docker's
+    stop) ends the wait and the process, cleanly. Before, their handlers only set a stop
+    flag that nothing read until a router answered, so they waited for a SIGKILL."""
+    router = f"tcp/127.0.0.1:{free_port()}"
+    process = subprocess.Popen([sys.executable, *argv, "--router", router], cwd=tmp_path,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        lines = []
+        selector = selectors.DefaultSelector()
+        selector.register(process.stderr, selectors.EVENT_READ)
+        while time.monotonic() < deadline and not any("waiting for the zenoh router" in line
+                                                      for line in lines):
+            if selector.select(timeout=1.0):
+                lines.append(process.stderr.readline())
+        assert any("waiting for the zenoh router" in line for line in lines), lines
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=10) == 0
+        assert "stopped while waiting for the zenoh router at " + router in process.stderr.read()
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)

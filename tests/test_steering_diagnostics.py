@@ -7,6 +7,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 import tomlkit
 
 from antcar.cli import main
@@ -89,7 +90,8 @@ def test_diagnose_steering_refuses_a_folder_without_a_run(tmp_path, capsys):
     (run / "config.toml").write_text(tomlkit.dumps(load_config()))
     assert main(["diagnose-steering", str(run), "-q"]) == 2
     assert "memory.acmb" in capsys.readouterr().err
-    assert main(["diagnose-steering", str(run), "--bearings", "0", "-q"]) == 2
-    assert "--bearings" in capsys.readouterr().err
-    assert main(["diagnose-steering", str(run), "--headings", "2", "-q"]) == 2
-    assert "--headings" in capsys.readouterr().err
+    for bad, message in ((["--bearings", "0"], "argument --bearings: 0: give a whole number"),
+                         (["--headings", "2"], "argument --headings: 2: give a whole number")):
+        with pytest.raises(SystemExit) as refused:  # an argparse error
+            main(["diagnose-steering", str(run), *bad, "-q"])
+        assert refused.value.code == 2 and message in capsys.readouterr().err

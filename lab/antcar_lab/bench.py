@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from antcar.cli_types import COUNT
 from antcar_mushroom import Label, MBConfig, MushroomBody, memory_file
 from antcar_mushroom.reference import dense_mushroom_body
 
@@ -63,8 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a rough figure)")
     parser.add_argument("--sizes", type=_sizes, default=DEFAULT_SIZES, metavar="N,N,...",
                         help="KCs per hemisphere to benchmark (default 5000,10000,50000)")
-    parser.add_argument("--n-pn", type=int, default=N_PN, help=f"PN count (default {N_PN})")
-    parser.add_argument("--batch", type=int, default=256, help="batch size (default 256)")
+    parser.add_argument("--n-pn", type=COUNT, default=N_PN, help=f"PN count (default {N_PN})")
+    parser.add_argument("--batch", type=COUNT, default=256, help="batch size (default 256)")
     parser.add_argument("--config", help="TOML config whose [mushroom] model the `configured` "
                         "section measures (default: config/antcar.toml)")
 
@@ -300,6 +301,12 @@ def run(args: argparse.Namespace) -> int:
         model = configured_model(args.config)
     except ConfigError as error:
         print(f"antcar bench: {error}", file=sys.stderr)
+        return 2
+    try:  # both models, the default one and the configured, must fit the PNs
+        MBConfig(n_pn=args.n_pn)
+        dataclasses.replace(model, n_pn=args.n_pn)
+    except ValueError as error:
+        print(f"antcar bench: --n-pn {args.n_pn}: {error}", file=sys.stderr)
         return 2
     doc = benchmark(args.sizes, args.n_pn, args.batch, args.quick, model)
     print(json.dumps(doc, indent=2) if args.json else _table(doc))

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import statistics
 import sys
@@ -36,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from antcar.bus import Bus
+from antcar.cli_types import COUNT, POSITIVE
 from antcar.config import load
 from antcar.messages import Control, DriveCommand, Pose, Thumbnail
 from antcar.sim_settings import sim_settings
@@ -55,11 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON document")
     parser.add_argument("--quick", action="store_true",
                         help="short runs (a rough figure, for tests)")
-    parser.add_argument("--rate", type=float, default=30.0,
+    parser.add_argument("--rate", type=POSITIVE, default=30.0,
                         help="thumbnails per second for the latency run (default 30)")
     parser.add_argument("--world", default="seville", choices=WORLD_NAMES,
                         help="world of the lockstep run")
-    parser.add_argument("--n-kc", type=int, default=5000, help="KCs per hemisphere (default 5000)")
+    parser.add_argument("--n-kc", type=COUNT, default=5000,
+                        help="KCs per hemisphere (default 5000)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
 
@@ -329,9 +330,6 @@ def _summary(doc: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not (args.rate > 0 and math.isfinite(args.rate)):
-        print(f"antcar bench-loop: --rate {args.rate} must be a positive number", file=sys.stderr)
-        return 2
     doc = benchmark(args.quick, args.rate, args.world, args.n_kc, args.overrides)
     print(json.dumps(doc, indent=2) if args.json else _summary(doc))
     return 0

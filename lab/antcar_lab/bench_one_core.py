@@ -18,14 +18,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
 import sys
 import time
 
+from antcar.cli_types import whole_number
 from antcar_lab.bench import machine
-from antcar_lab.cli_options import whole_number
 
 PAPER_RATE_HZ = 8.0  # the paper's robot at N = 5,000 on a Pi 4
 
@@ -36,8 +37,8 @@ def _numbers(kind):
             values = [kind(item) for item in text.split(",") if item.strip()]
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r}: not a comma-separated list") from None
-        if not values or any(value <= 0 for value in values):
-            raise argparse.ArgumentTypeError(f"{text!r}: give positive numbers")
+        if not values or not all(0 < value < math.inf for value in values):
+            raise argparse.ArgumentTypeError(f"{text!r}: give positive finite numbers")
         return values
     return parse
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from antcar.cli_types import POSITIVE, whole_number
+
 
 def point(text: str) -> tuple[float, float]:
     """An argparse type: "X,Y" in metres, both finite."""
@@ -17,23 +19,6 @@ def point(text: str) -> tuple[float, float]:
     return x, y
 
 
-def whole_number(lo: int, hi: int | None = None):
-    """An argparse type: an integer from `lo` to `hi` (no upper bound when None). The bounds
-    are a count's sense, not a model's: a seed is not negative, a run has at least one release,
-    and a hundred million releases would run for months before any check of their own."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-        if value < lo or (hi is not None and value > hi):
-            bounds = f"at least {lo}" if hi is None else f"from {lo} to {hi}"
-            raise argparse.ArgumentTypeError(f"{value}: give a whole number {bounds}")
-        return value
-    return parse
-
-
-SEED = whole_number(0)
 JOBS = whole_number(1, 256)
 
 WORLD_FILE_FORMATS = ".mat (Seville layout), .obj, .ply, .stl, .off, .glb/.gltf or .dae"
@@ -50,7 +35,7 @@ def add_world_placement(parser: argparse.ArgumentParser, config_table: str, nest
     """How a world is read and where its nest is: the scale option, `--world-up` (the up
     axis of a `--world-file` .obj or mesh, defaulting to ``config_table``'s world_up) and
     `--nest X,Y`."""
-    parser.add_argument(scale_flag, type=float, help=scale_help)
+    parser.add_argument(scale_flag, type=POSITIVE, help=scale_help)
     parser.add_argument("--world-up", choices=("z", "y"),
                         help="the --world-file's up axis: y for an .obj exported from Blender "
                              f"(default: the config's {config_table} world_up, z; a glTF is "

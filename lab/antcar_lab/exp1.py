@@ -42,10 +42,11 @@ import sys
 import time
 from pathlib import Path
 
+from antcar.cli_types import COUNT, POSITIVE, SEED, number, whole_number
 from antcar.config import ConfigError
 from antcar.files import output_folder
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
-from antcar_lab.cli_options import JOBS, SEED, add_world_file, add_world_placement
+from antcar_lab.cli_options import JOBS, add_world_file, add_world_placement
 from antcar_lab.exp1_config import (
     MODELS,
     PAPER_TABLE,
@@ -54,6 +55,7 @@ from antcar_lab.exp1_config import (
     load_config,
 )
 from antcar_lab.exp1_evaluation import (
+    check_model,
     nest_tasks,
     per_position_json,
     run_tasks,
@@ -65,6 +67,10 @@ from antcar_lab.results_json import write_json
 
 # --- the command ------------------------------------------------------------------------------
 
+# Twenty times the paper's largest layer: a layer of a billion KCs would first ask for 240 GB.
+MAX_KC = 1_000_000
+
+
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by `antcar exp1` and `antcar exp1-table`."""
     world = parser.add_mutually_exclusive_group()
@@ -75,7 +81,7 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     add_world_placement(parser, "[exp1]", "use this one nest (world metres) instead of n_nests "
                         "spots drawn by seed", scale_flag="--scale",
                         scale_help="world scale factor (Seville default 30)")
-    parser.add_argument("--nests", type=int, metavar="N", help="number of nests (default 5)")
+    parser.add_argument("--nests", type=COUNT, metavar="N", help="number of nests (default 5)")
     parser.add_argument("--seed", type=SEED, help="seed of the nests and the MB wiring")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--quick", action="store_true",
@@ -95,13 +101,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = ("Writes results.json, bearing_map.png, stream.png and "
                      "error_vs_distance.png to --out. Method and choices: docs/exp1.md.")
     add_common_arguments(parser)
-    parser.add_argument("--kc", type=int, metavar="N", help="Kenyon cells per hemisphere")
-    parser.add_argument("--res", type=float, metavar="R", help="resolution r in degrees/pixel")
+    parser.add_argument("--kc", type=whole_number(1, MAX_KC), metavar="N",
+                        help=f"Kenyon cells per hemisphere (at most {MAX_KC:,})")
+    parser.add_argument("--res", type=POSITIVE, metavar="R",
+                        help="resolution r in degrees/pixel")
     parser.add_argument("--protocol", choices=PROTOCOLS,
                         help="walk: learn a learning walk; grid: learn the grid (the paper)")
     sparsity = parser.add_mutually_exclusive_group()
-    sparsity.add_argument("--sparsity", type=float, help="fraction of KCs active (0.01)")
-    sparsity.add_argument("--k", type=int, help="fixed number of active KCs")
+    sparsity.add_argument("--sparsity", type=number(above=0, at_most=1),
+                          help="fraction of KCs active (0.01)")
+    sparsity.add_argument("--k", type=COUNT, help="fixed number of active KCs")
     parser.add_argument("--model", choices=MODELS, help="mb (mushroom body) or perfect memory")
 
 
@@ -143,6 +152,7 @@ def checked_config(args: argparse.Namespace, command: str,
     problem, before any work; None once that line is printed."""
     try:
         config = adjust(config_from_args(args))
+        check_model(config)
         draw_nests(config_world(config), config)
     except (ConfigError, ValueError, OSError) as error:
         print(f"antcar {command}: {error}", file=sys.stderr)

@@ -31,8 +31,28 @@ def make_memory(config: Exp1Config, n_pn: int, seed: int):
     if config.model == "perfect":
         return PerfectMemory(n_pn, metric=config.perfect_metric, scale=config.perfect_scale,
                              pn_transform=config.mushroom.pn_transform)
-    return MushroomBody(dataclasses.replace(config.mushroom, n_pn=n_pn, seed=seed,
-                                            pn_code=config.optic_lobes.pn_code()))
+    return MushroomBody(model_config(config, n_pn, seed))
+
+
+def model_config(config: Exp1Config, n_pn: int, seed: int = 0):
+    """The mushroom body's config on `n_pn` PNs; raises ValueError when the model does not fit
+    them (more PNs per KC than PNs, k above the layer), without building anything."""
+    return dataclasses.replace(config.mushroom, n_pn=n_pn, seed=seed,
+                               pn_code=config.optic_lobes.pn_code())
+
+
+def check_model(config: Exp1Config) -> None:
+    """Raises ValueError when the config's mushroom body cannot be built on its optic lobes'
+    PNs (e.g. a resolution so coarse that fewer PNs are left than one KC reads)."""
+    from antcar_camera.optic_lobes import OpticLobes
+
+    if config.model == "mb":
+        n_pn = OpticLobes(config.optic_lobes).n_pn
+        try:
+            model_config(config, n_pn)
+        except ValueError as error:
+            raise ValueError(f"at {config.optic_lobes.deg_per_px:g} deg/px the optic lobes keep "
+                             f"{n_pn} PNs: {error}") from None
 
 
 def learning_set(config: Exp1Config, views: NestViews) -> tuple[np.ndarray, np.ndarray]:

@@ -28,6 +28,7 @@ import dataclasses
 import sys
 import time
 
+from antcar.cli_types import COUNT, whole_number
 from antcar.files import output_folder
 from antcar_lab.exp1 import add_common_arguments, checked_config
 from antcar_lab.exp1_config import PAPER_TABLE, Exp1Config
@@ -94,14 +95,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = "Writes table.md/json (or ablation.md/json). Method: docs/exp1.md."
     add_common_arguments(parser)
     parser.set_defaults(jobs=2)
-    parser.add_argument("--k", dest="table_k", type=int, default=50,
-                        help="the fixed k of the table's fixed-k cells (50)")
+    parser.add_argument("--k", dest="table_k", type=whole_number(1, min(N_VALUES)), default=50,
+                        help="the fixed k of the table's fixed-k cells (50; at most the "
+                             f"smallest layer's {min(N_VALUES):,} KCs)")
     parser.add_argument("--ablation", action="store_true",
                         help="run the ablation instead of the table")
     parser.add_argument("--rows", metavar="TEXT[,TEXT]",
                         help="ablation: only the rows whose name contains one of these texts "
                              "(the chosen configuration is always run)")
-    parser.add_argument("--stride", type=int, default=2,
+    parser.add_argument("--stride", type=COUNT, default=2,
                         help="test every n-th grid position per axis (default 2)")
 
 

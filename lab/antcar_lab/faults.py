@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 import time
@@ -41,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from antcar.bus import Bus
+from antcar.cli_types import number
 from antcar.config import load
 from antcar.files import output_folder
 from antcar.messages import Thumbnail
@@ -286,7 +286,9 @@ SCENARIOS = {
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.add_argument("--only", help=f"comma-separated scenarios (of {', '.join(SCENARIOS)})")
-    parser.add_argument("--stall-s", type=float, default=15.0, help="link stall length (s)")
+    parser.add_argument("--stall-s", type=number(at_least=1), default=15.0,
+                        help="link stall length, at least 1 s: the drive must go quiet within "
+                             "it (default 15)")
     parser.add_argument("--workdir", type=Path, help="keep logs and files here")
 
 
@@ -296,10 +298,6 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         print(f"antcar faults: unknown scenarios {unknown}; choose from {', '.join(SCENARIOS)}",
               file=sys.stderr)
-        return 2
-    if not (math.isfinite(args.stall_s) and args.stall_s >= 1.0):
-        print(f"antcar faults: --stall-s {args.stall_s}: give a stall of at least 1 s (the "
-              "drive must go quiet within it)", file=sys.stderr)
         return 2
     workdir = output_folder(args.workdir or Path(tempfile.mkdtemp(prefix="antcar-faults-")))
     results = []

@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
+from antcar.cli_types import SEED, number, whole_number
 from antcar.config import ConfigError
 from antcar.files import output_folder
-from antcar_lab.cli_options import SEED
 from antcar_lab.nest_familiarity import (
     distance_profile,
     facing_poses,
@@ -206,12 +206,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="TOML config file (default: config/antcar.toml)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
-    parser.add_argument("--walk-views", type=int, default=WALK_VIEWS,
+    parser.add_argument("--walk-views", type=whole_number(1, 100 * WALK_VIEWS), default=WALK_VIEWS,
                         help=f"views of the walk stand-in (default {WALK_VIEWS}, the paper's)")
-    parser.add_argument("--bearing-step", type=float, default=TEST_BEARING_STEP_DEG,
+    parser.add_argument("--bearing-step", type=number(at_least=0.1, at_most=360),
+                        default=TEST_BEARING_STEP_DEG,
                         metavar="DEG", help="degrees between test views round the nest "
                         f"(default {TEST_BEARING_STEP_DEG:g})")
-    parser.add_argument("--spin-heading", type=float, metavar="DEG",
+    parser.add_argument("--spin-heading", type=number(), metavar="DEG",
                         help="the heading the spin starts at, degrees counter-clockwise from "
                         "+x (default: the one exp4 draws for the seed)")
     parser.add_argument("--out", type=Path, default=Path("out") / "diagnose-nest",
@@ -223,12 +224,6 @@ def run(args: argparse.Namespace) -> int:
     from antcar_lab.results_json import write_diagnosis
 
     try:
-        if args.walk_views < 1:
-            raise ValueError(f"--walk-views {args.walk_views} must be at least 1")
-        if not 0 < args.bearing_step <= 360:
-            raise ValueError(f"--bearing-step {args.bearing_step} must be in (0, 360]")
-        if args.spin_heading is not None and not math.isfinite(args.spin_heading):
-            raise ValueError(f"--spin-heading {args.spin_heading} must be finite")
         config = run_config(args)
         output_folder(args.out)  # before the views are rendered, not after
         document = diagnose(config, args, not args.quiet)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import signal
 import sys
 import threading
@@ -28,6 +27,7 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from antcar.bus import Bus, BusConfig
+from antcar.cli_types import COUNT, POSITIVE, robot_name
 from antcar.files import output_folder
 from antcar.messages import Message, MessageError
 from antcar_lab.recording import (
@@ -128,26 +128,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=lambda text: Path(time.strftime(text, time.gmtime())),
                         required=True,
                         help="the MCAP file to write (strftime fields: the UTC start time)")
-    parser.add_argument("--robot", help="robot name in key expressions (default $ANTCAR_ROBOT "
-                                        "or antcar)")
+    parser.add_argument("--robot", type=robot_name,
+                        help="robot name in key expressions (default $ANTCAR_ROBOT or antcar)")
     parser.add_argument("--router", help="router endpoint(s) (default $ANTCAR_ROUTER)")
-    parser.add_argument("--duration", type=float,
+    parser.add_argument("--duration", type=POSITIVE,
                         help="stop after this many seconds (default: until SIGINT/SIGTERM)")
-    parser.add_argument("--chunk-kib", type=int, default=256,
+    parser.add_argument("--chunk-kib", type=COUNT, default=256,
                         help="chunk size in KiB: at most this much is lost in a crash")
 
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s: %(message)s")
-    if args.chunk_kib < 1:
-        print(f"antcar record: --chunk-kib must be at least 1, got {args.chunk_kib}",
-              file=sys.stderr)
-        return 2
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        print(f"antcar record: --duration {args.duration} must be a positive number of seconds",
-              file=sys.stderr)
-        return 2
     if args.out.exists():  # a recording is data: never replaced
         print(f"antcar record: {args.out} exists; choose another name (--out takes strftime "
               "fields, e.g. run-%Y%m%d-%H%M%S.mcap)", file=sys.stderr)

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from antcar.bus import TOPICS, Bus, BusConfig, Publisher
+from antcar.cli_types import names_from, robot_name
 from antcar.control_ack import await_mushroom
 from antcar.messages import Control, DriveCommand, HomeVector, MBState, Message, Thumbnail
 from antcar_lab import recording
@@ -218,15 +219,6 @@ def load(path: Path, allow_truncated: bool = False) -> list[Recorded]:
     return items
 
 
-def parse_topics(text: str) -> list[str]:
-    topics = [t for t in text.split(",") if t]
-    unknown = sorted(set(topics) - set(TOPICS))
-    if unknown:
-        raise argparse.ArgumentTypeError(f"unknown topics {unknown}; choose from "
-                                         f"{', '.join(TOPICS)}")
-    return topics
-
-
 def parse_rate(text: str) -> float | None:
     if text == "max":
         return None
@@ -241,14 +233,15 @@ def parse_rate(text: str) -> float | None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", type=Path, help="an MCAP file from `antcar record`")
-    parser.add_argument("--topics", type=parse_topics,
+    parser.add_argument("--topics", type=names_from(TOPICS, "topics"),
                         help="comma-separated topic names to replay (default: every one)")
     add_replay_arguments(parser)
     parser.add_argument("--rate", type=parse_rate, default=1.0,
                         help="speed factor on the recorded times, or max (default 1)")
     parser.add_argument("--lockstep", action="store_true",
                         help="wait for the mushroom's answer to every lockstep view")
-    parser.add_argument("--robot", help="robot to publish as (default $ANTCAR_ROBOT or antcar)")
+    parser.add_argument("--robot", type=robot_name,
+                        help="robot to publish as (default $ANTCAR_ROBOT or antcar)")
     parser.add_argument("--router", help="router endpoint(s) (default $ANTCAR_ROUTER)")
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 import threading
@@ -32,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from antcar.bus import Bus
+from antcar.cli_types import POSITIVE, whole_number
 from antcar.config import load
 from antcar.messages import Control, DriveCommand, Pose
 from antcar.sim_settings import sim_settings
@@ -40,10 +40,11 @@ from antcar_lab.stack import SERVICES, Stack
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--minutes", type=float, default=10.0, help="how long (default 10)")
-    parser.add_argument("--rate-factor", type=float, default=10.0,
+    parser.add_argument("--minutes", type=POSITIVE, default=10.0, help="how long (default 10)")
+    parser.add_argument("--rate-factor", type=POSITIVE, default=10.0,
                         help="message rate as a multiple of the configured one (default 10)")
-    parser.add_argument("--windows", type=int, default=10, help="windows reported (default 10)")
+    parser.add_argument("--windows", type=whole_number(2), default=10,
+                        help="windows reported (default 10, at least 2 for a trend)")
     parser.add_argument("--world", default="city", choices=WORLD_NAMES,
                         help="simulated world (default city)")
 
@@ -137,10 +138,6 @@ def soak(minutes: float, rate_factor: float, n_windows: int, world: str) -> dict
 
 
 def run(args: argparse.Namespace) -> int:
-    if not (0 < args.minutes < math.inf and 0 < args.rate_factor < math.inf) or args.windows < 2:
-        print("soak: --minutes and --rate-factor must be positive and finite, --windows at "
-              "least 2", file=sys.stderr)
-        return 2
     result = soak(args.minutes, args.rate_factor, args.windows, args.world)
     print(json.dumps(result, indent=2))
     return 0 if not result["services_exited"] else 1

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import TextIO
 
 from antcar.bus import DEFAULT_ROBOT, BusConfig, live_services
+from antcar.errors import CommandError
 
 SERVICES = ("drive", "pi", "camera", "mushroom")
 # Arguments each service gets unless the caller gives its own (the simulated stack).
@@ -49,8 +50,9 @@ DEFAULT_SERVICE_ARGS: dict[str, tuple[str, ...]] = {
 ROUTER = "router"
 
 
-class StackError(RuntimeError):
-    """A part of the stack did not start, died, or did not come up in time."""
+class StackError(RuntimeError, CommandError):
+    """A part of the stack did not start, died, or did not come up in time (a command that
+    lets it out prints it in one line: it names the part and ends with the part's log)."""
 
 
 def free_port(host: str = "127.0.0.1") -> int:

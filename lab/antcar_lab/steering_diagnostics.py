@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from antcar.cli_types import number, whole_number
 from antcar.files import output_folder
 from antcar_lab import homing_metrics
 from antcar_lab.nest_familiarity import separation_auc
@@ -210,12 +211,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run", type=Path, help="a run folder of antcar exp2, exp3, exp4 or demo")
     parser.add_argument("--memory", type=Path,
                         help="memory file (default: RUN/state/memory.acmb)")
-    parser.add_argument("--distances", type=float, nargs="+", default=list(DISTANCES_M),
-                        metavar="M", help="rings round the nest (default "
-                        f"{' '.join(f'{d:g}' for d in DISTANCES_M)})")
-    parser.add_argument("--bearings", type=int, default=BEARINGS,
+    parser.add_argument("--distances", type=number(at_least=0), nargs="+",
+                        default=list(DISTANCES_M), metavar="M",
+                        help="rings round the nest (default "
+                             f"{' '.join(f'{d:g}' for d in DISTANCES_M)})")
+    parser.add_argument("--bearings", type=whole_number(1, 360), default=BEARINGS,
                         help=f"places per ring (default {BEARINGS})")
-    parser.add_argument("--headings", type=int, default=HEADINGS,
+    parser.add_argument("--headings", type=whole_number(3, 360), default=HEADINGS,
                         help=f"headings per place (default {HEADINGS})")
     parser.add_argument("--out", type=Path, help="default: RUN/diagnose-steering")
     add_diagnosis_arguments(parser)
@@ -226,12 +228,6 @@ def run(args: argparse.Namespace) -> int:
     from antcar_lab.results_json import write_diagnosis
 
     try:
-        if args.bearings < 1:
-            raise ValueError(f"--bearings {args.bearings} must be at least 1")
-        if args.headings < 3:
-            raise ValueError(f"--headings {args.headings} must be at least 3")
-        if not all(math.isfinite(d) and d >= 0 for d in args.distances):
-            raise ValueError(f"--distances {args.distances} must be finite and >= 0")
         if not args.run.is_dir():
             raise ValueError(f"{args.run}: no such run folder")
         output_folder(args.out or args.run / "diagnose-steering")  # before the work

@@ -15,6 +15,7 @@ import threading
 from pathlib import Path
 
 from antcar.bus import DEFAULT_ROBOT
+from antcar.cli_types import POSITIVE, names_from, robot_name
 from antcar.files import output_folder
 from antcar_lab.stack import SERVICES, Stack, StackError
 
@@ -23,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="TOML config file for every service")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
-    parser.add_argument("--robot", default=DEFAULT_ROBOT, help="robot name in key expressions")
+    parser.add_argument("--robot", type=robot_name, default=DEFAULT_ROBOT,
+                        help="robot name in key expressions")
     parser.add_argument("--router", default="tcp/127.0.0.1:7447",
                         help="endpoint the router listens on (tcp/HOST:PORT; tls/HOST:PORT "
                         "with --secure)")
@@ -34,15 +36,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the directory `antcar secure init` wrote")
     parser.add_argument("--realtime", action="store_true",
                         help="wall-clock rates instead of the lockstep simulation")
-    parser.add_argument("--services", default=",".join(SERVICES),
+    parser.add_argument("--services", type=names_from(SERVICES, "services"), default=SERVICES,
                         help="comma-separated services to run (default: all four)")
     parser.add_argument("--reset-memory", action="store_true",
                         help="start the mushroom service with a fresh memory (a corrupt file is "
                              "renamed aside, never deleted)")
     parser.add_argument("--log-dir", type=Path, help="also write <service>.log files here")
-    parser.add_argument("--live-timeout", type=float, default=120.0,
+    parser.add_argument("--live-timeout", type=POSITIVE, default=120.0,
                         help="seconds to wait for every service's liveliness token")
-    parser.add_argument("--stop-timeout", type=float, default=5.0,
+    parser.add_argument("--stop-timeout", type=POSITIVE, default=5.0,
                         help="seconds between SIGTERM and SIGKILL when stopping")
 
 
@@ -81,7 +83,6 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:  # OutputFolderError: the log folder
         print(f"antcar up: {exc}", file=sys.stderr)
         return 2
-    services = [s.strip() for s in args.services.split(",") if s.strip()]
     overrides = list(args.overrides) + (["sim.lockstep=false"] if args.realtime else [])
     service_args = {"mushroom": ["--reset-memory"]} if args.reset_memory else None
     stop = threading.Event()
@@ -89,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         stack = Stack(overrides, port, args.robot, args.log_dir, config_path=args.config,
-                      services=services, service_args=service_args, echo=sys.stdout,
+                      services=args.services, service_args=service_args, echo=sys.stdout,
                       host=host, stop_timeout=args.stop_timeout, secure_dir=secure)
     except ValueError as exc:
         print(f"antcar up: {exc}", file=sys.stderr)
@@ -98,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         stack.start()
         say(f"router on {stack.endpoint}, robot {args.robot!r}; waiting for "
-            f"{', '.join(services)} (Ctrl-C stops)")
+            f"{', '.join(args.services)} (Ctrl-C stops)")
         stack.wait_live(args.live_timeout, cancel=stop)
         say("all services live")
         reported: set[str] = set()

@@ -40,11 +40,12 @@ from pathlib import Path
 
 import numpy as np
 
+from antcar.cli_types import SEED
 from antcar.files import output_folder
 from antcar_camera.sim import suite
 from antcar_camera.sim.render import FisheyeRenderer
 from antcar_camera.sim.world import LENS_HEIGHT_M
-from antcar_lab.cli_options import SEED, add_world_file, add_world_placement
+from antcar_lab.cli_options import add_world_file, add_world_placement
 
 WALK_RADIUS_M = 8.0  # the paper-scale learning walks
 REACH_M = 18.0  # the farthest release points
@@ -267,6 +268,12 @@ def _table(rows: list[dict]) -> str:
 def run(args: argparse.Namespace) -> int:
     if args.world_file is not None:
         return _run_file(args)
+    placed = [flag for flag, value in (("--nest", args.nest), ("--world-scale", args.world_scale),
+                                       ("--world-up", args.world_up)) if value is not None]
+    if placed:  # they were ignored in silence
+        print(f"antcar worlds: {', '.join(placed)} place a --world-file; the suite's families "
+              "build their own worlds and nests", file=sys.stderr)
+        return 2
     chosen = [suite.family(name) for name in (args.family or suite.NAMES)]
     try:
         rows = [describe(family) for family in chosen]

@@ -47,7 +47,7 @@ from antcar import intake
 from antcar.errors import CommandError
 from antcar.messages import Message, MessageError
 from antcar.repeats import count_repeat
-from antcar.topics import TOPICS, key, topic_key  # noqa: F401 (the bus's names)
+from antcar.topics import TOPICS, checked_robot, key, topic_key  # noqa: F401 (the bus's names)
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 DEFAULT_ROBOT = "antcar"
@@ -59,6 +59,11 @@ ROUTER_WAIT_NOTE_S = 3.0  # a session not open after this long says what it wait
 
 class BusUnreachable(CommandError):
     """No router answered within the time a command gave it."""
+
+
+class BusCancelled(CommandError):
+    """The caller's stop event (its SIGTERM handler's) was set while the bus waited for its
+    router: the process was asked to stop before it had a bus."""
 
 
 class BusRefused(CommandError):
@@ -78,8 +83,14 @@ class BusConfig:
     def from_env(cls, robot: str | None = None, router: str | None = None) -> BusConfig:
         """Explicit arguments win over the environment, which wins over the defaults."""
         routers = router or os.environ.get("ANTCAR_ROUTER") or DEFAULT_ROUTER
+        where = "--robot" if robot else "$ANTCAR_ROBOT"
+        robot = robot or os.environ.get("ANTCAR_ROBOT") or DEFAULT_ROBOT
+        try:
+            checked_robot(robot)
+        except ValueError as error:
+            raise BusRefused(f"{where}: {error}") from None
         return cls(
-            robot=robot or os.environ.get("ANTCAR_ROBOT") or DEFAULT_ROBOT,
+            robot=robot,
             router=[r.strip() for r in routers.split(",") if r.strip()],
             config_file=os.environ.get("ANTCAR_ZENOH_CONFIG") or None,
             max_payload_bytes=int(os.environ.get("ANTCAR_MAX_PAYLOAD_BYTES")
@@ -155,11 +166,13 @@ class Bus:
         self._lock = threading.Lock()
 
     # --- lifecycle ---------------------------------------------------------
-    def open(self, announce: bool = True, timeout_s: float | None = None) -> Bus:
+    def open(self, announce: bool = True, timeout_s: float | None = None,
+             cancel: threading.Event | None = None) -> Bus:
         """Open the session, waiting for the router (`timeout_s` at most, else as long as it
-        takes, saying so after `ROUTER_WAIT_NOTE_S`); with `announce`, declare liveliness and
-        status at once. zenoh.open waits in a thread of its own, so that Ctrl-C and the
-        caller's signal handlers still run meanwhile."""
+        takes, saying so after `ROUTER_WAIT_NOTE_S`, or until `cancel` is set: BusCancelled);
+        with `announce`, declare liveliness and status at once. zenoh.open waits in a thread
+        of its own, so that Ctrl-C and the caller's signal handlers still run meanwhile: a
+        process whose SIGTERM handler sets `cancel` stops even with no router to reach."""
         opened: dict = {}
 
         def open_session() -> None:
@@ -175,6 +188,9 @@ class Bus:
         while opener.is_alive():
             opener.join(0.2)
             waited = time.monotonic() - started
+            if opener.is_alive() and cancel is not None and cancel.is_set():
+                raise BusCancelled(f"stopped while waiting for the zenoh router at "
+                                   f"{', '.join(self.config.router)}")
             if opener.is_alive() and timeout_s is not None and waited >= timeout_s:
                 raise BusUnreachable(f"no zenoh router answered at "
                                      f"{', '.join(self.config.router)} within {timeout_s:g} s")
@@ -213,7 +229,8 @@ class Bus:
             self._session = None
 
     def __enter__(self) -> Bus:
-        return self.open()
+        """Opens the bus, unless `open` did already (`with Bus(...).open(cancel=stop) as bus`)."""
+        return self if self._session is not None else self.open()
 
     def __exit__(self, *exc) -> None:
         self.close()

@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TypeVar
 
+from antcar.cli_types import robot_name
 from antcar.paths import repo_root
 
 
@@ -159,7 +160,8 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                         "config/antcar.toml)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
-    parser.add_argument("--robot", help="robot name in key expressions (default: $ANTCAR_ROBOT)")
+    parser.add_argument("--robot", type=robot_name,
+                        help="robot name in key expressions (default: $ANTCAR_ROBOT)")
     parser.add_argument("--router", help="zenoh router endpoint(s), comma separated "
                         "(default: $ANTCAR_ROUTER or tcp/127.0.0.1:7447)")
 

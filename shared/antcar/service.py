@@ -22,7 +22,7 @@ import threading
 from collections.abc import Callable
 from typing import Protocol
 
-from antcar.bus import Bus, BusConfig
+from antcar.bus import Bus, BusCancelled, BusConfig
 from antcar.config import ConfigError, add_config_arguments, from_args
 
 
@@ -71,7 +71,7 @@ def main(
     signal.signal(signal.SIGINT, on_signal)
     bus = Bus(service, BusConfig.from_env(args.robot, args.router), status=part.status)
     try:
-        bus.open(announce=False)
+        bus.open(announce=False, cancel=stop)
         try:
             part.start(bus)
             try:
@@ -82,6 +82,9 @@ def main(
                 part.shutdown()
         finally:
             bus.close()
+    except BusCancelled as exc:
+        log.info("%s", exc)
+        return 0
     except Exception:
         log.exception("stopped on an error")
         return 1

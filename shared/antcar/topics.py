@@ -3,6 +3,14 @@
 
 from __future__ import annotations
 
+import re
+
+# A robot name is one chunk of a key expression: a "/" would shift every topic, and "**" or "?"
+# make keys that zenoh refuses or reads otherwise. The subscribers that serve several robots
+# take a pattern of one chunk: "*" (every robot: the fleet service, the recorder) or a name with
+# "$*" for any rest of it ("lab0-$*": one fleet shard's robots).
+ROBOT_NAME = re.compile(r"(?:[A-Za-z0-9_.-]|\$\*)+|\*")
+
 TOPICS = {
     "thumbnail": ("camera", "thumbnail"),
     "frame": ("camera", "frame"),  # raw frames, when [camera.raw] enables them
@@ -20,6 +28,14 @@ TOPICS = {
     "estop": ("drive", "estop"),
     "drive_control": ("drive", "control"),
 }
+
+
+def checked_robot(name: str) -> str:
+    """`name` if it can be a robot name (`ROBOT_NAME`); else ValueError saying what can."""
+    if not ROBOT_NAME.fullmatch(name):
+        raise ValueError(f"robot name {name!r}: use letters, digits, '-', '_' and '.' (for "
+                         f"several robots: * alone, or $* for any rest of a name)")
+    return name
 
 
 def key(robot: str, service: str, topic: str) -> str:

@@ -9,10 +9,11 @@ import sys
 import threading
 from pathlib import Path
 
+from antcar.cli_types import SEED, whole_number
 from antcar.config import ConfigError
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_drive.teleop import WalkTimeout
-from antcar_lab.cli_options import SEED, add_world_file, add_world_placement, whole_number
+from antcar_lab.cli_options import add_world_file, add_world_placement
 from antcar_lab.closed_loop.harness import Interrupted, run_protocol, summary_text
 from antcar_lab.closed_loop.protocol import Protocol
 from antcar_lab.stack import StackError

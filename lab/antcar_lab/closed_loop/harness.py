@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import tomlkit
 
-from antcar.bus import Bus, BusConfig
+from antcar.bus import Bus, BusCancelled, BusConfig
 from antcar.config import Config, apply_overrides, check_tables, load, with_values
 from antcar.files import fresh_run_state, output_folder, write_atomically
 from antcar.messages import Pose
@@ -215,8 +215,15 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     from antcar_camera.sim_source import load_world
 
     n_releases = protocol.releases if args.releases is None else args.releases
-    if n_releases < 1:
-        raise ValueError(f"--releases {n_releases} must be at least 1")
+    if args.attach:
+        given = [flag for flag, value in (
+            ("--nest", args.nest), ("--world", args.world), ("--world-file", args.world_file),
+            ("--world-scale", args.world_scale), ("--world-up", args.world_up),
+            ("--set", args.overrides)) if value]
+        if given:
+            raise ValueError(f"{', '.join(given)} cannot change an attached stack: its services "
+                             "read their world and nest ([sim]) from their own config file, "
+                             "which --config names")
     started = time.monotonic()
     out: Path = output_folder(args.out)  # now, not when results.json is written at the end
     config = load(args.config) if args.attach else experiment_config(protocol, args)
@@ -227,9 +234,6 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
         raise ValueError(f"--reach {reach}: the farthest release must lie beyond the "
                          f"{protocol.homing.success_m:g} m success radius")
     if args.attach:
-        if args.nest is not None:
-            raise ValueError("--nest cannot move the nest of an attached stack: its services "
-                             "read [sim] nest_x, nest_y from their config file")
         clock = sim_settings(config)
         nest = (clock.nest_x, clock.nest_y)
     else:
@@ -249,7 +253,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     make_loop = functools.partial(ClosedLoop, config=config, nest=nest, seed=args.seed,
                                   contacts=Contacts(world, sim_settings(config)), stop=stop)
     if args.attach:
-        results = _run_on_bus(protocol, BusConfig.from_env(), releases, make_loop)
+        results = _run_on_bus(protocol, BusConfig.from_env(), releases, make_loop, stop)
     else:
         with Stack(log_dir=out / "logs", config_path=(out / "config.toml").resolve(),
                    services=protocol.services) as stack:
@@ -259,7 +263,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
                 if stop.is_set():
                     raise Interrupted("stopped by a signal") from None
                 raise
-            results = _run_on_bus(protocol, stack.bus_config(), releases, make_loop)
+            results = _run_on_bus(protocol, stack.bus_config(), releases, make_loop, stop)
     clock = sim_settings(config)
     results["setup"] = {
         "command": "antcar " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
@@ -283,9 +287,13 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
 
 def _run_on_bus(protocol: Protocol, bus_config: BusConfig,
                 releases: list[tuple[float, float, float]],
-                make_loop: Callable[[Bus], ClosedLoop]) -> dict:
+                make_loop: Callable[[Bus], ClosedLoop], stop: threading.Event) -> dict:
     """The learning walks and homing runs over a bus to the running services."""
-    with Bus("experiment", bus_config) as bus:
+    try:
+        bus = Bus("experiment", bus_config).open(cancel=stop)
+    except BusCancelled:
+        raise Interrupted("stopped by a signal while waiting for the router") from None
+    with bus:
         loop = make_loop(bus)
         nest = loop.nest
         loop.wait_ready(READY_TIMEOUT_S)

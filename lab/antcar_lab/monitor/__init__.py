@@ -20,8 +20,8 @@ import threading
 from aiohttp import web
 
 from antcar.bus import Bus, BusConfig
+from antcar.cli_types import robot_name, whole_number
 from antcar.messages import Control
-from antcar_lab.cli_options import whole_number
 from antcar_lab.monitor.live import LiveView, watch_health
 from antcar_lab.monitor.server import make_app
 
@@ -29,8 +29,8 @@ log = logging.getLogger("antcar_lab.monitor")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", help="robot name in key expressions (default $ANTCAR_ROBOT "
-                                        "or antcar)")
+    parser.add_argument("--robot", type=robot_name,
+                        help="robot name in key expressions (default $ANTCAR_ROBOT or antcar)")
     parser.add_argument("--router", help="router endpoint(s) (default $ANTCAR_ROUTER)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to serve on (0.0.0.0: every interface)")

@@ -20,7 +20,8 @@ import signal
 import sys
 import threading
 
-from antcar.bus import Bus, BusConfig
+from antcar.bus import Bus, BusCancelled, BusConfig
+from antcar.cli_types import COUNT, POSITIVE, SEED
 from antcar.config import ConfigError, add_config_arguments, from_args
 from antcar.service import setup_logging
 from antcar.sim_settings import sim_settings
@@ -38,12 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend", choices=("scripted", "evdev"), default="scripted",
                         help="scripted learning walk (default) or an evdev gamepad")
     parser.add_argument("--walk", choices=WALKS, default="orbit-ccw", help="scripted walk")
-    parser.add_argument("--steps", type=int,
+    parser.add_argument("--steps", type=COUNT,
                         help="control steps (default: orbits one lap after reaching the "
                         "circle, random 800, spin until it has turned)")
-    parser.add_argument("--radius", type=float,
+    parser.add_argument("--radius", type=POSITIVE,
                         help="orbit or random-walk radius, m (default from [teleop])")
-    parser.add_argument("--seed", type=int, default=0, help="random walk seed")
+    parser.add_argument("--seed", type=SEED, default=0, help="random walk seed")
     parser.add_argument("--realtime", action="store_true",
                         help="wall-time commands even when [sim] lockstep = true")
     parser.add_argument("--sync", choices=("mb_state", "pose"), default="mb_state",
@@ -82,7 +83,12 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda *_: stop.set())
-    with Bus("teleop", BusConfig.from_env(args.robot, args.router)) as bus:
+    try:
+        bus = Bus("teleop", BusConfig.from_env(args.robot, args.router)).open(cancel=stop)
+    except BusCancelled as exc:
+        log.info("%s", exc)
+        return 0
+    with bus:
         link = TeleopLink(bus, lockstep, clock.dt, teleop.step_timeout_s)
         if walk is None:
             from antcar_drive.teleop.gamepad import EvdevGamepad, GamepadTeleop

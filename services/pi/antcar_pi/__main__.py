@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from antcar.cli_types import COUNT
 from antcar.service import main
 from antcar.sim_settings import sim_settings
 from antcar_pi.service import BACKENDS, PiService
@@ -19,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sim: receiver simulated from the drive's Pose; hw: the real "
                         "receiver on a serial port; replay: a receiver log (default sim)")
     parser.add_argument("--port", help="serial port (default [pi] serial_port)")
-    parser.add_argument("--baudrate", type=int, help="serial baud rate (default [pi] baudrate)")
+    parser.add_argument("--baudrate", type=COUNT, help="serial baud rate (default [pi] baudrate)")
     parser.add_argument("--log", help="receiver log for --backend replay")
     parser.add_argument("--speed", choices=SPEEDS, default="realtime",
                         help="replay at the recorded timing or as fast as possible")

@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import asdict
 from pathlib import Path
 
+from antcar.cli_types import COUNT, POSITIVE, SEED, number
 from antcar.config import ConfigError, load
 from antcar.files import output_folder
 from antcar_pi.settings import PiSettings
+
+MINUTES_IN_A_DAY = 24 * 60
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,9 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     simulate = commands.add_parser("simulate-car",
                                    help="write a 1 Hz receiver log of a simulated car at 5-30 m/s")
     simulate.add_argument("out", help="the log to write")
-    simulate.add_argument("--seed", type=int, default=0)
-    simulate.add_argument("--minutes", type=float, default=10.0)
-    simulate.add_argument("--stop-every", type=float, metavar="S",
+    simulate.add_argument("--seed", type=SEED, default=0)
+    simulate.add_argument("--minutes", type=number(above=0, at_most=MINUTES_IN_A_DAY),
+                          default=10.0, help="how long the car drives (default 10, at most a day)")
+    simulate.add_argument("--stop-every", type=POSITIVE, metavar="S",
                           help="halt for 20 s after every S seconds of driving, as at junctions "
                                "(default: never)")
     simulate.add_argument("--protocol", choices=PROTOCOLS, default="ubx",
@@ -50,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                "nmea-gns: as nmea with GNS for GGA; nmea-rmc: RMC and VTG alone")
     configure = commands.add_parser("configure", help="write the expected receiver config")
     configure.add_argument("--port", required=True, help="serial port of the receiver")
-    configure.add_argument("--baudrate", type=int, default=115200)
+    configure.add_argument("--baudrate", type=COUNT, default=115200)
     configure.add_argument("--rate-hz", type=float, default=2.0, help="measurement rate")
     configure.add_argument("--interface", default="USB", choices=("USB", "UART1", "UART2"),
                            help="the receiver port whose outputs to configure")
@@ -120,12 +123,6 @@ def _replay(args) -> int:
 def _simulate_car(args) -> int:
     from antcar_pi.sim_log import simulate_car_log
 
-    if args.stop_every is not None and not args.stop_every > 0.0:
-        raise ValueError(f"--stop-every {args.stop_every}: give a positive number of seconds")
-    if not (math.isfinite(args.minutes) and 0.0 < args.minutes <= 24 * 60):
-        raise ValueError(f"--minutes {args.minutes}: give a duration above 0 and up to a day")
-    if args.seed < 0:
-        raise ValueError(f"--seed {args.seed} must be a non-negative integer")
     output_folder(Path(args.out).parent)
     if Path(args.out).is_dir():
         raise ValueError(f"{args.out} is a folder: name the log file to write")
