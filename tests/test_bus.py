@@ -104,6 +104,12 @@ def test_liveliness_and_status(router):
         assert [reply.ok for reply in replies] == [True]
         body = json.loads(replies[0].payload)
         assert body["service"] == "pi" and body["fix_quality"] == 4 and body["rejected"] == {}
+        with Bus("drive", BusConfig(robot="other", router=router.router)):
+            assert wait_until(lambda: "other/drive" in live_services(router, timeout=0.5))
+            # `antcar status --robot R`: R's services only (a name or a pattern)
+            assert live_services(router, 0.5, robots="bustest") == ["bustest/pi"]
+            assert live_services(router, 0.5, robots="oth$*") == ["other/drive"]
+            assert live_services(router, 0.5) == ["bustest/pi", "other/drive"]
     assert "bustest/pi" not in live_services(router, timeout=0.5)
 
 
@@ -166,7 +172,9 @@ def test_a_bus_with_no_router_says_so_within_its_timeout_and_a_malformed_one_at_
     with pytest.raises(BusRefused, match="router foo"):
         Bus("probe", BusConfig(router=["foo"])).open(timeout_s=5.0)
     assert main(["status", "--router", "tcp/127.0.0.1:1", "--timeout", "0.5"]) == 2
-    assert main(["status", "--timeout", "nan"]) == 2
+    with pytest.raises(SystemExit) as refused:  # an argparse error
+        main(["status", "--timeout", "nan"])
+    assert refused.value.code == 2
 
 
 def test_record_refuses_an_existing_file_and_a_bad_duration_before_any_bus(tmp_path, capsys):

@@ -313,11 +313,15 @@ class Bus:
         self._declared.append(sub)
         return sub
 
-    def live_services(self, timeout: float = 1.0) -> list[str]:
-        """The `<robot>/<service>` names whose liveliness tokens are present."""
+    def live_services(self, timeout: float = 1.0, robots: str = "*") -> list[str]:
+        """The `<robot>/<service>` names whose liveliness tokens are present, of the robots
+        `robots` names (a robot name or pattern). Every token is asked for and the rest left
+        out here, so that the query is the one the secure profile's ACL allows."""
+        wanted = zenoh.KeyExpr(key(robots, "*", "alive"))
         replies = self._open_session.liveliness().get("antcar/**/alive", timeout=timeout)
         names = {"/".join(str(reply.ok.key_expr).split("/")[1:3])
-                 for reply in replies if reply.ok is not None}
+                 for reply in replies
+                 if reply.ok is not None and wanted.intersects(reply.ok.key_expr)}
         return sorted(names)
 
     def _decode_or_reject(self, cls: type[Message], topic: str, sample) -> Message | None:
@@ -456,11 +460,12 @@ class Latest:
             self._arrived.wait(remaining)
 
 
-def live_services(config: BusConfig | None = None, timeout: float = 1.0) -> list[str]:
-    """The `<robot>/<service>` names whose liveliness tokens are present; BusUnreachable when
-    no router answers within `timeout` either."""
+def live_services(config: BusConfig | None = None, timeout: float = 1.0,
+                  robots: str = "*") -> list[str]:
+    """The `<robot>/<service>` names whose liveliness tokens are present, of `robots`;
+    BusUnreachable when no router answers within `timeout` either."""
     bus = Bus("status", config).open(announce=False, timeout_s=timeout)
     try:
-        return bus.live_services(timeout)
+        return bus.live_services(timeout, robots)
     finally:
         bus.close()

@@ -3,25 +3,24 @@
 from __future__ import annotations
 
 import json
-import math
-import sys
 
 from antcar.bus import BusConfig, live_services
-from antcar.config import add_config_arguments
+from antcar.cli_types import POSITIVE, robot_name
 
 
 def add_arguments(parser) -> None:
-    add_config_arguments(parser)
-    parser.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for tokens")
+    parser.add_argument("--robot", type=robot_name,
+                        help="only this robot's services, or a pattern's (default: every robot)")
+    parser.add_argument("--router", help="zenoh router endpoint(s), comma separated "
+                        "(default: $ANTCAR_ROUTER or tcp/127.0.0.1:7447)")
+    parser.add_argument("--timeout", type=POSITIVE, default=1.0,
+                        help="seconds to wait for the router and the tokens (default 1)")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
 def run(args) -> int:
-    if not (math.isfinite(args.timeout) and args.timeout > 0):
-        print(f"antcar status: --timeout {args.timeout} must be a positive number of seconds",
-              file=sys.stderr)
-        return 2
-    names = live_services(BusConfig.from_env(args.robot, args.router), args.timeout)
+    names = live_services(BusConfig.from_env(router=args.router), args.timeout,
+                          args.robot or "*")
     if args.json:
         print(json.dumps({"live": names}))
     else:
