@@ -75,7 +75,7 @@ def test_good_robot_names_pass(monkeypatch):
     (["bench-loop", "--n-kc", "0"], "argument --n-kc: 0: give a whole number at least 1"),
     (["bench-one-core", "--deg-per-px", "nan"], "'nan': give positive finite numbers"),
     (["exp1", "--kc", "1000000000", "--out", "x"], "argument --kc: 1000000000: give a whole"),
-    (["exp1", "--scale", "0", "--out", "x"], "argument --scale: 0: give a finite number above"),
+    (["exp1", "--scale", "0", "--out", "x"], "argument --scale/--world-scale: 0: give a finite"),
     (["exp3", "--world-scale", "-1"], "argument --world-scale: -1: give a finite number above"),
     (["exp1-table", "--k", "0", "--out", "x"], "argument --k: 0: give a whole number from 1"),
     (["diagnose-nest", "--bearing-step", "0"], "argument --bearing-step: 0: give a finite"),
@@ -115,3 +115,13 @@ def test_worlds_refuses_placement_options_without_a_world_file(capsys):
     """They place a --world-file; beside --family (or nothing) they were ignored in silence."""
     assert main(["worlds", "--family", "city", "--nest", "1,2", "--world-up", "y"]) == 2
     assert "--nest, --world-up place a --world-file" in capsys.readouterr().err
+
+
+def test_exp1_takes_world_scale_as_the_other_commands_do():
+    """exp1 called it --scale alone; the mesh loader's hint says --world-scale."""
+    from antcar_lab import exp1
+
+    parser = argparse.ArgumentParser()
+    exp1.add_arguments(parser)
+    for flag in ("--scale", "--world-scale"):
+        assert parser.parse_args([flag, "2.5", "--out", "x"]).scale == 2.5

@@ -30,12 +30,12 @@ def add_world_file(parser, what: str) -> None:
 
 
 def add_world_placement(parser: argparse.ArgumentParser, config_table: str, nest_help: str,
-                        scale_flag: str = "--world-scale",
+                        scale_flags: tuple[str, ...] = ("--world-scale",),
                         scale_help: str = "scale of the world (default: its own)") -> None:
-    """How a world is read and where its nest is: the scale option, `--world-up` (the up
-    axis of a `--world-file` .obj or mesh, defaulting to ``config_table``'s world_up) and
-    `--nest X,Y`."""
-    parser.add_argument(scale_flag, type=POSITIVE, help=scale_help)
+    """How a world is read and where its nest is: the scale option (`scale_flags`, the first
+    naming it), `--world-up` (the up axis of a `--world-file` .obj or mesh, defaulting to
+    ``config_table``'s world_up) and `--nest X,Y`."""
+    parser.add_argument(*scale_flags, type=POSITIVE, help=scale_help)
     parser.add_argument("--world-up", choices=("z", "y"),
                         help="the --world-file's up axis: y for an .obj exported from Blender "
                              f"(default: the config's {config_table} world_up, z; a glTF is "

@@ -79,7 +79,7 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                             "config: seville)")
     add_world_file(world, "a world file instead")
     add_world_placement(parser, "[exp1]", "use this one nest (world metres) instead of n_nests "
-                        "spots drawn by seed", scale_flag="--scale",
+                        "spots drawn by seed", scale_flags=("--scale", "--world-scale"),
                         scale_help="world scale factor (Seville default 30)")
     parser.add_argument("--nests", type=COUNT, metavar="N", help="number of nests (default 5)")
     parser.add_argument("--seed", type=SEED, help="seed of the nests and the MB wiring")

@@ -39,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     simulate = commands.add_parser("simulate-car",
                                    help="write a 1 Hz receiver log of a simulated car at 5-30 m/s")
     simulate.add_argument("out", help="the log to write")
-    simulate.add_argument("--seed", type=SEED, default=0)
+    simulate.add_argument("--seed", type=SEED, default=0,
+                          help="seeds the drive and the receiver's noise (default 0)")
     simulate.add_argument("--minutes", type=number(above=0, at_most=MINUTES_IN_A_DAY),
                           default=10.0, help="how long the car drives (default 10, at most a day)")
     simulate.add_argument("--stop-every", type=POSITIVE, metavar="S",
