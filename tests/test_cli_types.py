@@ -77,6 +77,8 @@ def test_good_robot_names_pass(monkeypatch):
     (["exp1", "--kc", "1000000000", "--out", "x"], "argument --kc: 1000000000: give a whole"),
     (["exp1", "--scale", "0", "--out", "x"], "argument --scale/--world-scale: 0: give a finite"),
     (["exp3", "--world-scale", "-1"], "argument --world-scale: -1: give a finite number above"),
+    (["diagnose", "--kc", "2000000", "--out", "x"], "argument --kc: 2000000: give a whole"),
+    (["replay", "x.mcap", "--rate", "inf"], "--rate must be a finite number > 0 or max"),
     (["exp1-table", "--k", "0", "--out", "x"], "argument --k: 0: give a whole number from 1"),
     (["diagnose-nest", "--bearing-step", "0"], "argument --bearing-step: 0: give a finite"),
     (["soak", "--windows", "1"], "argument --windows: 1: give a whole number at least 2"),

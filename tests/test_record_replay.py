@@ -205,6 +205,6 @@ def test_replay_and_relearn_refuse_bad_input_with_a_clear_error(demo, tmp_path):
     assert done.returncode == 1 and "cut.mcap" in done.stderr
     assert "--allow-truncated" in done.stderr
     done = antcar("replay", demo.path, "--rate", "0")
-    assert done.returncode == 2 and "--rate must be a number > 0 or max" in done.stderr
+    assert done.returncode == 2 and "--rate must be a finite number > 0 or max" in done.stderr
     done = antcar("replay", demo.path, "--topics", "thumbnail,camera")
     assert done.returncode == 2 and "unknown topics camera; choose from" in done.stderr

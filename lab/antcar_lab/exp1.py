@@ -96,13 +96,17 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def add_kc_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--kc", type=whole_number(1, MAX_KC), metavar="N",
+                        help=f"Kenyon cells per hemisphere (at most {MAX_KC:,})")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = ("Writes results.json, bearing_map.png, stream.png and "
                      "error_vs_distance.png to --out. Method and choices: docs/exp1.md.")
     add_common_arguments(parser)
-    parser.add_argument("--kc", type=whole_number(1, MAX_KC), metavar="N",
-                        help=f"Kenyon cells per hemisphere (at most {MAX_KC:,})")
+    add_kc_argument(parser)
     parser.add_argument("--res", type=POSITIVE, metavar="R",
                         help="resolution r in degrees/pixel")
     parser.add_argument("--protocol", choices=PROTOCOLS,

@@ -166,7 +166,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      "familiarity_vs_distance.png and homing_error.png to --out. "
                      "docs/exp1.md, Diagnostics.")
     exp1.add_common_arguments(parser)
-    parser.add_argument("--kc", type=int, metavar="N", help="Kenyon cells per hemisphere")
+    exp1.add_kc_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -226,8 +226,9 @@ def parse_rate(text: str) -> float | None:
         rate = float(text)
     except ValueError:
         rate = float("nan")
-    if not rate > 0:
-        raise argparse.ArgumentTypeError(f"--rate must be a number > 0 or max, got {text!r}")
+    if not 0 < rate < math.inf:
+        raise argparse.ArgumentTypeError(f"--rate must be a finite number > 0 or max, got "
+                                         f"{text!r}")
     return rate
 
 
