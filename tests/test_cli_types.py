@@ -5,12 +5,19 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import subprocess
+import sys
 
 import pytest
+import zenoh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from antcar.bus import BusConfig, BusRefused
 from antcar.cli import main
 from antcar.cli_types import COUNT, POSITIVE, SEED, names_from, number, robot_name, whole_number
+from antcar.topics import ROBOT_NAME, key
 
 
 def refused(parse, text: str) -> str:
@@ -47,13 +54,39 @@ def test_names_need_one_known_name_at_least():
     assert refused(services, "pi,camra") == "unknown services camra; choose from drive, pi"
 
 
-@pytest.mark.parametrize("name", ["a/**", "car 2", "", "car$", "a*b", "car?", "**"])
+@pytest.mark.parametrize("name", ["a/**", "car 2", "", "car$", "a*b", "car?", "**", "$*", "a$*$*"])
 def test_a_robot_name_is_one_chunk_of_a_key(name, monkeypatch):
     assert "use letters, digits" in refused(robot_name, name)
     monkeypatch.setenv("ANTCAR_ROBOT", name)
     if name:  # an empty $ANTCAR_ROBOT means the default
         with pytest.raises(BusRefused, match=r"\$ANTCAR_ROBOT: robot name"):
             BusConfig.from_env()
+
+
+@settings(max_examples=2000, deadline=None)
+@given(st.text(alphabet="ab-_.$*/ ?#", max_size=8))
+def test_every_robot_name_accepted_is_a_key_zenoh_accepts(name):
+    """The check stands in front of zenoh: a name it lets through must never reach zenoh's own
+    refusal (a traceback in the service that publishes under it)."""
+    if ROBOT_NAME.fullmatch(name):
+        zenoh.KeyExpr(key(name, "drive", "cmd"))  # raises on a key zenoh refuses
+
+
+def test_a_service_refuses_a_bad_robot_from_the_environment_in_one_line():
+    env = {**os.environ, "ANTCAR_ROBOT": "car 2"}
+    done = subprocess.run([sys.executable, "-m", "antcar_drive", "--backend", "sim"], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert "cannot start: $ANTCAR_ROBOT: robot name 'car 2'" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_status_does_not_read_a_robot_it_does_not_use(monkeypatch, capsys):
+    monkeypatch.setenv("ANTCAR_ROBOT", "car 2")  # status filters by --robot, not by this
+    assert main(["status", "--robot", "car1", "--router", "tcp/127.0.0.1:1",
+                 "--timeout", "0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "no zenoh router answered" in err and "robot name" not in err
 
 
 def test_good_robot_names_pass(monkeypatch):

@@ -209,7 +209,7 @@ def test_reach_sets_the_farthest_release_and_a_bad_one_is_refused_before_any_run
 def test_attach_refuses_the_options_an_attached_stack_would_ignore(tmp_path, capsys):
     """They used to be ignored in silence: the run went on in the stack's own world."""
     for extra in (["--world", "city"], ["--nest", "1,2"], ["--set", "sim.seed=3"],
-                  ["--world-scale", "2"]):
+                  ["--world-scale", "2"], ["--realtime"]):
         out = tmp_path / extra[0].strip("-")
         assert antcar(["exp2", "--attach", "--quick", *extra, "--out", str(out), "-q"]) == 1
         assert f"{extra[0]} cannot change an attached stack" in capsys.readouterr().err

@@ -22,7 +22,7 @@ import threading
 from collections.abc import Callable
 from typing import Protocol
 
-from antcar.bus import Bus, BusCancelled, BusConfig
+from antcar.bus import Bus, BusCancelled, BusConfig, BusRefused
 from antcar.config import ConfigError, add_config_arguments, from_args
 
 
@@ -56,8 +56,9 @@ def main(
     setup_logging(service, logging.DEBUG if args.verbose else logging.INFO)
     log = logging.getLogger(f"antcar_{service}")
     try:
+        bus_config = BusConfig.from_env(args.robot, args.router)  # a bad $ANTCAR_ROBOT: here
         part = make_part(args, from_args(args))
-    except (ConfigError, ValueError, FileNotFoundError, NotImplementedError) as exc:
+    except (ConfigError, BusRefused, ValueError, FileNotFoundError, NotImplementedError) as exc:
         log.error("cannot start: %s", exc)
         return 2
 
@@ -69,7 +70,7 @@ def main(
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    bus = Bus(service, BusConfig.from_env(args.robot, args.router), status=part.status)
+    bus = Bus(service, bus_config, status=part.status)
     try:
         bus.open(announce=False, cancel=stop)
         try:

@@ -19,8 +19,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    names = live_services(BusConfig.from_env(router=args.router), args.timeout,
-                          args.robot or "*")
+    config = BusConfig.from_env(robot=args.robot or "*", router=args.router)  # not $ANTCAR_ROBOT
+    names = live_services(config, args.timeout, config.robot)
     if args.json:
         print(json.dumps({"live": names}))
     else:

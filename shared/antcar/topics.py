@@ -8,8 +8,9 @@ import re
 # A robot name is one chunk of a key expression: a "/" would shift every topic, and "**" or "?"
 # make keys that zenoh refuses or reads otherwise. The subscribers that serve several robots
 # take a pattern of one chunk: "*" (every robot: the fleet service, the recorder) or a name with
-# "$*" for any rest of it ("lab0-$*": one fleet shard's robots).
-ROBOT_NAME = re.compile(r"(?:[A-Za-z0-9_.-]|\$\*)+|\*")
+# "$*" for any rest of it ("lab0-$*": one fleet shard's robots). Zenoh refuses "$*" as a whole
+# chunk and "$*$*", hence the two lookaheads.
+ROBOT_NAME = re.compile(r"(?!(?:\$\*)+$)(?:[A-Za-z0-9_.-]|\$\*(?!\$))+|\*")
 
 TOPICS = {
     "thumbnail": ("camera", "thumbnail"),

@@ -219,11 +219,12 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
         given = [flag for flag, value in (
             ("--nest", args.nest), ("--world", args.world), ("--world-file", args.world_file),
             ("--world-scale", args.world_scale), ("--world-up", args.world_up),
-            ("--set", args.overrides)) if value]
+            ("--set", args.overrides), ("--realtime", args.realtime)) if value]
         if given:
             raise ValueError(f"{', '.join(given)} cannot change an attached stack: its services "
-                             "read their world and nest ([sim]) from their own config file, "
-                             "which --config names")
+                             "read their world, nest and clock ([sim]) from their own config "
+                             "file, which --config names")
+        attached_bus = BusConfig.from_env()  # a bad $ANTCAR_ROBOT before any folder is made
     started = time.monotonic()
     out: Path = output_folder(args.out)  # now, not when results.json is written at the end
     config = load(args.config) if args.attach else experiment_config(protocol, args)
@@ -253,7 +254,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     make_loop = functools.partial(ClosedLoop, config=config, nest=nest, seed=args.seed,
                                   contacts=Contacts(world, sim_settings(config)), stop=stop)
     if args.attach:
-        results = _run_on_bus(protocol, BusConfig.from_env(), releases, make_loop, stop)
+        results = _run_on_bus(protocol, attached_bus, releases, make_loop, stop)
     else:
         with Stack(log_dir=out / "logs", config_path=(out / "config.toml").resolve(),
                    services=protocol.services) as stack:
