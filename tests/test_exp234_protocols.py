@@ -203,7 +203,7 @@ def test_reach_sets_the_farthest_release_and_a_bad_one_is_refused_before_any_run
     for bad in ("0.5", "nan"):
         code = antcar(["exp3", "--reach", bad, "--out", str(tmp_path / bad), "-q"])
         assert code == 1 and "success radius" in capsys.readouterr().err
-        assert not (tmp_path / bad / "logs").exists()  # no stack was started
+        assert not (tmp_path / bad).exists()  # no stack was started, no folder made
 
 
 def test_attach_refuses_the_options_an_attached_stack_would_ignore(tmp_path, capsys):

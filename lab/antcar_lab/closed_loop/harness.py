@@ -226,14 +226,16 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
                              "file, which --config names")
         attached_bus = BusConfig.from_env()  # a bad $ANTCAR_ROBOT before any folder is made
     started = time.monotonic()
-    out: Path = output_folder(args.out)  # now, not when results.json is written at the end
-    config = load(args.config) if args.attach else experiment_config(protocol, args)
-    world = load_world(sim_settings(config))
-    walk_radius = float(getattr(teleop_settings(config)[0], protocol.radius_setting))
     reach = protocol.reach_m if args.reach is None else args.reach
     if not (math.isfinite(reach) and reach > protocol.homing.success_m):
         raise ValueError(f"--reach {reach}: the farthest release must lie beyond the "
                          f"{protocol.homing.success_m:g} m success radius")
+    config = load(args.config) if args.attach else experiment_config(protocol, args)
+    world = load_world(sim_settings(config))
+    walk_radius = float(getattr(teleop_settings(config)[0], protocol.radius_setting))
+    # Made now, not when results.json is written at the end; after the checks above, so a
+    # refused option leaves no folder behind.
+    out: Path = output_folder(args.out)
     if args.attach:
         clock = sim_settings(config)
         nest = (clock.nest_x, clock.nest_y)
