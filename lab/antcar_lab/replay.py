@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from antcar.bus import TOPICS, Bus, BusConfig, Publisher
-from antcar.cli_types import names_from, robot_name
+from antcar.cli_types import POSITIVE, names_from, robot_name
 from antcar.control_ack import await_mushroom
 from antcar.messages import Control, DriveCommand, HomeVector, MBState, Message, Thumbnail
 from antcar_lab import recording
@@ -223,13 +223,10 @@ def parse_rate(text: str) -> float | None:
     if text == "max":
         return None
     try:
-        rate = float(text)
-    except ValueError:
-        rate = float("nan")
-    if not 0 < rate < math.inf:
+        return POSITIVE(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"--rate must be a finite number > 0 or max, got "
-                                         f"{text!r}")
-    return rate
+                                         f"{text!r}") from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -185,16 +185,18 @@ class Bus:
         opener = threading.Thread(target=open_session, name=f"{self.service}-open", daemon=True)
         opener.start()
         started, noted = time.monotonic(), False
-        while opener.is_alive():
+        while True:
             opener.join(0.2)
+            if not opener.is_alive():
+                break
             waited = time.monotonic() - started
-            if opener.is_alive() and cancel is not None and cancel.is_set():
+            if cancel is not None and cancel.is_set():
                 raise BusCancelled(f"stopped while waiting for the zenoh router at "
                                    f"{', '.join(self.config.router)}")
-            if opener.is_alive() and timeout_s is not None and waited >= timeout_s:
+            if timeout_s is not None and waited >= timeout_s:
                 raise BusUnreachable(f"no zenoh router answered at "
                                      f"{', '.join(self.config.router)} within {timeout_s:g} s")
-            if opener.is_alive() and not noted and waited >= ROUTER_WAIT_NOTE_S:
+            if not noted and waited >= ROUTER_WAIT_NOTE_S:
                 log.warning("%s: waiting for the zenoh router at %s (is it running? --router "
                             "or $ANTCAR_ROUTER names it)", self.service,
                             ", ".join(self.config.router))

@@ -162,6 +162,11 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
     parser.add_argument("--robot", type=robot_name,
                         help="robot name in key expressions (default: $ANTCAR_ROBOT)")
+    add_router_argument(parser)
+
+
+def add_router_argument(parser: argparse.ArgumentParser) -> None:
+    """`--router`: the endpoints a bus client connects to."""
     parser.add_argument("--router", help="zenoh router endpoint(s), comma separated "
                         "(default: $ANTCAR_ROUTER or tcp/127.0.0.1:7447)")
 

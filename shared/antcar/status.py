@@ -6,13 +6,13 @@ import json
 
 from antcar.bus import BusConfig, live_services
 from antcar.cli_types import POSITIVE, robot_name
+from antcar.config import add_router_argument
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--robot", type=robot_name,
                         help="only this robot's services, or a pattern's (default: every robot)")
-    parser.add_argument("--router", help="zenoh router endpoint(s), comma separated "
-                        "(default: $ANTCAR_ROUTER or tcp/127.0.0.1:7447)")
+    add_router_argument(parser)
     parser.add_argument("--timeout", type=POSITIVE, default=1.0,
                         help="seconds to wait for the router and the tokens (default 1)")
     parser.add_argument("--json", action="store_true", help="print JSON")
