@@ -83,6 +83,31 @@ def test_gst_gives_the_receiver_accuracy(kit):
     assert epochs[-1].accuracy_source == "GST"
 
 
+def each_sentence_after(data: bytes, prefix: bytes) -> bytes:
+    return b"\n".join(prefix + line if line.startswith(b"$") else line
+                       for line in data.split(b"\n"))
+
+
+@pytest.mark.parametrize("stray", [b"$", b"$$", b"\xb5", b"\xd3", b"x"])
+def test_a_stray_message_start_before_each_sentence_loses_no_sentence(kit, stray):
+    # a start byte that begins no message once hid the sentence's own "$" behind it
+    data = (kit / "gps" / "gpsd_haicom-305N.log").read_bytes()
+    clean, _ = read(data)
+    epochs, receiver = read(each_sentence_after(data, stray))
+    assert epochs == clean
+    sentences = data.count(b"\n$") + data.startswith(b"$")
+    assert receiver.status()["rejected"]["garbage_bytes"] == len(stray) * sentences
+
+
+def test_a_sentence_whose_line_end_was_lost_is_truncated_and_the_next_one_kept(kit):
+    data = (kit / "gps" / "gpsd_haicom-305N.log").read_bytes()
+    clean, _ = read(data)
+    epochs, receiver = read(each_sentence_after(data, b"$GPGSV,3,1,1"))
+    assert epochs == clean
+    sentences = data.count(b"\n$") + data.startswith(b"$")
+    assert receiver.status()["rejected"]["truncated"] == sentences
+
+
 def test_bad_input_is_counted_and_never_becomes_an_epoch():
     good = gga("120000.00") + gga("120000.50")
     bad = (

@@ -69,6 +69,7 @@ NAV_PVT = 0x0107
 # The older NAV messages of one solution, read where a receiver sends no NAV-PVT (`NavSet`):
 # NAV-POSLLH, NAV-STATUS, NAV-SOL, NAV-VELNED, NAV-TIMEGPS, NAV-TIMEUTC
 NAV_SET = (0x0102, 0x0103, 0x0106, 0x0112, 0x0120, 0x0121)
+MESSAGE_STARTS = (b"$", b"\xb5", b"\xd3")  # the first bytes of NMEA, UBX and RTCM3 frames
 # m: an RMC and a GGA of the same epoch give the same position, to their decimals
 RMC_GGA_AGREE_M = 1.0
 EMPTY_SENTENCE = " (empty: no fix, no time)"  # the `skipped` key's suffix for those
@@ -195,8 +196,25 @@ class _CountingStream:
         self.comment_bytes = 0
         self.comment_lines = 0
         self._line_start = True
+        self._last_byte = b""  # what the newest one-byte read gave, b"" after a longer one
+        self._held = b""  # a byte given back, read again before the stream's next
+
+    def give_back_message_start(self) -> None:
+        """Read the newest byte again if it could start a message.
+
+        UBXReader reads two bytes for a header and drops both when they are not one, so in
+        `$$GPGGA` or `\xb5$GPGGA` the second byte, the sentence's own start, was lost with
+        every sentence after it on such a stream.
+        """
+        if self._last_byte in MESSAGE_STARTS:
+            self._held, self._last_byte = self._last_byte, b""
 
     def read(self, size: int = 1) -> bytes:
+        if self._held and size > 0:  # counted when it was first read
+            data, self._held = self._held + self._raw.read(size - 1), b""
+            self._last_byte = data if size == 1 else b""
+            self._line_start = data.endswith(b"\n")
+            return data
         data = self._raw.read(size)
         while size == 1 and data == b"#" and self._line_start:
             line = self._raw.readline()
@@ -205,13 +223,16 @@ class _CountingStream:
             self.bytes_read += 1 + len(line)
             data = self._raw.read(1)
         self.bytes_read += len(data)
+        self._last_byte = data if size == 1 else b""
         if data:
             self._line_start = data.endswith(b"\n")
         return data
 
     def readline(self) -> bytes:
-        data = self._raw.readline()
-        self.bytes_read += len(data)
+        held, self._held, self._last_byte = self._held, b"", b""
+        line = self._raw.readline()
+        self.bytes_read += len(line)
+        data = held + line
         self._line_start = data.endswith(b"\n")
         return data
 
@@ -314,11 +335,16 @@ class StreamReceiver:
     # --- dispatch ---------------------------------------------------------------
     def _on_framing_error(self, err: Exception) -> None:
         log.debug("%s: framing: %s", self.name, err)
+        self._stream.give_back_message_start()
 
     def _handle(self, raw: bytes, parsed) -> list[Epoch]:
         if raw[:1] == b"$":
             self.protocols.add("NMEA")
-            epoch = self._handle_nmea(raw)
+            cut_short, _, sentence = raw.rpartition(b"$")
+            if cut_short:  # a sentence whose end was lost runs into the next one
+                self._count(RejectedInput(
+                    "truncated", f"{cut_short[:20]!r}...: runs into the next sentence"))
+            epoch = self._handle_nmea(b"$" + sentence)
             return self._rmc_fixes_due() + ([] if epoch is None else [epoch])
         self.protocols.add("UBX")
         return self._handle_ubx(raw, parsed)
