@@ -65,6 +65,16 @@ def output_folder(folder: str | Path) -> Path:
     return folder
 
 
+def output_file(path: str | Path, option: str) -> Path:
+    """`path` for a command to write, checked before its work: not a folder, and its folder made
+    and writable (otherwise an OutputFolderError naming the `option` that gave it and the path)."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputFolderError(f"{option} {path} is a folder: name the file to write")
+    output_folder(path.parent)
+    return path
+
+
 def fresh_run_state(out: str | Path, finished_run_file: str) -> Path:
     """`out/state`, empty, for a run's own memory and nest. Only a `state` folder a run made
     (marked `RUN_STATE_MARK`, or beside the `finished_run_file` of a run made before the mark)

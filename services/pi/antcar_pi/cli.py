@@ -11,11 +11,10 @@ import argparse
 import json
 import sys
 from dataclasses import asdict
-from pathlib import Path
 
 from antcar.cli_types import COUNT, POSITIVE, SEED, number
 from antcar.config import ConfigError, load
-from antcar.files import output_folder
+from antcar.files import output_file
 from antcar_pi.settings import PiSettings
 
 MINUTES_IN_A_DAY = 24 * 60
@@ -82,9 +81,7 @@ def _replay(args) -> int:
 
     settings = PiSettings.from_config(load(args.config, args.overrides))
     if args.plot:  # checked now, not after the replay
-        if Path(args.plot).is_dir():
-            raise ValueError(f"--plot {args.plot} is a folder: name the PNG to write")
-        output_folder(Path(args.plot).parent)
+        output_file(args.plot, "--plot")
     result = replay_log(args.file, settings, parse_nest(args.nest))
     summary = result.summary()
     if args.plot:
@@ -124,9 +121,7 @@ def _replay(args) -> int:
 def _simulate_car(args) -> int:
     from antcar_pi.sim_log import simulate_car_log
 
-    output_folder(Path(args.out).parent)
-    if Path(args.out).is_dir():
-        raise ValueError(f"{args.out} is a folder: name the log file to write")
+    output_file(args.out, "OUT")
     run = simulate_car_log(args.seed, args.minutes * 60.0, protocol=args.protocol,
                            stop_every_s=args.stop_every)
     with open(args.out, "wb") as out:
