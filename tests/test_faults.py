@@ -106,9 +106,13 @@ def test_faults_cli_prints_the_figures_as_json(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     (scenario,) = out["scenarios"]
     assert scenario["name"] == "memory_kill_during_save" and scenario["recovered_s"] is None
-    assert main(["faults", "--only", "no_such_fault"]) == 2
     # bad options are refused before any stack starts
     capsys.readouterr()
+    with pytest.raises(SystemExit) as refused:
+        main(["faults", "--only", "router_kill,no_such_fault"])
+    assert refused.value.code == 2
+    assert "argument --only: unknown scenarios no_such_fault; choose from router_kill" in \
+        capsys.readouterr().err
     for bad in ("-1", "nan", "0.5"):  # argparse errors
         with pytest.raises(SystemExit) as refused:
             main(["faults", "--only", "link_stall", "--stall-s", bad])

@@ -49,11 +49,12 @@ from pathlib import Path
 
 import numpy as np
 
-from antcar.cli_types import COUNT
+from antcar.cli_types import COUNT, list_of, whole_number
 from antcar_mushroom import Label, MBConfig, MushroomBody, memory_file
 from antcar_mushroom.reference import dense_mushroom_body
 
 DEFAULT_SIZES = (5000, 10_000, 50_000)
+MODEL_SIZE = whole_number(100)  # KCs per hemisphere: 1 % of them is then at least one
 N_PN = 800  # about the PN count of a 32 x 32 fisheye disk
 MEMORY_VIEWS = (50, 200, 1000)
 PAPER_CSR_BYTES = 8740
@@ -62,23 +63,13 @@ PAPER_CSR_BYTES = 8740
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON document")
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a rough figure)")
-    parser.add_argument("--sizes", type=_sizes, default=DEFAULT_SIZES, metavar="N,N,...",
+    parser.add_argument("--sizes", type=list_of(MODEL_SIZE), default=DEFAULT_SIZES,
+                        metavar="N,N,...",
                         help="KCs per hemisphere to benchmark (default 5000,10000,50000)")
     parser.add_argument("--n-pn", type=COUNT, default=N_PN, help=f"PN count (default {N_PN})")
     parser.add_argument("--batch", type=COUNT, default=256, help="batch size (default 256)")
     parser.add_argument("--config", help="TOML config whose [mushroom] model the `configured` "
                         "section measures (default: config/antcar.toml)")
-
-
-def _sizes(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--sizes must be integers like 5000,50000: {text!r}") from None
-    if not sizes or min(sizes) < 100:
-        raise argparse.ArgumentTypeError(f"--sizes must be at least 100 KCs: {text!r}")
-    return sizes
 
 
 class Progress:

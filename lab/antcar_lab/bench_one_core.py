@@ -18,36 +18,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import shutil
 import subprocess
 import sys
 import time
 
-from antcar.cli_types import whole_number
+from antcar.cli_types import COUNT, POSITIVE, list_of, whole_number
 from antcar_lab.bench import machine
 
 PAPER_RATE_HZ = 8.0  # the paper's robot at N = 5,000 on a Pi 4
 
 
-def _numbers(kind):
-    def parse(text: str) -> list:
-        try:
-            values = [kind(item) for item in text.split(",") if item.strip()]
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: not a comma-separated list") from None
-        if not values or not all(0 < value < math.inf for value in values):
-            raise argparse.ArgumentTypeError(f"{text!r}: give positive finite numbers")
-        return values
-    return parse
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON document")
-    parser.add_argument("--n-kc", type=_numbers(int), default=[5000, 50000], metavar="N,N,...",
+    parser.add_argument("--n-kc", type=list_of(COUNT), default=[5000, 50000], metavar="N,N,...",
                         help="KCs per hemisphere (default 5000,50000)")
-    parser.add_argument("--deg-per-px", type=_numbers(float), default=[7.0, 5.0],
+    parser.add_argument("--deg-per-px", type=list_of(POSITIVE), default=[7.0, 5.0],
                         metavar="R,R,...", help="PN resolutions in degrees (default 7,5)")
     parser.add_argument("--core", type=whole_number(0, (os.cpu_count() or 1) - 1), default=0,
                         help="the core to pin to (default 0)")

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -40,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from antcar.bus import Bus
-from antcar.cli_types import number
+from antcar.cli_types import names_from, number
 from antcar.config import load
 from antcar.files import output_folder
 from antcar.messages import Thumbnail
@@ -285,7 +284,9 @@ SCENARIOS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
-    parser.add_argument("--only", help=f"comma-separated scenarios (of {', '.join(SCENARIOS)})")
+    parser.add_argument("--only", type=names_from(SCENARIOS, "scenarios"), default=list(SCENARIOS),
+                        metavar="A,B",
+                        help=f"scenarios to run (default all: {', '.join(SCENARIOS)})")
     parser.add_argument("--stall-s", type=number(at_least=1), default=15.0,
                         help="link stall length, at least 1 s: the drive must go quiet within "
                              "it (default 15)")
@@ -293,15 +294,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    names = [n.strip() for n in args.only.split(",")] if args.only else list(SCENARIOS)
-    unknown = [n for n in names if n not in SCENARIOS]
-    if unknown:
-        print(f"antcar faults: unknown scenarios {unknown}; choose from {', '.join(SCENARIOS)}",
-              file=sys.stderr)
-        return 2
     workdir = output_folder(args.workdir or Path(tempfile.mkdtemp(prefix="antcar-faults-")))
     results = []
-    for name in names:
+    for name in args.only:
         scenario = SCENARIOS[name]
         if name == "link_stall":
             results.append(scenario(workdir / name, args.stall_s))

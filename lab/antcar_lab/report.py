@@ -48,6 +48,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
+from antcar.cli_types import names_from
 from antcar.files import output_folder, write_atomically
 from antcar_camera.sim.suite import DEVELOPMENT, HELD_OUT, NAMES, families, family
 from antcar_lab import report_readme
@@ -82,24 +83,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--all-seeds", action="store_true",
                         help="with --quick: every test seed of each family, not only the first "
                              "(the N x r table: each family's first test seed)")
-    parser.add_argument("--families", type=_names(NAMES), default=list(NAMES),
+    parser.add_argument("--families", type=names_from(NAMES, "families"), default=list(NAMES),
                         metavar="A,B", help=f"families of the suite (default all: "
                                             f"{','.join(NAMES)})")
-    parser.add_argument("--experiments", type=_names(EXPERIMENTS), default=list(EXPERIMENTS),
+    parser.add_argument("--experiments", type=names_from(EXPERIMENTS, "experiments"),
+                        default=list(EXPERIMENTS),
                         metavar="A,B", help=f"experiments (default all: {','.join(EXPERIMENTS)})")
     parser.add_argument("--jobs", type=JOBS, default=2,
                         help="processes: exp1's nests, closed-loop runs at a time (2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-def _names(choices: tuple[str, ...]):
-    def parse(text: str) -> list[str]:
-        names = [name.strip() for name in text.split(",") if name.strip()]
-        unknown = [name for name in names if name not in choices]
-        if unknown or not names:
-            raise argparse.ArgumentTypeError(f"{text!r}: choose from {', '.join(choices)}")
-        return names
-    return parse
 
 
 def run(args: argparse.Namespace) -> int:

@@ -61,6 +61,17 @@ def names_from(choices, what: str):
     return parse
 
 
+def list_of(item):
+    """A comma-separated list of at least one value, each checked by the argparse type `item`
+    (such as COUNT or POSITIVE), whose message names the bad value."""
+    def parse(text: str) -> list:
+        values = [item(part.strip()) for part in text.split(",") if part.strip()]
+        if not values:
+            raise argparse.ArgumentTypeError(f"no value in {text!r}")
+        return values
+    return parse
+
+
 def robot_name(text: str) -> str:
     """A robot name (antcar.topics.ROBOT_NAME)."""
     try:
