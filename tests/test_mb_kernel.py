@@ -97,6 +97,20 @@ def test_kernel_kc_active_is_bit_identical_to_numpy(n_kc, pn_per_kc):
         assert active.dtype == np.int32 and np.all(np.diff(active) > 0)
 
 
+@pytest.mark.parametrize("above", [1, 16, 64, 65, 300])
+def test_the_candidate_threshold_is_the_samples_order_statistic(above):
+    # ranked by insertion up to 64, partitioned beyond: either way the same drive as numpy's
+    pytest.importorskip("numba")
+    layer = KCLayer(N_PN, 5000, 4, seed=1, kernel="numba")
+    stride = 9
+    scratch = np.empty(layer.n_kc, np.float32)
+    for view in views(seed=above):
+        sample = layer.drive(view)[::stride]
+        expected = np.partition(sample, sample.size - above)[sample.size - above]
+        found = kernel.sample_threshold(view, layer._compact_wiring, stride, above, scratch)
+        assert found == expected
+
+
 def test_kernel_ties_go_to_the_lowest_kc_and_fixed_sparsity_works():
     pytest.importorskip("numba")
     from antcar_mushroom.kc import Sparsity

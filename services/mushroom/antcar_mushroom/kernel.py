@@ -14,9 +14,10 @@ How it is fast (one view of N = 50,000 KCs is 200,000 gathers):
 - Indices are uint16 when the PN count allows (half the memory traffic of int32), one KC's PNs
   side by side, so the wiring streams through once and the PN vector stays in L1 cache.
 - The drive of every `stride`-th KC is computed first and gives a threshold that about
-  `_CANDIDATE_MARGIN` x k KCs exceed; the full pass then keeps only the KCs at or above it, so
-  no array of n_kc drives is written or partitioned. When fewer than k KCs pass (unlucky sample,
-  or ties), the exact full selection runs instead, so the shortcut never changes the result.
+  `_CANDIDATE_MARGIN` x k KCs exceed (ranked by insertion as the sample is computed, not
+  partitioned); the full pass then keeps only the KCs at or above it, so no array of n_kc drives
+  is written or partitioned. When fewer than k KCs pass (unlucky sample, or ties), the exact
+  full selection runs instead, so the shortcut never changes the result.
 - A single view's two hemispheres run in one call (`activate_pair`), and the MBONs' synapse
   weights are gathered here too (`synapse_weights`); numpy then sums them, so the float32
   rounding of the unfamiliarities is numpy's own. Each call from Python costs microseconds,
@@ -41,6 +42,9 @@ _MIN_SAMPLE = 512
 # ... or this many per winner, and about this many times k KCs pass it.
 _SAMPLES_PER_WINNER = 2
 _CANDIDATE_MARGIN = 3
+# Up to this many, the threshold's sample drives are ranked by insertion as they are computed;
+# more are partitioned (insertion costs `above` moves a drive at worst).
+_INSERTION_MAX = 64
 
 
 def numba_available() -> bool:
@@ -129,18 +133,49 @@ def _pick_winners(indices, values, count, k, out):
 pick_winners = _kernel(_pick_winners)
 
 
+def _sample_threshold(x, wiring, stride, above, top):
+    """The `above`-th largest drive of every `stride`-th KC; `top` is float32 scratch."""
+    n_kc = wiring.shape[0]
+    if above > _INSERTION_MAX:
+        n_sample = 0
+        for kc in range(0, n_kc, stride):
+            top[n_sample] = drive_of(x, wiring, kc)
+            n_sample += 1
+        return np.partition(top[:n_sample], n_sample - above)[n_sample - above]
+    # top[:filled] holds the largest drives so far, ascending; once it is full most drives fall
+    # below top[0] at one comparison, where a partition of the whole sample (as above) cost
+    # N = 5,000's view a fifth of its time in mispredicted branches.
+    filled = 0
+    for kc in range(0, n_kc, stride):
+        value = drive_of(x, wiring, kc)
+        if filled < above:
+            slot = filled
+            while slot > 0 and top[slot - 1] > value:
+                top[slot] = top[slot - 1]
+                slot -= 1
+            top[slot] = value
+            filled += 1
+        elif value > top[0]:
+            slot = 0
+            while slot + 1 < above and top[slot + 1] < value:
+                top[slot] = top[slot + 1]
+                slot += 1
+            top[slot] = value
+    return top[0]
+
+
+sample_threshold = _kernel(_sample_threshold)
+
+
 def _activate(x, wiring, k, stride, indices, values, out):
     """kc_active of one PN vector `x` into `out` (int32 (k,)); `indices` and `values` are
     (n_kc,) scratch buffers."""
     n_kc = wiring.shape[0]
     count = 0
     if stride > 1:
-        n_sample = 0
-        for kc in range(0, n_kc, stride):
-            values[n_sample] = drive_of(x, wiring, kc)
-            n_sample += 1
+        n_sample = (n_kc + stride - 1) // stride
         above = max(1, min(n_sample, _CANDIDATE_MARGIN * k // stride))
-        threshold = np.partition(values[:n_sample], n_sample - above)[n_sample - above]
+        threshold = sample_threshold(x, wiring, stride, above, values)
         for kc in range(n_kc):
             value = drive_of(x, wiring, kc)
             if value >= threshold:
