@@ -279,6 +279,8 @@ def test_simulate_car_and_the_replay_plot_name_a_bad_option_before_any_work(kit,
             (["simulate-car", str(tmp_path), "--minutes", "1"], f"OUT {tmp_path} is a folder"),
             (["replay", str(kit / "gps" / "gpsd_haicom-305N.log"), "--plot", str(tmp_path)],
              f"--plot {tmp_path} is a folder"),
+            (["replay", str(tmp_path)], f"{tmp_path} is a folder, not a receiver log"),
+            (["replay", str(tmp_path / "none.log")], "receiver log not found"),
             (["replay", str(kit / "gps" / "gpsd_haicom-305N.log"), "--plot",
               str(tmp_path / "afile" / "x.png")], "a file of that name is there")):
         done = run_cli(*args)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from antcar.cli_types import COUNT
 from antcar.service import main
@@ -12,7 +11,7 @@ from antcar.sim_settings import sim_settings
 from antcar_pi.service import BACKENDS, PiService
 from antcar_pi.settings import PiSettings
 from antcar_pi.sim_receiver import SimReceiver
-from antcar_pi.sources import SPEEDS, LogReceiver, SerialReceiver
+from antcar_pi.sources import SPEEDS, LogReceiver, SerialReceiver, checked_log
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,8 +39,7 @@ def make_part(args: argparse.Namespace, config: dict) -> PiService:
             port, baudrate, settings.accuracy_max_age_s, stop))
     if not args.log:
         raise ValueError("--backend replay needs --log FILE")
-    if not Path(args.log).is_file():
-        raise FileNotFoundError(f"receiver log not found: {args.log}")
+    checked_log(args.log)  # now, not when the service opens it
     return PiService(settings, "replay", open_receiver=lambda stop: LogReceiver(
         args.log, args.speed, settings.accuracy_max_age_s, stop))
 

@@ -18,6 +18,16 @@ log = logging.getLogger("antcar_pi.sources")
 SPEEDS = ("realtime", "fast")
 
 
+def checked_log(path: str | Path) -> Path:
+    """`path`, a receiver log that can be read (FileNotFoundError naming it otherwise)."""
+    path = Path(path)
+    if path.is_dir():
+        raise FileNotFoundError(f"{path} is a folder, not a receiver log")
+    if not path.is_file():
+        raise FileNotFoundError(f"receiver log not found: {path}")
+    return path
+
+
 class LogReceiver:
     """Epochs of a recorded log, at the recorded timing or as fast as possible."""
 
@@ -25,9 +35,7 @@ class LogReceiver:
                  stop: threading.Event | None = None):
         if speed not in SPEEDS:
             raise ValueError(f"replay speed {speed!r}: use realtime or fast")
-        self.path = Path(path)
-        if not self.path.is_file():
-            raise FileNotFoundError(f"receiver log not found: {self.path}")
+        self.path = checked_log(path)
         self.speed = speed
         self.stop = stop or threading.Event()
         self._file = self.path.open("rb")
