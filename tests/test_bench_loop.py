@@ -1,6 +1,7 @@
 """`antcar bench-loop --quick --json` runs the real services and prints one valid JSON document
 with the documented fields, whose numbers are consistent with each other (percentiles ordered,
-every thumbnail accounted for, the lockstep loop advancing, per-service CPU time measured)."""
+every thumbnail accounted for, the lockstep loop advancing, per-service CPU time measured and
+split by thread)."""
 
 from __future__ import annotations
 
@@ -44,6 +45,14 @@ def test_bench_loop_quick_prints_its_json_document():
     assert loop["realtime_factor"] == pytest.approx(loop["steps_per_s"] * loop["dt_s"], abs=0.1)
     assert set(loop["cpu_ms_per_step"]) == {"router", "drive", "pi", "camera", "mushroom"}
     assert all(ms > 0.0 for ms in loop["cpu_ms_per_step"].values())
+    by_thread = loop["cpu_ms_per_step_by_thread"]
+    assert set(by_thread) == set(loop["cpu_ms_per_step"])
+    for name, split in by_thread.items():
+        assert set(split) == {"python", "zenoh"} and min(split.values()) >= 0.0, name
+        # the threads' times add up to the process's, within /proc's 10 ms ticks a thread
+        assert sum(split.values()) == pytest.approx(loop["cpu_ms_per_step"][name], abs=0.5), name
+    assert by_thread["router"]["zenoh"] > by_thread["router"]["python"]  # a router relays
+    assert by_thread["camera"]["python"] > by_thread["camera"]["zenoh"]  # the camera renders
     assert loop["camera"]["render_ms"] > 0.0
 
     assert set(doc["meets_targets"]) == {"latency_p50", "latency_p99", "lockstep"}

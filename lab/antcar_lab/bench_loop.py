@@ -17,6 +17,10 @@ prints one JSON document (progress on stderr; without `--json` a short summary):
   it can, and the rate is the number of distinct Pose steps per second of wall time. The median
   over windows of ``window`` steps is the sustained rate; the camera's own status gives its
   render time and capture-to-publish latency. Target: >= 300 steps/s (Seville, N = 5,000).
+  ``cpu_ms_per_step`` is each process's CPU time per step; ``cpu_ms_per_step_by_thread`` splits
+  it into the interpreter's threads (``python``: the service's loop and its bus callbacks,
+  decoding included) and zenoh's runtime threads (``zenoh``: rx-*, tx-*, ...), which tells
+  work in Python from work in the transport.
 - ``machine``: where the figures come from (they hold only for that machine).
 """
 
@@ -223,6 +227,27 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def cpu_seconds_by_thread(pid: int) -> dict[str, float] | None:
+    """CPU time so far of a process's live threads (Linux /proc), summed into `python` (the
+    threads named after the interpreter, as the main thread and every Python thread are) and
+    `zenoh` (the rest: its runtime's rx-*, tx-*, acc-*, app-* threads); None where unavailable."""
+    tick = os.sysconf("SC_CLK_TCK")
+    try:
+        main = Path(f"/proc/{pid}/comm").read_text().strip()
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return None
+    totals = {"python": 0.0, "zenoh": 0.0}
+    for task in tasks:
+        try:
+            name = (task / "comm").read_text().strip()
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):  # a thread that ended meanwhile
+            continue
+        totals["python" if name == main else "zenoh"] += (int(fields[11]) + int(fields[12])) / tick
+    return totals
+
+
 class StepClock:
     """Wall time at which each lockstep Pose step was first seen."""
 
@@ -263,9 +288,13 @@ def bench_lockstep(config_overrides: list[str], steps: int, window: int, state: 
             while len(clock.steps()) < window and time.monotonic() < deadline:
                 time.sleep(0.01)
             cpu_before = {n: cpu_seconds(p.pid) for n, p in stack.processes.items()}
+            threads_before = {n: cpu_seconds_by_thread(p.pid)
+                              for n, p in stack.processes.items()}
             while len(clock.steps()) < steps + window and time.monotonic() < deadline:
                 time.sleep(0.05)
             cpu_after = {n: cpu_seconds(p.pid) for n, p in stack.processes.items()}
+            threads_after = {n: cpu_seconds_by_thread(p.pid)
+                             for n, p in stack.processes.items()}
             measured_steps = len(clock.steps()) - window
             _control(bus, controls, "set_mode", "idle")
             camera = service_status(bus, "camera")
@@ -284,6 +313,12 @@ def bench_lockstep(config_overrides: list[str], steps: int, window: int, state: 
             name: round((cpu_after[name] - before) * 1e3 / max(1, measured_steps), 3)
             for name, before in cpu_before.items()
             if before is not None and cpu_after.get(name) is not None},
+        "cpu_ms_per_step_by_thread": {
+            name: {kind: round((threads_after[name][kind] - seconds) * 1e3
+                               / max(1, measured_steps), 3)
+                   for kind, seconds in before.items()}
+            for name, before in threads_before.items()
+            if before is not None and threads_after.get(name) is not None},
         "camera": None if camera is None else {
             "render_ms": camera.get("source", {}).get("render_ms"),
             "latency_ms": camera.get("latency_ms")},
