@@ -218,20 +218,24 @@ class ThumbnailSender:
         return published
 
 
+def _stat_cpu_seconds(stat: Path) -> float:
+    """User + system CPU time in a /proc stat file (OSError or IndexError where unreadable)."""
+    fields = stat.read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def cpu_seconds(pid: int) -> float | None:
     """User + system CPU time of a process so far (Linux /proc), None where unavailable."""
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return _stat_cpu_seconds(Path(f"/proc/{pid}/stat"))
     except (OSError, IndexError):
         return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def cpu_seconds_by_thread(pid: int) -> dict[str, float] | None:
     """CPU time so far of a process's live threads (Linux /proc), summed into `python` (the
     threads named after the interpreter, as the main thread and every Python thread are) and
     `zenoh` (the rest: its runtime's rx-*, tx-*, acc-*, app-* threads); None where unavailable."""
-    tick = os.sysconf("SC_CLK_TCK")
     try:
         main = Path(f"/proc/{pid}/comm").read_text().strip()
         tasks = list(Path(f"/proc/{pid}/task").iterdir())
@@ -240,11 +244,10 @@ def cpu_seconds_by_thread(pid: int) -> dict[str, float] | None:
     totals = {"python": 0.0, "zenoh": 0.0}
     for task in tasks:
         try:
-            name = (task / "comm").read_text().strip()
-            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            name, seconds = (task / "comm").read_text().strip(), _stat_cpu_seconds(task / "stat")
         except (OSError, IndexError):  # a thread that ended meanwhile
             continue
-        totals["python" if name == main else "zenoh"] += (int(fields[11]) + int(fields[12])) / tick
+        totals["python" if name == main else "zenoh"] += seconds
     return totals
 
 
