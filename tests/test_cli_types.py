@@ -109,6 +109,8 @@ def test_good_robot_names_pass(monkeypatch):
     (["bench-one-core", "--deg-per-px", "7,nan"], "argument --deg-per-px: nan: give a finite"),
     (["bench", "--sizes", "5000,50"], "argument --sizes: 50: give a whole number at least 100"),
     (["report", "--families", ","], "argument --families: no families in ','"),
+    (["loadtest", "--n-views", "0"], "argument --n-views: 0: give a whole number at least 1"),
+    (["loadtest", "--rate", "inf"], "argument --rate: inf: give a finite number above 0"),
     (["exp1", "--kc", "1000000000", "--out", "x"], "argument --kc: 1000000000: give a whole"),
     (["exp1", "--scale", "0", "--out", "x"], "argument --scale/--world-scale: 0: give a finite"),
     (["exp3", "--world-scale", "-1"], "argument --world-scale: -1: give a finite number above"),

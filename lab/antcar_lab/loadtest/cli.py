@@ -18,6 +18,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from antcar.cli_types import COUNT, POSITIVE, whole_number
 from antcar.config import load
 from antcar_lab.loadtest import sweep
 from antcar_lab.loadtest.hosts import HostError, Hosts, LocalHosts
@@ -28,25 +29,25 @@ HOST_KINDS = ("local", "netns", "docker")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robots", type=int, default=3, help="simulated robots (default 3)")
-    parser.add_argument("--rate", type=float, default=10.0, help="views per robot per second")
-    parser.add_argument("--duration", type=float, default=10.0, help="measured seconds")
+    parser.add_argument("--robots", type=COUNT, default=3, help="simulated robots (default 3)")
+    parser.add_argument("--rate", type=POSITIVE, default=10.0, help="views per robot per second")
+    parser.add_argument("--duration", type=POSITIVE, default=10.0, help="measured seconds")
     parser.add_argument("--hosts", choices=HOST_KINDS, default="local",
                         help="local processes, network-namespace hosts (root), or Docker hosts")
-    parser.add_argument("--loadgens", type=int, default=2,
+    parser.add_argument("--loadgens", type=COUNT, default=2,
                         help="load-generator hosts, one Locust worker each (default 2)")
     parser.add_argument("--sweep", metavar="N,N,...", help="one test per robot count")
     parser.add_argument("--mushroom", choices=("per-robot", "fleet"), default="per-robot",
                         help="one service process per robot, or the fleet service "
                              "(antcar_mushroom.fleet)")
-    parser.add_argument("--shards", type=int, default=1,
+    parser.add_argument("--shards", type=COUNT, default=1,
                         help="fleet service processes, robots split by name (default 1)")
-    parser.add_argument("--flood", type=int, default=0,
+    parser.add_argument("--flood", type=whole_number(0), default=0,
                         help="how many robots send at 10x the rate (default 0)")
-    parser.add_argument("--timeout", type=float, default=1.0,
+    parser.add_argument("--timeout", type=POSITIVE, default=1.0,
                         help="seconds after which an unanswered view is dropped (default 1)")
     parser.add_argument("--views", type=Path, help="rendered views (.npz) to reuse")
-    parser.add_argument("--n-views", type=int, default=64, help="views to render (default 64)")
+    parser.add_argument("--n-views", type=COUNT, default=64, help="views to render (default 64)")
     parser.add_argument("--render-only", action="store_true",
                         help="only render the views into --out/views.npz (for other machines)")
     parser.add_argument("--out", type=Path, default=Path("out/loadtest"),
