@@ -270,6 +270,15 @@ def test_configure_dry_run_needs_no_device():
     assert done.returncode == 0 and "CFG_RATE_MEAS = 500" in done.stdout
 
 
+def test_a_nest_given_far_from_the_log_is_named_and_gives_no_vector(kit):
+    log = str(kit / "gps" / "gpsd_haicom-305N.log")
+    near = run_cli("replay", log, "--json")
+    assert near.returncode == 0 and json.loads(near.stdout)["valid_vectors"] > 0
+    far = run_cli("replay", log, "--nest", "43.5,5.4", "--json")  # France; the walk is in Brisbane
+    assert far.returncode == 1 and json.loads(far.stdout)["valid_vectors"] == 0
+    assert "--nest 43.5,5.4: nest too far:" in far.stderr and "LAT,LON" in far.stderr
+
+
 @pytest.mark.slow
 def test_simulate_car_and_the_replay_plot_name_a_bad_option_before_any_work(kit, tmp_path):
     (tmp_path / "afile").write_text("x")

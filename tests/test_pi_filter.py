@@ -11,7 +11,7 @@ import pytest
 from pyproj import Geod
 
 from antcar.config import ConfigError
-from antcar_pi.integrator import PathIntegrator
+from antcar_pi.integrator import NEST_TOO_FAR, PathIntegrator
 from antcar_pi.nest import NestFileError, NestStore
 from antcar_pi.projection import GeoPoint, LocalFrame
 from antcar_pi.receiver import Epoch
@@ -141,6 +141,17 @@ def test_lost_fix_gives_an_explicit_no_vector():
     for k in range(1, 5):
         integrator.update(Epoch(receiver_time_s=t + k * 0.5, quality=0))
     assert not integrator.home_vector().valid
+
+
+def test_a_nest_beyond_the_distance_limit_gives_no_vector_and_says_why():
+    rows = [(k * DT, 0.8 * k * DT, 0.0, 0.0) for k in range(80)]  # 6 m east of the nest
+    *_, (*_, near) = drive(PiSettings(), rows)
+    assert near.valid and near.distance > 5.0
+    limited = dataclasses.replace(PiSettings(), nest_max_distance_m=near.distance / 2)
+    *_, (*_, far) = drive(limited, rows)
+    assert not far.valid and far.label == "none"
+    assert far.reason.startswith(NEST_TOO_FAR) and "nest_max_distance_m" in far.reason
+    assert far.distance == pytest.approx(near.distance)
 
 
 def test_outlier_is_gated_and_leaves_the_estimate_alone():

@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _replay(args) -> int:
+    from antcar_pi.integrator import NEST_TOO_FAR
     from antcar_pi.receiver import EMPTY_SENTENCE
     from antcar_pi.replay import parse_nest, replay_log
 
@@ -100,6 +101,11 @@ def _replay(args) -> int:
             verdict = {True: "met", False: "MISSED", None: "not measurable"}[target["met"]]
             print(f"{'target ' + name:>40}: {target['measured']} (limit {target['limit']:g}): "
                   f"{verdict}")
+    too_far = next((r.reason for r in result.records if r.reason.startswith(NEST_TOO_FAR)), None)
+    if too_far is not None:
+        print(f"antcar gnss replay: --nest {args.nest}: {too_far} (no vector while it is so far: "
+              "give the nest near the log, or `here` for its first fix)", file=sys.stderr)
+        return 1
     if summary["epochs"] == 0:
         counts = summary["receiver"]["rejected"]
         rejects = {kind: n for kind, n in counts.items()

@@ -10,7 +10,10 @@ A vector is valid only when all of these hold; otherwise it says why
 - a nest is known (config, saved file, or `set_nest_here`);
 - a fix was accepted no longer than `fix_timeout_s` ago (receiver time): a lost
   fix is an explicit "no vector", never the last vector presented as fresh;
-- the heading has been determined (the robot has moved since the filter started).
+- the heading has been determined (the robot has moved since the filter started);
+- the nest is at most `nest_max_distance_m` away (100 km): a nest farther off is a mistyped or
+  swapped LAT,LON, whose vectors (and the frame's distortion so far from its centre) would be
+  nonsense; the reason (`NEST_TOO_FAR`) names the distance.
 
 Epochs whose time is not after the previous epoch are rejected ("time_backwards",
 "duplicate"), as are fixes of a quality that is not a measurement (6 dead
@@ -40,6 +43,7 @@ from antcar_pi.tracker import Tracker, Velocity, wrap
 
 MEASURED_QUALITIES = (1, 2, 3, 4, 5)
 TIME_REJECTS = ("time_backwards", "duplicate", "invalid_time")  # the epoch's time is refused
+NEST_TOO_FAR = "nest too far"  # the start of the reason for a nest beyond nest_max_distance_m
 
 
 @dataclass(frozen=True)
@@ -189,6 +193,9 @@ class PathIntegrator:
                       fix_quality=self.fix_quality)
         if self.nest is None:
             return HomeEstimate(False, "no nest set", **common)
+        if distance > self.settings.nest_max_distance_m:
+            return HomeEstimate(False, f"{NEST_TOO_FAR}: {distance / 1e3:,.1f} km, over "
+                                "nest_max_distance_m; are its LAT,LON right?", **common)
         if snap.heading is None:
             return HomeEstimate(False, "heading unknown (not moved yet)", **common)
         nest_bearing = wrap(math.atan2(-snap.y, -snap.x) - snap.heading)

@@ -28,6 +28,8 @@ class PiSettings:
     nest_lat: float | None = setting(None, lo=-90, hi=90)
     nest_lon: float | None = setting(None, lo=-180, hi=180)
     nest_radius: float = setting(0.3, above=0)  # m: the label is "nest" closer than this
+    # m: a nest farther than this is a mistyped LAT,LON: no vector (antcar_pi.integrator)
+    nest_max_distance_m: float = setting(100_000.0, above=0)
     state_dir: str = "state/pi"  # where the nest set by command is persisted (repo-relative)
     # --- receiver accuracy -------------------------------------------------
     # Absolute 1σ per axis (m) per unit HDOP, used when the receiver gives no accuracy
