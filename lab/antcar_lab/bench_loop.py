@@ -306,6 +306,10 @@ def bench_lockstep(config_overrides: list[str], steps: int, window: int, state: 
         raise RuntimeError(f"the lockstep loop made only {len(seen)} steps")
     rates = [window / (seen[i + window][1] - seen[i][1])
              for i in range(0, len(seen) - window, window)]
+
+    def ms_per_step(before: float, after: float) -> float:
+        return round((after - before) * 1e3 / max(1, measured_steps), 3)
+
     return {
         "world": world, "n_kc": n_kc, "dt_s": sim.dt,
         "steps": len(seen), "window": window,
@@ -313,12 +317,10 @@ def bench_lockstep(config_overrides: list[str], steps: int, window: int, state: 
         "steps_per_s_min": round(min(rates), 1), "steps_per_s_max": round(max(rates), 1),
         "realtime_factor": round(statistics.median(rates) * sim.dt, 1),
         "cpu_ms_per_step": {
-            name: round((cpu_after[name] - before) * 1e3 / max(1, measured_steps), 3)
-            for name, before in cpu_before.items()
+            name: ms_per_step(before, cpu_after[name]) for name, before in cpu_before.items()
             if before is not None and cpu_after.get(name) is not None},
         "cpu_ms_per_step_by_thread": {
-            name: {kind: round((threads_after[name][kind] - seconds) * 1e3
-                               / max(1, measured_steps), 3)
+            name: {kind: ms_per_step(seconds, threads_after[name][kind])
                    for kind, seconds in before.items()}
             for name, before in threads_before.items()
             if before is not None and threads_after.get(name) is not None},
