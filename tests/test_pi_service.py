@@ -59,6 +59,10 @@ def test_fake_serial_receiver_to_home_vector_over_zenoh(kit, router, spawn_servi
             vectors.clear()
             lost = vectors.wait_for(lambda v: not v.valid, timeout=4.0)
             assert lost is not None and lost.label == "none"
+            # ... and its log says so once, not once a "no vector"
+            assert wait_until(lambda: "pi: no home vector: fix lost for" in proc.log(), 2)
+            assert wait_until(lambda: len(vectors.messages) > 2, 5)
+            assert proc.log().count("no home vector: fix lost") == 1, proc.log()
             status = query_status(bus, "pi")
             assert status["receiver"]["protocols"] == "NMEA"
             assert status["receiver"]["rejected"]["comment_lines"] == 10
@@ -72,6 +76,28 @@ def test_fake_serial_receiver_to_home_vector_over_zenoh(kit, router, spawn_servi
             proc.terminate()
             os.close(master)
             os.close(slave)
+
+
+def test_a_far_nest_is_named_in_the_replaying_services_log(
+        kit, router, spawn_service, tmp_path):
+    """The Haicom walk is in Brisbane: a nest in France gives no vector, and the log says why."""
+    log_file = kit / "gps" / "gpsd_haicom-305N.log"
+    with Bus("test", router) as bus:
+        vectors = Collector(bus, "home_vector", HomeVector)
+        proc = spawn_service("antcar_pi", [
+            "--backend", "replay", "--log", str(log_file), "--speed", "fast",
+            "--set", f'pi.state_dir="{tmp_path}"',
+            "--set", "pi.nest_lat=43.5", "--set", "pi.nest_lon=5.4"], router)
+        try:
+            assert wait_until(lambda: "end of the replayed log" in proc.log(), 20), proc.log()
+            assert vectors.messages and not any(v.valid for v in vectors.messages)
+            assert "WARNING antcar_pi.service: pi: no home vector: nest too far: 16," in (
+                proc.log()), proc.log()
+            assert "home vector valid" not in proc.log()
+            changes = query_status(bus, "pi")["vector_changes"]
+            assert changes["nest too far: # km, over nest_max_distance_m; are its LAT,LON right?"]
+        finally:
+            proc.terminate()
 
 
 def orbit(radius: float, clockwise: bool, steps: int, dt: float, speed: float = 0.8):

@@ -33,6 +33,7 @@ of that quality, floored at `min_sigma` (see `PiSettings.measurement_sigma`).
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
 from dataclasses import dataclass
 
@@ -44,6 +45,7 @@ from antcar_pi.tracker import Tracker, Velocity, wrap
 MEASURED_QUALITIES = (1, 2, 3, 4, 5)
 TIME_REJECTS = ("time_backwards", "duplicate", "invalid_time")  # the epoch's time is refused
 NEST_TOO_FAR = "nest too far"  # the start of the reason for a nest beyond nest_max_distance_m
+FIX_LOST = "fix lost"  # the start of the reason for no fix within fix_timeout_s
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,11 @@ class HomeEstimate:
     distance: float = 0.0  # r
     label: str = "none"
     fix_quality: int = 0
+
+    @property
+    def state(self) -> str:
+        """The reason without its figures: "fix lost for 2.1 s" and "for 2.6 s" are one state."""
+        return re.sub(r"\d[\d.,]*", "#", self.reason)
 
 
 class PathIntegrator:
@@ -185,7 +192,7 @@ class PathIntegrator:
             return HomeEstimate(False, "no fix yet", now or 0.0)
         snap = self.tracker.snapshot(max(now, self.tracker.t))
         if now - snap.last_fix_t > self.settings.fix_timeout_s:
-            return HomeEstimate(False, f"fix lost for {now - snap.last_fix_t:.1f} s", now)
+            return HomeEstimate(False, f"{FIX_LOST} for {now - snap.last_fix_t:.1f} s", now)
         distance = math.hypot(snap.x, snap.y)
         common = dict(t=now, x=snap.x, y=snap.y, speed=snap.speed, distance=distance,
                       heading=snap.heading or 0.0, heading_known=snap.heading is not None,

@@ -25,13 +25,21 @@ import math
 import queue
 import threading
 import time
+from collections import Counter
 
 import numpy as np
 
 from antcar.bus import Bus
 from antcar.lockstep import FREE_RUNNING
 from antcar.messages import Control, DriveCommand, GnssFix, HomeVector, Pose
-from antcar_pi.integrator import TIME_REJECTS, HomeEstimate, PathIntegrator
+from antcar.repeats import count_repeat
+from antcar_pi.integrator import (
+    FIX_LOST,
+    NEST_TOO_FAR,
+    TIME_REJECTS,
+    HomeEstimate,
+    PathIntegrator,
+)
 from antcar_pi.nest import NestStore
 from antcar_pi.projection import GeoPoint
 from antcar_pi.receiver import Epoch
@@ -98,6 +106,8 @@ class PiService:
         self.last_xy: tuple[float, float] | None = None
         self.published = 0
         self.control_rejected = 0
+        self._vector_state = ""  # HomeEstimate.state of the newest vector published
+        self.vector_changes: Counter[str] = Counter()  # times each state began
         self._epoch_clock: tuple[float, float] | None = None  # (receiver t, monotonic)
         self._stop = threading.Event()
 
@@ -162,6 +172,7 @@ class PiService:
                 "heading_sigma_deg": round(math.degrees(estimate.heading_sigma), 2),
                 "vector": {"valid": estimate.valid, "reason": estimate.reason,
                            "label": estimate.label},
+                "vector_changes": dict(self.vector_changes),
                 "nest": None if nest is None else {"latitude": nest.latitude,
                                                    "longitude": nest.longitude,
                                                    "source": self.nest_source},
@@ -231,6 +242,24 @@ class PiService:
         header = self.bus.header("home_vector", frame_id="nest_enu", stamp_ns=stamp_ns)
         self.pub_vector.put(home_vector_message(estimate, header, step))
         self.published += 1
+        self._log_vector_change(estimate)
+
+    def _log_vector_change(self, estimate: HomeEstimate) -> None:
+        """A line when the vector turns valid or stops being so, naming why: without it a
+        robot with a mistyped nest or a lost fix learns no labels and its log says nothing.
+        A state that keeps coming back (fixes that come and go) is logged as repeats are."""
+        if estimate.state == self._vector_state:
+            return
+        self._vector_state = estimate.state
+        note = count_repeat(self.vector_changes, estimate.state)
+        if note is None:
+            return
+        if estimate.valid:
+            log.info("pi: home vector valid (%.1f m from the nest)%s", estimate.distance, note)
+        elif estimate.reason.startswith((FIX_LOST, NEST_TOO_FAR)):
+            log.warning("pi: no home vector: %s%s", estimate.reason, note)
+        else:
+            log.info("pi: no home vector: %s%s", estimate.reason, note)
 
     def _receiver_now(self) -> float | None:
         """Receiver time now: the last epoch's time advanced by the local clock."""
