@@ -177,6 +177,54 @@ def test_a_bus_with_no_router_says_so_within_its_timeout_and_a_malformed_one_at_
     assert refused.value.code == 2
 
 
+def router_sessions(router: zenoh.Session) -> list[str]:
+    """The zids of the sessions connected to `router`, from its admin space."""
+    for reply in router.get("@/*/router"):
+        if reply.ok is not None:
+            return [s["peer"] for s in json.loads(reply.ok.payload.to_bytes())["sessions"]]
+    raise AssertionError("the router's admin space gave no answer")
+
+
+@pytest.mark.parametrize("stop", ["timeout", "cancel"])
+def test_a_router_that_comes_after_the_wait_gets_no_left_over_session(stop):
+    """zenoh.open waits in a thread of its own; when `open` gives up first, the session that
+    thread opens once a router appears is closed, not left connected for the life of the
+    process (`antcar status` retried by a script, a service stopped while it waited)."""
+    import threading
+
+    from antcar.bus import BusCancelled, BusUnreachable
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    late = Bus("late", BusConfig(robot="bustest", router=[endpoint]))
+    # `gave_up` keeps the error, as a retrying caller keeps its last one: its traceback holds
+    # `open`'s frame, so garbage collection cannot close a session left there either.
+    if stop == "timeout":
+        with pytest.raises(BusUnreachable) as gave_up:
+            late.open(timeout_s=0.3)
+    else:
+        cancel = threading.Event()
+        threading.Timer(0.3, cancel.set).start()
+        with pytest.raises(BusCancelled) as gave_up:
+            late.open(cancel=cancel)
+    assert endpoint in str(gave_up.value)  # the error names the router it waited for
+    config = router_config([endpoint])
+    config.insert_json5("adminspace/enabled", "true")
+    config.insert_json5("adminspace/permissions/read", "true")
+    router = zenoh.open(config)
+    try:
+        def opener_done():
+            return not any(t.name == "late-open" for t in threading.enumerate())
+
+        assert wait_until(opener_done, 30), "the waiting zenoh.open never reached the router"
+        assert wait_until(lambda: router_sessions(router) == [], 5), router_sessions(router)
+        with Bus("probe", BusConfig(robot="bustest", router=[endpoint])):  # the check can fail
+            assert len(router_sessions(router)) == 1
+    finally:
+        router.close()
+
+
 def test_record_refuses_an_existing_file_and_a_bad_duration_before_any_bus(tmp_path, capsys):
     from antcar.cli import main
 

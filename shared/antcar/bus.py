@@ -172,15 +172,32 @@ class Bus:
         takes, saying so after `ROUTER_WAIT_NOTE_S`, or until `cancel` is set: BusCancelled);
         with `announce`, declare liveliness and status at once. zenoh.open waits in a thread
         of its own, so that Ctrl-C and the caller's signal handlers still run meanwhile: a
-        process whose SIGTERM handler sets `cancel` stops even with no router to reach."""
+        process whose SIGTERM handler sets `cancel` stops even with no router to reach. A
+        session that thread opens after the wait has ended is closed there, not left
+        connected."""
         opened: dict = {}
+        handover = threading.Lock()  # the session goes to the caller, or is closed if it gave up
 
         def open_session() -> None:
             try:
-                opened["session"] = zenoh.open(self.config.zenoh_config())
+                session = zenoh.open(self.config.zenoh_config())
             except zenoh.ZError as exc:
                 opened["error"] = BusRefused(f"zenoh refused the bus configuration (router "
                                              f"{', '.join(self.config.router)}): {exc}")
+                return
+            with handover:
+                if opened.get("abandoned"):
+                    session.close()  # a router came after the caller stopped waiting
+                else:
+                    opened["session"] = session
+
+        def give_up(error: Exception) -> Exception:
+            with handover:
+                opened["abandoned"] = True
+                session = opened.pop("session", None)
+            if session is not None:  # opened just as the wait ended: nobody will use it
+                session.close()
+            return error
 
         opener = threading.Thread(target=open_session, name=f"{self.service}-open", daemon=True)
         opener.start()
@@ -191,11 +208,12 @@ class Bus:
                 break
             waited = time.monotonic() - started
             if cancel is not None and cancel.is_set():
-                raise BusCancelled(f"stopped while waiting for the zenoh router at "
-                                   f"{', '.join(self.config.router)}")
+                raise give_up(BusCancelled(f"stopped while waiting for the zenoh router at "
+                                           f"{', '.join(self.config.router)}"))
             if timeout_s is not None and waited >= timeout_s:
-                raise BusUnreachable(f"no zenoh router answered at "
-                                     f"{', '.join(self.config.router)} within {timeout_s:g} s")
+                raise give_up(BusUnreachable(
+                    f"no zenoh router answered at {', '.join(self.config.router)} within "
+                    f"{timeout_s:g} s"))
             if not noted and waited >= ROUTER_WAIT_NOTE_S:
                 log.warning("%s: waiting for the zenoh router at %s (is it running? --router "
                             "or $ANTCAR_ROUTER names it)", self.service,
