@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from antcar_camera.sim.suite import FAMILIES, NAMES
@@ -82,6 +84,10 @@ def test_quick_report_for_one_family_carries_the_experiments_own_numbers(tmp_pat
                                        inner["mb-50000"]["mean"] <= 15.0]
     assert markdown.count("**missed** (") == list(verdicts.values()).count(False)
     assert "held-out" in markdown and "forest" in markdown  # the suite's roles are stated
+    # where the figures come from: floating point differs between CPUs and numpy versions
+    host = report["machine"]
+    assert host["numpy"] == np.__version__ and host["cpu_count"] == os.cpu_count()
+    assert f"numpy {np.__version__}, numba " in markdown.splitlines()[-1]
 
     # The README's block is rewritten from the saved report, with the same numbers; the text
     # around it and the blocks of other experiments are kept.

@@ -212,19 +212,51 @@ def bench_renders(quick: bool, progress: Progress) -> dict:
 
 
 def machine() -> dict:
+    """Where figures come from. The CPU model and the numpy and numba versions matter beyond
+    timings: numpy's SIMD reductions round differently on different CPUs, which moved
+    Experiment 1's angular errors by up to 0.026 degrees between two hosts (README)."""
     info = {
         "cpu_count": os.cpu_count(),
         "machine": platform.machine(),
         "processor": platform.processor() or None,
+        **_cpu(),
         "platform": platform.platform(),
         "python": platform.python_version(),
         "numpy": np.__version__,
+        "numba": _version_of("numba"),
     }
     try:
         info["blas"] = np.show_config(mode="dicts")["Build Dependencies"]["blas"]["name"]
     except (TypeError, KeyError):
         info["blas"] = None
     return info
+
+
+SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "asimd", "sve")  # numpy dispatches on
+
+
+def _cpu() -> dict:
+    """The CPU's model name and SIMD extensions from /proc/cpuinfo (Linux; None elsewhere)."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text(errors="replace").splitlines()
+    except OSError:
+        return {"cpu_model": None, "cpu_simd": None}
+    fields: dict[str, str] = {}
+    for line in lines:
+        name, _, value = line.partition(":")
+        fields.setdefault(name.strip(), value.strip())
+    flags = (fields.get("flags") or fields.get("Features") or "").split()
+    return {"cpu_model": fields.get("model name") or fields.get("Model"),
+            "cpu_simd": [flag for flag in SIMD_FLAGS if flag in flags]}
+
+
+def _version_of(package: str) -> str | None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(package)
+    except PackageNotFoundError:
+        return None
 
 
 def benchmark(sizes=DEFAULT_SIZES, n_pn: int = N_PN, batch: int = 256, quick: bool = False,

@@ -23,7 +23,10 @@ results.json and figures under ``DIR/<experiment>/<family>-s<seed>/``:
 The numbers are then read back from those files (never from the running experiment's memory),
 set beside the paper's and checked against the targets below; ``report.md`` shows every missed
 target with its numbers and shortfall, ``report.json`` holds the same. A run that fails (a
-service that does not come up, a stall) is reported as failed, with its error.
+service that does not come up, a stall) is reported as failed, with its error. Both name the
+machine (`antcar_lab.bench.machine`: CPU model and SIMD extensions, Python, numpy and numba
+versions): Experiments 2-4 re-ran to the last digit on a later host, but Experiment 1's angular
+errors moved by up to 0.026° between two hosts running the same code (README).
 
 Targets (the paper's numbers where it gives them):
 
@@ -52,6 +55,7 @@ from antcar.cli_types import names_from
 from antcar.files import output_folder, write_atomically
 from antcar_camera.sim.suite import DEVELOPMENT, HELD_OUT, NAMES, families, family
 from antcar_lab import report_readme
+from antcar_lab.bench import machine
 from antcar_lab.cli_options import JOBS
 from antcar_lab.exp1_config import PAPER_TABLE
 from antcar_lab.report_runs import (
@@ -139,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
                      for n in args.families],
         "experiments": entries,
         "wall_seconds": time.perf_counter() - started,
+        "machine": machine(),
     }
     document["figures"] = suite_figures(out, document)
     write_json(out / "report.json", document)
@@ -284,6 +289,12 @@ def markdown(document: dict) -> str:
         if experiment in document.get("figures", {}):
             lines += [f"![{experiment} across the suite]({document['figures'][experiment]})", ""]
     lines.append(f"Wall time: {document['wall_seconds'] / 60:.1f} min.")
+    if "machine" in document:  # reports saved before it was recorded have none
+        host = document["machine"]
+        simd = ", ".join(host.get("cpu_simd") or ()) or "unknown"
+        lines += ["", f"Machine: {host.get('cpu_model') or host['machine']} ({simd}), "
+                      f"{host['cpu_count']} CPUs; Python {host['python']}, numpy "
+                      f"{host['numpy']}, numba {host.get('numba') or 'not installed'}."]
     return "\n".join(lines) + "\n"
 
 
