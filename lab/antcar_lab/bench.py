@@ -212,9 +212,9 @@ def bench_renders(quick: bool, progress: Progress) -> dict:
 
 
 def machine() -> dict:
-    """Where figures come from. The CPU model and the numpy and numba versions matter beyond
-    timings: numpy's SIMD reductions round differently on different CPUs, which moved
-    Experiment 1's angular errors by up to 0.026 degrees between two hosts (README)."""
+    """Where figures come from. The CPU and the numpy and numba versions matter beyond
+    timings: floating point rounds differently with them, and Experiment 1's angular errors
+    moved by up to 0.026 degrees between two hosts running the same code (README)."""
     info = {
         "cpu_count": os.cpu_count(),
         "machine": platform.machine(),

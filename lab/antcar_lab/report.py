@@ -26,7 +26,8 @@ target with its numbers and shortfall, ``report.json`` holds the same. A run tha
 service that does not come up, a stall) is reported as failed, with its error. Both name the
 machine (`antcar_lab.bench.machine`: CPU model and SIMD extensions, Python, numpy and numba
 versions): Experiments 2-4 re-ran to the last digit on a later host, but Experiment 1's angular
-errors moved by up to 0.026° between two hosts running the same code (README).
+errors moved by up to 0.026° between two hosts running the same code, with whatever numpy
+each had installed (README).
 
 Targets (the paper's numbers where it gives them):
 
