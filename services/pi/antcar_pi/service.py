@@ -248,10 +248,11 @@ class PiService:
         """A line when the vector turns valid or stops being so, naming why: without it a
         robot with a mistyped nest or a lost fix learns no labels and its log says nothing.
         A state that keeps coming back (fixes that come and go) is logged as repeats are."""
-        if estimate.state == self._vector_state:
+        state = estimate.state
+        if state == self._vector_state:
             return
-        self._vector_state = estimate.state
-        note = count_repeat(self.vector_changes, estimate.state)
+        self._vector_state = state
+        note = count_repeat(self.vector_changes, state)
         if note is None:
             return
         if estimate.valid:
