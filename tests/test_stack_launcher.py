@@ -64,6 +64,15 @@ def test_a_service_that_dies_at_start_is_named_with_its_log(tmp_path):
             stack.wait_live(30)
 
 
+def test_a_service_killed_at_start_is_named_with_its_signal():
+    """Popen's -9 is a signal, not an exit status: the error says which one."""
+    with Stack({}, services=["mushroom"]) as stack:
+        stack.processes["mushroom"].signal(signal.SIGKILL)
+        with pytest.raises(StackError, match="mushroom was killed by SIGKILL before it was live"):
+            stack.wait_live(30)
+        assert stack.stop()["mushroom"] == -signal.SIGKILL
+
+
 def test_sigkill_after_the_timeout_when_sigterm_is_ignored(tmp_path):
     ignores_term = ("import signal, sys, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
                     "print('ready', flush=True); time.sleep(60)")

@@ -151,6 +151,23 @@ class ManagedProcess:
         return "\n".join(list(self.tail)[-lines:])
 
 
+def exit_status(rc: int) -> str:
+    """An exit status as a person reads it: Popen's -N, killed by signal N, as its name."""
+    if rc >= 0:
+        return str(rc)
+    try:
+        return signal.Signals(-rc).name
+    except ValueError:
+        return f"signal {-rc}"
+
+
+def ended(name: str, rc: int) -> str:
+    """`pi was killed by SIGTERM`, `mushroom exited with status 2`."""
+    if rc < 0:
+        return f"{name} was killed by {exit_status(rc)}"
+    return f"{name} exited with status {rc}"
+
+
 class Stack:
     """A router plus service processes; a context manager that always stops what it started.
 
@@ -283,7 +300,7 @@ class Stack:
             dead = {n: rc for n, rc in self.exited().items() if n in wanted or n == ROUTER}
             if dead:
                 name, rc = next(iter(dead.items()))
-                raise StackError(f"{name} exited with status {rc} before it was live:\n"
+                raise StackError(f"{ended(name, rc)} before it was live:\n"
                                  + self.processes[name].tail_text())
             live = live_services(self.bus_config(), timeout=0.5)
             if want <= set(live):
@@ -321,7 +338,7 @@ class Stack:
         router = self.processes[ROUTER]
         while time.monotonic() < deadline:
             if router.poll() is not None:
-                raise StackError(f"the router exited with status {router.poll()}:\n"
+                raise StackError(f"{ended('the router', router.poll())}:\n"
                                  + router.tail_text())
             try:
                 with socket.create_connection((self.host, self.router_port), timeout=0.2):

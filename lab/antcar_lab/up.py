@@ -17,7 +17,7 @@ from pathlib import Path
 from antcar.bus import DEFAULT_ROBOT
 from antcar.cli_types import POSITIVE, names_from, robot_name
 from antcar.files import output_folder
-from antcar_lab.stack import SERVICES, Stack, StackError
+from antcar_lab.stack import SERVICES, Stack, StackError, ended, exit_status
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -108,14 +108,14 @@ def run(args: argparse.Namespace) -> int:
                 if name not in reported:
                     reported.add(name)
                     failed = failed or rc != 0
-                    say(f"{name} exited with status {rc}")
+                    say(ended(name, rc))
     except StackError as exc:
         failed = not stop.is_set()  # Ctrl-C while starting is not a failure
         say(f"error: {exc}" if failed else "cancelled while starting")
     finally:
         say("stopping")
         codes = stack.stop()
-        say("stopped: " + ", ".join(f"{n} {rc}" for n, rc in codes.items()))
+        say("stopped: " + ", ".join(f"{n} {exit_status(rc)}" for n, rc in codes.items()))
     return 1 if failed else 0
 
 
