@@ -100,12 +100,19 @@ def test_cli_radius_override_keeps_the_found_centre(tmp_path, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["--image", "/nonexistent/frame.png"], "/nonexistent/frame.png"),
     ([], "give --device N or --image FILE"),
-    (["--center", "12"], "--center"),
     (["--device", "/dev/video-antcar-missing"], "could not be opened"),
     # a manual circle is written into the config: nothing that is not one may pass
-    (["--center=nan,3", "--radius", "10"], "must be finite"),
     (["--center", "5,5", "--radius", "inf"], "must be a positive number of pixels"),
 ])
 def test_cli_bad_input_is_a_clear_error(argv, message, capsys):
     assert antcar(["camera", "calibrate", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("center, message", [
+    ("12", "expected X,Y in pixels, got '12'"), ("nan,3", "X,Y must be finite")])
+def test_a_bad_centre_is_refused_by_its_option(center, message, capsys):
+    with pytest.raises(SystemExit) as exit:
+        antcar(["camera", "calibrate", f"--center={center}", "--radius", "10"])
+    assert exit.value.code == 2
+    assert f"argument --center: {message}" in capsys.readouterr().err

@@ -290,6 +290,12 @@ def test_simulate_car_and_the_replay_plot_name_a_bad_option_before_any_work(kit,
              f"--plot {tmp_path} is a folder"),
             (["replay", str(tmp_path)], f"{tmp_path} is a folder, not a receiver log"),
             (["replay", str(tmp_path / "none.log")], "receiver log not found"),
+            (["replay", str(tmp_path / "none.log"), "--nest=nan,3"],
+             "argument --nest: LAT,LON must be finite"),
+            (["replay", str(tmp_path / "none.log"), "--nest=95,3"],
+             "argument --nest: 95,3: latitude 95.0 is not in [-90, 90]"),
+            (["replay", str(tmp_path / "none.log"), "--nest=here,3"],
+             "argument --nest: expected LAT,LON in degrees"),
             (["replay", str(kit / "gps" / "gpsd_haicom-305N.log"), "--plot",
               str(tmp_path / "afile" / "x.png")], "a file of that name is there")):
         done = run_cli(*args)

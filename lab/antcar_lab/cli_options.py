@@ -3,22 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import math
 
-from antcar.cli_types import POSITIVE, whole_number
+from antcar.cli_types import POSITIVE, number_pair, whole_number
 
-
-def point(text: str) -> tuple[float, float]:
-    """An argparse type: "X,Y" in metres, both finite."""
-    try:
-        x, y = (float(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y in metres, got {text!r}") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise argparse.ArgumentTypeError(f"X,Y must be finite, got {text!r}")
-    return x, y
-
-
+POINT = number_pair("X,Y", "metres")
 JOBS = whole_number(1, 256)
 
 WORLD_FILE_FORMATS = ".mat (Seville layout), .obj, .ply, .stl, .off, .glb/.gltf or .dae"
@@ -40,4 +28,4 @@ def add_world_placement(parser: argparse.ArgumentParser, config_table: str, nest
                         help="the --world-file's up axis: y for an .obj exported from Blender "
                              f"(default: the config's {config_table} world_up, z; a glTF is "
                              "always y-up)")
-    parser.add_argument("--nest", type=point, metavar="X,Y", help=nest_help)
+    parser.add_argument("--nest", type=POINT, metavar="X,Y", help=nest_help)

@@ -49,6 +49,19 @@ def number(*, above: float | None = None, at_least: float | None = None,
     return parse
 
 
+def number_pair(names: str, unit: str):
+    """Two finite numbers written `A,B`: `names` says which ("X,Y"), `unit` what they are in."""
+    def parse(text: str) -> tuple[float, float]:
+        try:
+            a, b = (float(part) for part in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {names} in {unit}, got {text!r}") from None
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise argparse.ArgumentTypeError(f"{names} must be finite, got {text!r}")
+        return a, b
+    return parse
+
+
 def names_from(choices, what: str):
     """A comma-separated list of at least one of `choices` (`what` they are, plural)."""
     def parse(text: str) -> list[str]:

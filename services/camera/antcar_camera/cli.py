@@ -20,6 +20,7 @@ from pathlib import Path
 
 import cv2
 
+from antcar.cli_types import number_pair
 from antcar.config import ConfigError, add_config_arguments, default_path, from_args
 from antcar_camera.calibration import (
     DEFAULT_THRESHOLD,
@@ -41,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--device", help="camera: V4L2 index or /dev path (mode from "
                         "[camera.hw])")
     source.add_argument("--image", help="an image file taken with the camera")
-    calibrate.add_argument("--center", metavar="X,Y", help="manual centre, pixels")
+    calibrate.add_argument("--center", type=number_pair("X,Y", "pixels"), metavar="X,Y",
+                           help="manual centre, pixels")
     calibrate.add_argument("--radius", type=float, metavar="R", help="manual radius, pixels")
     calibrate.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD,
                            help=f"brightness (0-255) above which a pixel is inside the circle "
@@ -62,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
 def calibrate(args: argparse.Namespace) -> int:
     config = from_args(args)
-    centre = _parse_centre(args.center) if args.center else None
+    centre = args.center
     manual = centre is not None and args.radius is not None
     if args.image is None and args.device is None and not manual:
         raise ValueError("give --device N or --image FILE, or both --center X,Y and --radius R")
@@ -81,8 +83,6 @@ def calibrate(args: argparse.Namespace) -> int:
     )
     if not (math.isfinite(circle.radius) and circle.radius > 0):
         raise ValueError(f"--radius {circle.radius} must be a positive number of pixels")
-    if not (math.isfinite(circle.cx) and math.isfinite(circle.cy)):
-        raise ValueError(f"--center {circle.cx},{circle.cy} must be finite")
     size = (frame.shape[1], frame.shape[0]) if frame is not None else None
     if size is not None and not (0 <= circle.cx < size[0] and 0 <= circle.cy < size[1]):
         raise ValueError(f"--center {circle.cx:g},{circle.cy:g} lies outside the "
@@ -126,10 +126,3 @@ def grab_frame(device: str, config: dict):
     finally:
         cap.release()
 
-
-def _parse_centre(text: str) -> tuple[float, float]:
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError as exc:
-        raise ValueError(f"--center {text!r} must be X,Y (two numbers)") from exc
-    return x, y

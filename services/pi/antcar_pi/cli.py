@@ -12,19 +12,20 @@ import json
 import sys
 from dataclasses import asdict
 
-from antcar.cli_types import COUNT, POSITIVE, SEED, number
+from antcar.cli_types import COUNT, POSITIVE, SEED, number, number_pair
 from antcar.config import ConfigError, load
 from antcar.files import output_file
 from antcar_pi.settings import PiSettings
 
 MINUTES_IN_A_DAY = 24 * 60
+LAT_LON = number_pair("LAT,LON", "degrees")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     commands = parser.add_subparsers(dest="gnss_command", required=True)
     replay = commands.add_parser("replay", help="run a receiver log through reader and filter")
     replay.add_argument("file", help="NMEA and/or UBX log (gpsd format: # comments allowed)")
-    replay.add_argument("--nest", default="here",
+    replay.add_argument("--nest", default="here", type=nest_point, metavar="here|LAT,LON",
                         help="`here` (the first fix) or LAT,LON in degrees; write "
                         "--nest=-27.2,153.0 when the latitude is negative (default here)")
     replay.add_argument("--plot", help="write the track/heading/speed plot to this PNG")
@@ -75,15 +76,27 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
 
+def nest_point(text: str):
+    """`--nest`: `here`, or a GeoPoint from LAT,LON in degrees, checked before the replay."""
+    if text == "here":
+        return text
+    latitude, longitude = LAT_LON(text)
+    from antcar_pi.projection import GeoPoint  # pyproj: only once a nest is given
+    try:
+        return GeoPoint(latitude, longitude)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text}: {exc}") from None
+
+
 def _replay(args) -> int:
     from antcar_pi.integrator import NEST_TOO_FAR
     from antcar_pi.receiver import EMPTY_SENTENCE
-    from antcar_pi.replay import parse_nest, replay_log
+    from antcar_pi.replay import replay_log
 
     settings = PiSettings.from_config(load(args.config, args.overrides))
     if args.plot:  # checked now, not after the replay
         output_file(args.plot, "--plot")
-    result = replay_log(args.file, settings, parse_nest(args.nest))
+    result = replay_log(args.file, settings, args.nest)
     summary = result.summary()
     if args.plot:
         from antcar_pi.plot import plot_replay
@@ -103,7 +116,8 @@ def _replay(args) -> int:
                   f"{verdict}")
     too_far = next((r.reason for r in result.records if r.reason.startswith(NEST_TOO_FAR)), None)
     if too_far is not None:
-        print(f"antcar gnss replay: --nest {args.nest}: {too_far} (no vector while it is so far: "
+        nest = f"{args.nest.latitude:g},{args.nest.longitude:g}"
+        print(f"antcar gnss replay: --nest {nest}: {too_far} (no vector while it is so far: "
               "give the nest near the log, or `here` for its first fix)", file=sys.stderr)
         return 1
     if summary["epochs"] == 0:

@@ -176,17 +176,6 @@ def _span(headings_deg: list[float]) -> float:
     return round(float(unwrapped.max() - unwrapped.min()), 1)
 
 
-def parse_nest(text: str) -> GeoPoint | str:
-    """`here` or `LAT,LON`; raises ValueError naming the value otherwise."""
-    if text == "here":
-        return "here"
-    try:
-        lat, lon = (float(part) for part in text.split(","))
-    except ValueError as exc:
-        raise ValueError(f"--nest {text!r}: use `here` or LAT,LON in degrees") from exc
-    return GeoPoint(lat, lon)
-
-
 def replay_log(path: str | Path, settings: PiSettings | None = None,
                nest: GeoPoint | str = "here") -> ReplayResult:
     """Run a log through reader and filter; `nest="here"` puts it at the first fix."""
