@@ -4,6 +4,7 @@ processes)."""
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -223,13 +224,21 @@ def test_docker_parts_get_the_views_in_a_folder_their_user_can_write(tmp_path, v
         assert tar.extractfile(copied).read() == views.read_bytes()
 
 
-def test_sweep_counts_and_knee():
+def test_sweep_counts_and_knee(capsys):
+    from antcar.cli import main
     from antcar_lab.loadtest import sweep
 
-    assert sweep.parse_counts("1,5,10") == [1, 5, 10]
-    for bad in ("", "5,1", "0,2", "1,x", "2,2"):
-        with pytest.raises(ValueError, match="--sweep"):
-            sweep.parse_counts(bad)
+    with pytest.raises(SystemExit) as exit:  # refused by argparse, before any work
+        main(["loadtest", "--sweep", "5,1"])
+    assert exit.value.code == 2
+    assert "argument --sweep: 5,1: give the robot counts in increasing order" in (
+        capsys.readouterr().err)
+
+    assert sweep.robot_counts("1,5,10") == [1, 5, 10]
+    for bad, why in (("", "no value"), ("5,1", "increasing"), ("0,2", "at least 1"),
+                     ("1,x", "whole number"), ("2,2", "each once")):
+        with pytest.raises(argparse.ArgumentTypeError, match=why):
+            sweep.robot_counts(bad)
     robots = [1, 5, 10, 20, 30, 50]
     bend = 20  # flat up to here, then steep: the knee is the bend
     p99 = [5.0 + max(0, n - bend) * 3.0 for n in robots]

@@ -36,7 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="local processes, network-namespace hosts (root), or Docker hosts")
     parser.add_argument("--loadgens", type=COUNT, default=2,
                         help="load-generator hosts, one Locust worker each (default 2)")
-    parser.add_argument("--sweep", metavar="N,N,...", help="one test per robot count")
+    parser.add_argument("--sweep", type=sweep.robot_counts, metavar="N,N,...",
+                        help="one test per robot count")
     parser.add_argument("--mushroom", choices=("per-robot", "fleet"), default="per-robot",
                         help="one service process per robot, or the fleet service "
                              "(antcar_mushroom.fleet)")
@@ -112,7 +113,7 @@ def summary_line(doc: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        counts = sweep.parse_counts(args.sweep) if args.sweep else [args.robots]
+        counts = args.sweep or [args.robots]
         Plan(robots=max(counts), rate_hz=args.rate, duration_s=args.duration,
              timeout_s=args.timeout, flood=args.flood, mushroom=args.mushroom,
              shards=args.shards)  # bad values fail before any work

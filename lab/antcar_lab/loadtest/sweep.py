@@ -7,8 +7,11 @@
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable
 from pathlib import Path
+
+from antcar.cli_types import COUNT, list_of
 
 TARGET_P99_MS = 20.0
 
@@ -18,14 +21,12 @@ def meets_target(doc: dict) -> bool:
     return doc["dropped"] == 0 and p99 is not None and p99 <= TARGET_P99_MS
 
 
-def parse_counts(text: str) -> list[int]:
-    """`1,5,10` -> [1, 5, 10]: positive and increasing."""
-    try:
-        counts = [int(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise ValueError(f"--sweep {text!r}: give robot counts like 1,5,10") from None
-    if not counts or min(counts) < 1 or counts != sorted(set(counts)):
-        raise ValueError(f"--sweep {text!r}: robot counts must be positive and increasing")
+def robot_counts(text: str) -> list[int]:
+    """The argparse type of `--sweep`: `1,5,10` -> [1, 5, 10], each at least 1, increasing."""
+    counts = list_of(COUNT)(text)
+    if counts != sorted(set(counts)):
+        raise argparse.ArgumentTypeError(f"{text}: give the robot counts in increasing order, "
+                                         "each once (1,5,10)")
     return counts
 
 
