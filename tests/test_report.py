@@ -37,6 +37,22 @@ def test_plan_uses_only_test_seeds_and_one_per_family_when_quick():
         (n, FAMILIES[n].test_seeds[0]) for n in NAMES]
 
 
+def test_given_seeds_replace_the_test_seeds_and_no_development_seed_is_taken(tmp_path):
+    units = plan(list(NAMES), ["exp1-table", "exp2"], quick=True, given_seeds=(3, 4))
+    assert [(n, s) for e, n, s in units if e == "exp2"] == [
+        (n, s) for n in NAMES for s in (3, 4)]  # every seed given, even when quick
+    assert [(n, s) for e, n, s in units if e == "exp1-table"] == [(NAMES[0], 3)]
+    out, readme = tmp_path / "report", tmp_path / "README.md"
+    readme.write_text("# a README\n")
+    for argv, message in ((["--seeds", "3,10"], "10 is a development seed of seville"),
+                          (["--seeds", "3", "--readme", str(readme)], "--seeds with --readme")):
+        done = subprocess.run([sys.executable, "-m", "antcar.cli", "report", *argv, "--out",
+                               str(out), "--no-progress"], capture_output=True, text=True,
+                              timeout=60)
+        assert done.returncode == 2 and message in done.stderr, done.stderr
+    assert not out.exists()  # refused before any work
+
+
 def test_check_marks_met_and_missed_with_the_shortfall():
     assert check("error", 12.0, 19.78, "°") == {
         "target": "error", "measured": 12.0, "limit": 19.78, "unit": "°", "met": True,

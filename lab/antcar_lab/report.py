@@ -6,11 +6,15 @@ paper's numbers.
     antcar report --quick --all-seeds --experiments exp1 --out out/report-exp1
                                                     Experiment 1's quick grid, every test seed
     antcar report --quick --families city --experiments exp1 --out out/report-city
+    antcar report --seeds 3,4,5 --experiments exp2,exp3,exp4 --out out/report-fresh
+                                                    world instances no report has used
 
 For every family of the world suite (`antcar_camera.sim.suite`: development and held-out
 families alike) and each of its TEST seeds (development seeds are for choosing parameters and
 never give a reported number), each experiment's own function runs and writes its own
-results.json and figures under ``DIR/<experiment>/<family>-s<seed>/``:
+results.json and figures under ``DIR/<experiment>/<family>-s<seed>/``. ``--seeds`` runs other
+seeds of every family instead (neither development nor test seeds: world instances on which no
+choice was made and that the kept reports did not use; a development seed is refused):
 
 - ``exp1``: `exp1.run_experiment`, learning-walk protocol, r = 7, for MB N = 5,000, MB
   N = 50,000 and perfect memory (one folder each);
@@ -52,7 +56,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
-from antcar.cli_types import names_from
+from antcar.cli_types import SEED, list_of, names_from
 from antcar.files import output_folder, write_atomically
 from antcar_camera.sim.suite import DEVELOPMENT, HELD_OUT, NAMES, families, family
 from antcar_lab import report_readme
@@ -88,6 +92,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--all-seeds", action="store_true",
                         help="with --quick: every test seed of each family, not only the first "
                              "(the N x r table: each family's first test seed)")
+    parser.add_argument("--seeds", type=list_of(SEED), default=[], metavar="S,S",
+                        help="these world seeds of every family instead of its test seeds: "
+                             "instances of the worlds that no choice was made on, and that no "
+                             "earlier report used (not with --readme, whose blocks are the test "
+                             "seeds'; a development seed is refused)")
     parser.add_argument("--families", type=names_from(NAMES, "families"), default=list(NAMES),
                         metavar="A,B", help=f"families of the suite (default all: "
                                             f"{','.join(NAMES)})")
@@ -112,10 +121,19 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None:
         print("antcar report: give --out DIR (or --from a saved report.json)", file=sys.stderr)
         return 2
+    given_seeds = tuple(dict.fromkeys(args.seeds))  # in order, each once
+    try:
+        if given_seeds and args.readme is not None:
+            raise ValueError("--seeds with --readme: the README's result blocks are the test "
+                             "seeds' figures; run without --readme")
+        check_given_seeds(given_seeds, args.families)
+    except ValueError as error:
+        print(f"antcar report: {error}", file=sys.stderr)
+        return 2
     from tqdm import tqdm
 
     out: Path = output_folder(args.out)
-    units = plan(args.families, args.experiments, args.quick, args.all_seeds)
+    units = plan(args.families, args.experiments, args.quick, args.all_seeds, given_seeds)
     started = time.perf_counter()
     done: dict[tuple, dict] = {}
     with tqdm(total=len(units), desc="report", unit="run", file=sys.stderr,
@@ -140,7 +158,8 @@ def run(args: argparse.Namespace) -> int:
         "command": shlex.join(["antcar", *sys.argv[1:]]),
         "quick": args.quick,
         "families": [{"name": n, "role": family(n).role,
-                      "test_seeds": sorted({s for _, f, s in units if f == n})}
+                      "given_seeds" if given_seeds else "test_seeds":
+                          sorted({s for _, f, s in units if f == n})}
                      for n in args.families],
         "experiments": entries,
         "wall_seconds": time.perf_counter() - started,
@@ -217,23 +236,36 @@ def run_unit(experiment: str, name: str, seed: int, out: Path, args: argparse.Na
     return entry
 
 
-def seeds(name: str, first_only: bool) -> tuple[int, ...]:
-    test = family(name).test_seeds
-    return test[:1] if first_only else test
+def seeds(name: str, first_only: bool, given: tuple[int, ...] = ()) -> tuple[int, ...]:
+    chosen = given or family(name).test_seeds
+    return chosen[:1] if first_only else chosen
 
 
-def plan(families: list[str], experiments: list[str], quick: bool, all_seeds: bool = False
-         ) -> list[tuple[str, str, int]]:
-    """(experiment, family, seed) of every run, in order. Quick: one test seed per family
-    unless `all_seeds`, and the table for the first family's first seed only (`all_seeds`:
-    for every family's first seed)."""
+def plan(families: list[str], experiments: list[str], quick: bool, all_seeds: bool = False,
+         given_seeds: tuple[int, ...] = ()) -> list[tuple[str, str, int]]:
+    """(experiment, family, seed) of every run, in order: each family's test seeds, or
+    `given_seeds` instead. Quick: one seed per family unless `all_seeds` or `given_seeds`, and
+    the table for the first family's first seed only (`all_seeds`: for every family's first
+    seed)."""
     units = []
     for experiment in experiments:
         table = quick and experiment == "exp1-table"
         names = families[:1] if table and not all_seeds else families
-        first_only = quick and (table or not all_seeds)
-        units += [(experiment, name, seed) for name in names for seed in seeds(name, first_only)]
+        first_only = quick and (table or not (all_seeds or given_seeds))
+        units += [(experiment, name, seed)
+                  for name in names for seed in seeds(name, first_only, given_seeds)]
     return units
+
+
+def check_given_seeds(given: tuple[int, ...], names: list[str]) -> None:
+    """`--seeds` may not name a development seed: a reported number never comes from one."""
+    for name in names:
+        dev = sorted(set(given) & set(family(name).dev_seeds))
+        if dev:
+            raise ValueError(f"--seeds {','.join(map(str, given))}: {', '.join(map(str, dev))} "
+                             f"is a development seed of {name} (development seeds "
+                             f"{','.join(map(str, family(name).dev_seeds))} choose parameters "
+                             "and give no reported number)")
 
 
 # --- Markdown -------------------------------------------------------------------------------
@@ -265,6 +297,12 @@ def _links(folder: str, plots: list[str]) -> str:
     return ", ".join(f"[{Path(p).stem}]({folder}/{p})" for p in plots)
 
 
+def _seeds(entry: dict) -> str:
+    if "given_seeds" in entry:
+        return f"seed(s) {', '.join(map(str, entry['given_seeds']))} (`--seeds`)"
+    return f"test seed(s) {', '.join(map(str, entry['test_seeds']))}"
+
+
 def markdown(document: dict) -> str:
     def names(role: str) -> str:
         return ", ".join(f.name for f in families(role))
@@ -276,9 +314,8 @@ def markdown(document: dict) -> str:
         f"The suite's development families (may be used to choose parameters): "
         f"{names(DEVELOPMENT)}; held-out families (never used for choosing): "
         f"{names(HELD_OUT)}. This report: "
-        + "; ".join(f"{f['name']} ({f['role']}) test seed(s) "
-                    f"{', '.join(map(str, f['test_seeds']))}" for f in document["families"])
-        + ". Every number comes from test seeds, never from development seeds. Each "
+        + "; ".join(f"{f['name']} ({f['role']}) {_seeds(f)}" for f in document["families"])
+        + ". No number comes from a development seed. Each "
           "experiment's own results.json and figures are linked below its table; every missed "
           "target is marked **missed** with its shortfall.",
         "",
