@@ -57,6 +57,7 @@ def test_bench_loop_quick_prints_its_json_document():
 
     assert set(doc["meets_targets"]) == {"latency_p50", "latency_p99", "lockstep"}
     assert doc["machine"]["cpu_count"] == os.cpu_count()
+    assert "cpu_idle" in doc["machine"] and doc["cpu_latency_us"] is None  # nothing held
 
 
 def test_a_target_is_met_at_its_limit_and_missed_beyond_it():

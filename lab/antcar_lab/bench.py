@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from antcar.cli_types import COUNT, list_of, whole_number
+from antcar_lab.cpu_idle import idle_states
 from antcar_mushroom import Label, MBConfig, MushroomBody, memory_file
 from antcar_mushroom.reference import dense_mushroom_body
 
@@ -224,6 +225,7 @@ def machine() -> dict:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "numba": _version_of("numba"),
+        "cpu_idle": idle_states(),
     }
     try:
         info["blas"] = np.show_config(mode="dicts")["Build Dependencies"]["blas"]["name"]

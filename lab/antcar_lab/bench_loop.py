@@ -21,12 +21,16 @@ prints one JSON document (progress on stderr; without `--json` a short summary):
   it into the interpreter's threads (``python``: the service's loop and its bus callbacks,
   decoding included) and zenoh's runtime threads (``zenoh``: rx-*, tx-*, ...), which tells
   work in Python from work in the transport.
-- ``machine``: where the figures come from (they hold only for that machine).
+- ``machine``: where the figures come from (they hold only for that machine), its CPU idle
+  states included (``cpu_idle``).
+- ``cpu_latency_us``: the PM QoS CPU latency request held through both runs with
+  ``--cpu-latency-us`` (0 keeps idle cores polling; ``antcar_lab.cpu_idle``), or null.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -39,13 +43,14 @@ from pathlib import Path
 import numpy as np
 
 from antcar.bus import Bus
-from antcar.cli_types import COUNT, POSITIVE
+from antcar.cli_types import COUNT, POSITIVE, whole_number
 from antcar.config import load
 from antcar.messages import Control, DriveCommand, Pose, Thumbnail
 from antcar.sim_settings import sim_settings
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_lab.bench import machine
 from antcar_lab.closed_loop.harness import service_status
+from antcar_lab.cpu_idle import CpuLatencyError, held_cpu_latency
 from antcar_lab.stack import Stack, override_strings
 
 TARGETS = {"latency_p50_ms": 1.0, "latency_p99_ms": 5.0, "lockstep_steps_per_s": 300.0}  # issue 13
@@ -67,6 +72,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="KCs per hemisphere (default 5000)")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="TABLE.KEY=VALUE", help="override one config value (repeatable)")
+    parser.add_argument("--cpu-latency-us", type=whole_number(0), default=None, metavar="US",
+                        help="hold the CPU idle exit latency at most US microseconds through "
+                             "the runs (0: idle cores poll; Linux, root: /dev/cpu_dma_latency)")
 
 
 def say(text: str) -> None:
@@ -331,17 +339,20 @@ def bench_lockstep(config_overrides: list[str], steps: int, window: int, state: 
 
 
 def benchmark(quick: bool = False, rate_hz: float = 30.0, world: str = "seville",
-              n_kc: int = 5000, overrides: list[str] = ()) -> dict:
+              n_kc: int = 5000, overrides: list[str] = (),
+              cpu_latency_us: int | None = None) -> dict:
     seconds, steps, window = (2.0, 300, 50) if quick else (20.0, 3000, 200)
-    with tempfile.TemporaryDirectory(prefix="antcar-bench-loop-") as folder:
-        state = Path(folder)
+    with contextlib.ExitStack() as held:
+        if cpu_latency_us is not None:
+            held.enter_context(held_cpu_latency(cpu_latency_us))
+        state = Path(held.enter_context(tempfile.TemporaryDirectory(prefix="antcar-bench-loop-")))
         latency = bench_latency(list(overrides), rate_hz, seconds, state)
         lockstep = bench_lockstep(list(overrides), steps, window, state, world, n_kc)
     return {
         "note": "figures measured on this machine only (see machine); loopback, real services",
         "quick": quick, "targets": TARGETS, "latency": latency, "lockstep": lockstep,
         "meets_targets": meets_targets(latency, lockstep),
-        "machine": machine(),
+        "cpu_latency_us": cpu_latency_us, "machine": machine(),
     }
 
 
@@ -370,6 +381,11 @@ def _summary(doc: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    doc = benchmark(args.quick, args.rate, args.world, args.n_kc, args.overrides)
+    try:
+        doc = benchmark(args.quick, args.rate, args.world, args.n_kc, args.overrides,
+                        args.cpu_latency_us)
+    except CpuLatencyError as exc:
+        print(f"antcar bench-loop: {exc}", file=sys.stderr)
+        return 2
     print(json.dumps(doc, indent=2) if args.json else _summary(doc))
     return 0
