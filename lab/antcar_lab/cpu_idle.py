@@ -31,7 +31,7 @@ def _read(path: Path) -> str | None:
 
 def idle_states(root: Path = CPUIDLE) -> dict | None:
     """cpu0's cpuidle driver, governor and states (name, exit latency in µs); None where the
-    kernel has no cpuidle (a Pi 4's stock kernel idles in WFI only and has none)."""
+    kernel has no cpuidle."""
     driver = _read(root / "cpuidle" / "current_driver")
     if driver is None:
         return None
