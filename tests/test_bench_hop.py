@@ -44,3 +44,6 @@ def test_bench_hop_quick_prints_its_json_document():
         assert 0.0 < sockets[name]["p50"] <= sockets[name]["p90"], name
     assert decode["ratio_p50"] == pytest.approx(
         decode["after_a_frame_period"]["p50"] / decode["back_to_back"]["p50"], abs=0.06)
+    assert list(decode["after_spinning_ms"]) == ["0.3", "1", "3", "10", "33.3"]
+    for ms, spun in decode["after_spinning_ms"].items():
+        assert 0.0 < spun["p50"] <= spun["p90"], ms

@@ -19,6 +19,9 @@ prints one JSON document (progress on stderr; without `--json` a short summary):
   which a faster stream keeps awake.
 - ``decode_us``: decoding one Thumbnail in this process, back to back and after sleeping one
   frame period of 30 Hz, p50 / p90 in microseconds: what a cold start costs on this machine.
+  ``after_spinning_ms`` decodes after busy-waiting each of ``SPIN_MS`` instead: the core never
+  idles, so what still grows with the wait is the caches losing the decoder's code and data,
+  not a core coming out of an idle state.
 - ``socket_us``: the floor under any transport: a Thumbnail-sized message over loopback TCP to
   a thread that sends 64 bytes back, back to back and after a frame period, p50 / p90 in
   microseconds. A trip through the router is four such legs plus zenoh's thread hand-offs.
@@ -81,6 +84,7 @@ THUMBNAIL_BYTES = 4_500  # an encoded 756-PN Thumbnail is about this size
 FRAME_PERIOD_S = 1 / 30
 ANSWER_TIMEOUT_S = 0.05
 SWEEP_HZ = (30.0, 100.0, 300.0, 1000.0)
+SPIN_MS = (0.3, 1.0, 3.0, 10.0, 1e3 * FRAME_PERIOD_S)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -207,24 +211,35 @@ def _wait_answering(transport: Transport, image, mask, lobe_config, timeout: flo
 
 
 def bench_decode(count: int) -> dict:
-    """One Thumbnail decoded back to back, and after a frame period's sleep; see the module doc.
-    """
+    """One Thumbnail decoded back to back, after a frame period's sleep, and after busy-waiting
+    each of `SPIN_MS`; see the module doc."""
     images, mask, lobe_config = synthetic_thumbnails(load(None, []), 16)
     payloads = [Thumbnail(header=Header.now("antcar", i, "camera", time.time_ns()),
                           image=image, mask=mask, **lobe_config.thumbnail_fields()).encode()
                 for i, image in enumerate(images)]
-    result = {}
-    for name, pause_s in (("back_to_back", 0.0), ("after_a_frame_period", FRAME_PERIOD_S)):
+
+    def decode_times(wait) -> dict:
         took = []
         for i in range(count):
-            time.sleep(pause_s)
+            wait()
             start = time.perf_counter_ns()
             intake.accepted(Thumbnail, payloads[i % len(payloads)], 1 << 20, 1e9)
             took.append((time.perf_counter_ns() - start) / 1e3)
-        result[name] = _percentiles(took, 50, 90)
+        return _percentiles(took, 50, 90)
+
+    result = {"back_to_back": decode_times(lambda: None),
+              "after_a_frame_period": decode_times(lambda: time.sleep(FRAME_PERIOD_S))}
     result["ratio_p50"] = round(result["after_a_frame_period"]["p50"]
                                 / result["back_to_back"]["p50"], 1)
+    result["after_spinning_ms"] = {f"{ms:.3g}": decode_times(lambda ms=ms: _spin(ms / 1e3))
+                                   for ms in SPIN_MS}
     return result
+
+
+def _spin(seconds: float) -> None:
+    until = time.perf_counter() + seconds
+    while time.perf_counter() < until:
+        pass
 
 
 def bench_socket(count: int) -> dict:
@@ -264,7 +279,8 @@ def _echo_socket(peer: socket.socket) -> None:
 
 def benchmark(quick: bool = False) -> dict:
     count, warmup, decodes = (60, 10, 60) if quick else (400, 30, 300)
-    say(f"decode: {decodes} thumbnails back to back and after {FRAME_PERIOD_S * 1e3:.1f} ms")
+    say(f"decode: {decodes} thumbnails back to back, after {FRAME_PERIOD_S * 1e3:.1f} ms asleep "
+        f"and after spinning {', '.join(f'{ms:.3g}' for ms in SPIN_MS)} ms")
     decode = bench_decode(decodes)
     say(f"socket: {decodes} loopback TCP round trips back to back and after a frame period")
     sockets = bench_socket(decodes)
@@ -283,7 +299,8 @@ def _summary(doc: dict) -> str:
     decode = doc["decode_us"]
     lines.append(f"Thumbnail decode p50: {decode['back_to_back']['p50']:.0f} us back to back, "
                  f"{decode['after_a_frame_period']['p50']:.0f} us after a frame period "
-                 f"({decode['ratio_p50']}x)")
+                 f"({decode['ratio_p50']}x); after spinning " + ", ".join(
+                     f"{ms} ms {t['p50']:.0f} us" for ms, t in decode["after_spinning_ms"].items()))
     sockets = doc["socket_us"]
     lines.append(f"loopback TCP round trip p50: {sockets['back_to_back']['p50']:.0f} us back to "
                  f"back, {sockets['after_a_frame_period']['p50']:.0f} us after a frame period")
