@@ -308,7 +308,7 @@ def test_an_out_the_mission_cannot_write_is_an_error_before_the_run(mission):
     if os.getuid() != 0:
         pytest.skip("a folder this uid cannot write, owned by root, needs root")
     done = run(0, {"ANTCAR_UID": str(OTHER_UID), "ANTCAR_GID": str(OTHER_UID)})
-    assert done.returncode == 1, (done.stdout, done.stderr)
+    assert done.returncode == 2, (done.stdout, done.stderr)
     assert f"not writable by uid {OTHER_UID}" in done.stderr and "ANTCAR_UID" in done.stderr
     assert list(out.iterdir()) == []
 

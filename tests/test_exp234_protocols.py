@@ -202,7 +202,7 @@ def test_reach_sets_the_farthest_release_and_a_bad_one_is_refused_before_any_run
     assert parser.parse_args(["--reach", "6"]).reach == 6.0
     for bad in ("0.5", "nan"):
         code = antcar(["exp3", "--reach", bad, "--out", str(tmp_path / bad), "-q"])
-        assert code == 1 and "success radius" in capsys.readouterr().err
+        assert code == 2 and "success radius" in capsys.readouterr().err
         assert not (tmp_path / bad).exists()  # no stack was started, no folder made
 
 
@@ -211,7 +211,7 @@ def test_attach_refuses_the_options_an_attached_stack_would_ignore(tmp_path, cap
     for extra in (["--world", "city"], ["--nest", "1,2"], ["--set", "sim.seed=3"],
                   ["--world-scale", "2"], ["--realtime"]):
         out = tmp_path / extra[0].strip("-")
-        assert antcar(["exp2", "--attach", "--quick", *extra, "--out", str(out), "-q"]) == 1
+        assert antcar(["exp2", "--attach", "--quick", *extra, "--out", str(out), "-q"]) == 2
         assert f"{extra[0]} cannot change an attached stack" in capsys.readouterr().err
         assert not out.exists()  # refused before the output folder, and before any bus
 
@@ -221,5 +221,17 @@ def test_a_nest_off_the_world_is_refused_before_the_stack_starts(tmp_path, capsy
     saying the camera was not answering."""
     code = antcar(["exp2", "--world", "seville", "--nest", "1000,3", "--out", str(tmp_path),
                    "-q"])
-    assert code == 1 and "the nest (1000, 3) lies outside" in capsys.readouterr().err
+    assert code == 2 and "the nest (1000, 3) lies outside" in capsys.readouterr().err
     assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.parametrize("command", ["exp2", "exp3", "exp4", "demo"])
+def test_a_missing_world_file_is_refused_with_exp1s_status_and_nothing_written(command,
+                                                                               tmp_path, capsys):
+    """A run refused before its stack starts exits with 2, as `antcar exp1` and a bad option
+    do; exp2-4 and the demo used to exit with 1 for the same fault."""
+    out = tmp_path / "out"
+    code = antcar([command, "--world-file", str(tmp_path / "missing.obj"), "--out", str(out),
+                   "-q"])
+    assert code == 2 and f"antcar {command}: world file not found" in capsys.readouterr().err
+    assert not out.exists()

@@ -57,7 +57,7 @@ def test_the_demo_stops_before_its_stack_starts_when_out_is_unwritable(unwritabl
     folder, uid, prefix = unwritable
     done = subprocess.run([*prefix, sys.executable, "-m", "antcar.cli", "demo", "--out",
                            str(folder), "-q"], capture_output=True, text=True, timeout=120)
-    assert done.returncode == 1, done.stderr
+    assert done.returncode == 2, done.stderr
     assert f"antcar demo: cannot write in {folder}" in done.stderr
     assert f"runs as uid {uid}" in done.stderr
     # Nothing was started: no logs of a stack, no memory, no results.

@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,7 @@ from antcar.files import fresh_run_state, output_folder, write_atomically
 from antcar.messages import Pose
 from antcar.sim_settings import sim_settings
 from antcar_camera.sim.contact import Contacts
+from antcar_camera.sim.world import World
 from antcar_drive.settings import teleop_settings
 from antcar_drive.teleop import TeleopLink, WalkTimeout
 from antcar_lab.closed_loop.protocol import (
@@ -51,6 +52,12 @@ log = logging.getLogger("antcar_lab.closed_loop")
 POLL_S = 0.02  # how often the harness looks at the pose stream during a homing run
 READY_TIMEOUT_S = 180.0  # for the camera to load its world and compile the renderer
 STALL_S = 15.0  # wall seconds without a new step before a run is declared stalled
+
+
+class RunRefused(ValueError):
+    """A run refused before its stack started: an option, the config, the world, the nest, the
+    releases or the output folder. The commands exit with status 2 for it, as for a bad option;
+    a run that fails once started exits with 1."""
 
 
 class Interrupted(RuntimeError):
@@ -208,13 +215,34 @@ def experiment_config(protocol: Protocol, args: argparse.Namespace) -> Config:
                                         args.overrides))
 
 
-def run_protocol(protocol: Protocol, args: argparse.Namespace,
-                 stop: threading.Event | None = None) -> dict:
-    """Run `protocol` end to end; writes results.json and the plots to `args.out`. Setting
-    `stop` ends it with `Interrupted` (and stops the stack it started)."""
+@dataclass(frozen=True)
+class RunPlan:
+    """What a run does, settled before its stack starts."""
+
+    config: Config
+    world: World
+    nest: tuple[float, float]
+    releases: list[tuple[float, float, float]]
+    walk_radius: float
+    reach: float
+    out: Path
+    attached_bus: BusConfig | None
+
+
+def plan_run(protocol: Protocol, args: argparse.Namespace) -> RunPlan:
+    """Check the options, load the config and world, choose the nest and releases and make the
+    output folder; a fault in any of them is `RunRefused`, before any service starts."""
+    try:
+        return _plan_run(protocol, args)
+    except (ValueError, OSError) as exc:  # ConfigError and OutputFolderError among them
+        raise RunRefused(str(exc)) from exc
+
+
+def _plan_run(protocol: Protocol, args: argparse.Namespace) -> RunPlan:
     from antcar_camera.sim_source import load_world
 
     n_releases = protocol.releases if args.releases is None else args.releases
+    attached_bus = None
     if args.attach:
         given = [flag for flag, value in (
             ("--nest", args.nest), ("--world", args.world), ("--world-file", args.world_file),
@@ -225,7 +253,6 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
                              "read their world, nest and clock ([sim]) from their own config "
                              "file, which --config names")
         attached_bus = BusConfig.from_env()  # a bad $ANTCAR_ROBOT before any folder is made
-    started = time.monotonic()
     reach = protocol.reach_m if args.reach is None else args.reach
     if not (math.isfinite(reach) and reach > protocol.homing.success_m):
         raise ValueError(f"--reach {reach}: the farthest release must lie beyond the "
@@ -251,12 +278,22 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
         write_atomically(out / "config.toml", tomlkit.dumps(config))
     releases = release_points(world, nest, n_releases, protocol.homing.success_m, reach,
                               args.seed, release_clearance_m(config))
+    return RunPlan(config, world, nest, releases, walk_radius, reach, out, attached_bus)
 
+
+def run_protocol(protocol: Protocol, args: argparse.Namespace,
+                 stop: threading.Event | None = None) -> dict:
+    """Run `protocol` end to end; writes results.json and the plots to `args.out`. Setting
+    `stop` ends it with `Interrupted` (and stops the stack it started); a run refused before
+    its stack starts raises `RunRefused`."""
+    started = time.monotonic()
+    plan = plan_run(protocol, args)
+    config, world, nest, releases, out = plan.config, plan.world, plan.nest, plan.releases, plan.out
     stop = stop or threading.Event()
     make_loop = functools.partial(ClosedLoop, config=config, nest=nest, seed=args.seed,
                                   contacts=Contacts(world, sim_settings(config)), stop=stop)
     if args.attach:
-        results = _run_on_bus(protocol, attached_bus, releases, make_loop, stop)
+        results = _run_on_bus(protocol, plan.attached_bus, releases, make_loop, stop)
     else:
         with Stack(log_dir=out / "logs", config_path=(out / "config.toml").resolve(),
                    services=protocol.services) as stack:
@@ -271,7 +308,7 @@ def run_protocol(protocol: Protocol, args: argparse.Namespace,
     results["setup"] = {
         "command": "antcar " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
         "world": getattr(world, "name", "?"), "seed": args.seed, "nest": list(nest),
-        "scale": protocol.scale, "walk_radius_m": walk_radius, "reach_m": reach,
+        "scale": protocol.scale, "walk_radius_m": plan.walk_radius, "reach_m": plan.reach,
         "dt_s": clock.dt, "lockstep": clock.lockstep,
         "attach": bool(args.attach), "n_kc": config.get("mushroom", {}).get("n_kc"),
         "homing_rules": asdict(protocol.homing), "overrides": list(args.overrides),
