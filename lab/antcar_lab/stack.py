@@ -337,9 +337,9 @@ class Stack:
         deadline = time.monotonic() + timeout
         router = self.processes[ROUTER]
         while time.monotonic() < deadline:
-            if router.poll() is not None:
-                raise StackError(f"{ended('the router', router.poll())}:\n"
-                                 + router.tail_text())
+            status = router.poll()
+            if status is not None:
+                raise StackError(f"{ended('the router', status)}:\n" + router.tail_text())
             try:
                 with socket.create_connection((self.host, self.router_port), timeout=0.2):
                     return
