@@ -426,3 +426,15 @@ def test_reset_and_puts_replace_the_fit_with_the_memory(tmp_path):
     core.replace_memory(memory_file.encode(MushroomBody(config(N_PN))))  # one without a fit
     assert core.status()["throttle_calibration"] is None
     assert home_outputs(core, probes) == replayed(core, probes, THROTTLE)
+
+
+@pytest.mark.parametrize("forced", ["numpy", ""])
+def test_the_status_names_the_kc_code_that_runs(tmp_path, monkeypatch, forced):
+    """A user on a Pi can tell whether the [fast] extra took effect."""
+    from antcar_mushroom.kernel import KERNEL_ENV, resolve_kernel
+
+    monkeypatch.setenv(KERNEL_ENV, forced)
+    core = make_core(tmp_path)
+    assert core.status()["memory"] is None  # no memory before the first thumbnail
+    core.handle(thumbnail(images(1, seed=4)[0], 0), None)
+    assert core.status()["memory"]["kernel"] == (forced or resolve_kernel("auto"))

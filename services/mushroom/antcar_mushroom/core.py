@@ -359,6 +359,7 @@ class MushroomCore:
             fit = None if mb is None or self.calibration is None else mb.throttle_fit
             memory = None if mb is None else {
                 "n_pn": mb.n_pn, "n_kc": mb.config.n_kc, "k": mb.k, "views": views(mb),
+                "kernel": mb.layers[0].kernel,  # numba with the [fast] extra, else numpy
                 "depressed_fraction": dict(zip(MBON_NAMES, (round(float(f), 6) for f in
                                                             mb.depressed_fraction()),
                                                strict=True)),
