@@ -113,6 +113,22 @@ def test_liveliness_and_status(router):
     assert "bustest/pi" not in live_services(router, timeout=0.5)
 
 
+def test_antcar_status_service_prints_that_services_own_status(router, capsys):
+    from antcar.cli import main
+
+    where = ["--router", router.router[0], "--robot", "bustest", "--timeout", "2"]
+    with Bus("pi", router, status=lambda: {"fix_quality": 4}):
+        assert wait_until(lambda: "bustest/pi" in live_services(router, timeout=0.5))
+        assert main(["status", "pi", *where]) == 0
+        body = json.loads(capsys.readouterr().out)
+        assert body["service"] == "pi" and body["robot"] == "bustest"
+        assert body["fix_quality"] == 4
+        assert main(["status", "camera", *where[:-1], "0.5"]) == 1  # no such service running
+        assert "bustest/camera did not answer within 0.5 s" in capsys.readouterr().err
+        assert main(["status", "pi", *where[:3], "b$*"]) == 2  # a pattern names no one robot
+        assert "a status comes from one robot" in capsys.readouterr().err
+
+
 def test_queryable_answers_refuses_and_survives_a_failing_handler(router):
     def answer(payload):
         if payload is None:

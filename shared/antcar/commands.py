@@ -4,5 +4,6 @@ imported only when the command runs."""
 
 # name -> (module, one-line help), in the order `antcar --help` lists them.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "status": ("antcar.status", "list live services through their liveliness tokens"),
+    "status": ("antcar.status", "list live services through their liveliness tokens, "
+                                  "or print one service's status"),
 }
