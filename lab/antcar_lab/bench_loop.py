@@ -50,7 +50,7 @@ from antcar.sim_settings import sim_settings
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_lab.bench import machine
 from antcar_lab.closed_loop.harness import service_status
-from antcar_lab.cpu_idle import CpuLatencyError, held_cpu_latency
+from antcar_lab.cpu_idle import held_cpu_latency
 from antcar_lab.stack import Stack, override_strings
 
 TARGETS = {"latency_p50_ms": 1.0, "latency_p99_ms": 5.0, "lockstep_steps_per_s": 300.0}  # issue 13
@@ -381,11 +381,7 @@ def _summary(doc: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        doc = benchmark(args.quick, args.rate, args.world, args.n_kc, args.overrides,
-                        args.cpu_latency_us)
-    except CpuLatencyError as exc:
-        print(f"antcar bench-loop: {exc}", file=sys.stderr)
-        return 2
+    doc = benchmark(args.quick, args.rate, args.world, args.n_kc, args.overrides,
+                    args.cpu_latency_us)
     print(json.dumps(doc, indent=2) if args.json else _summary(doc))
     return 0

@@ -18,6 +18,8 @@ import struct
 from collections.abc import Iterator
 from pathlib import Path
 
+from antcar.errors import CommandError
+
 PM_QOS_DEVICE = Path("/dev/cpu_dma_latency")
 CPUIDLE = Path("/sys/devices/system/cpu")
 
@@ -47,8 +49,8 @@ def _number(text: str | None) -> int | None:
     return int(text) if text and text.isdigit() else None
 
 
-class CpuLatencyError(RuntimeError):
-    pass
+class CpuLatencyError(CommandError):
+    """The request cannot be held; `antcar` prints it as one line and exits with 2."""
 
 
 @contextlib.contextmanager

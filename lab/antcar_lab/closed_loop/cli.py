@@ -14,7 +14,7 @@ from antcar.config import ConfigError
 from antcar_camera.sim.suite import NAMES as WORLD_NAMES
 from antcar_drive.teleop import WalkTimeout
 from antcar_lab.cli_options import add_world_file, add_world_placement
-from antcar_lab.closed_loop.harness import Interrupted, RunRefused, run_protocol, summary_text
+from antcar_lab.closed_loop.harness import Interrupted, run_protocol, summary_text
 from antcar_lab.closed_loop.protocol import Protocol
 from antcar_lab.stack import StackError
 
@@ -59,8 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser, protocol: Protocol,
 
 def run(protocol: Protocol, args: argparse.Namespace) -> int:
     """The command: Ctrl-C or SIGTERM ends the run and stops the stack it started. Exit status
-    2 when the run is refused before its stack starts, 1 when it fails after, 130 when
-    stopped."""
+    1 when the run fails after its stack starts, 130 when stopped; a run refused before
+    (`RunRefused`, a CommandError) reaches `antcar.cli`, which exits with 2."""
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         stream=sys.stderr, format="%(asctime)s %(name)s: %(message)s")
     stop = threading.Event()
@@ -71,9 +71,6 @@ def run(protocol: Protocol, args: argparse.Namespace) -> int:
     except Interrupted as exc:
         print(f"antcar {protocol.name}: {exc}", file=sys.stderr)
         return 130
-    except RunRefused as exc:  # nothing started: the same status as a bad option
-        print(f"antcar {protocol.name}: {exc}", file=sys.stderr)
-        return 2
     except (ConfigError, ValueError, OSError, StackError, WalkTimeout) as exc:
         print(f"antcar {protocol.name}: {exc}", file=sys.stderr)
         return 1

@@ -20,6 +20,7 @@ import tomlkit
 
 from antcar.bus import Bus, BusCancelled, BusConfig
 from antcar.config import Config, apply_overrides, check_tables, load, with_values
+from antcar.errors import CommandError
 from antcar.files import fresh_run_state, output_folder, write_atomically
 from antcar.messages import Pose
 from antcar.sim_settings import sim_settings
@@ -54,10 +55,10 @@ READY_TIMEOUT_S = 180.0  # for the camera to load its world and compile the rend
 STALL_S = 15.0  # wall seconds without a new step before a run is declared stalled
 
 
-class RunRefused(ValueError):
+class RunRefused(CommandError):
     """A run refused before its stack started: an option, the config, the world, the nest, the
-    releases or the output folder. The commands exit with status 2 for it, as for a bad option;
-    a run that fails once started exits with 1."""
+    releases or the output folder. `antcar` prints it as one line and exits with 2, as for a bad
+    option; a run that fails once started exits with 1 (closed_loop.cli)."""
 
 
 class Interrupted(RuntimeError):
