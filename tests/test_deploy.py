@@ -108,3 +108,24 @@ def test_mushroom_unit_command_starts_a_live_service(router, tmp_path):  # noqa:
     finally:
         proc.kill()
         proc.wait()
+
+
+def test_mushroom_unit_caches_the_compiled_kernel_where_it_may_write(tmp_path):
+    """ProtectSystem=strict keeps /opt read-only and ProtectHome=yes hides the home, so numba's
+    cache must be a folder systemd gives the unit; a run with the unit's NUMBA_CACHE_DIR (mapped
+    here) leaves the compiled kernel there, for the next start."""
+    pytest.importorskip("numba")
+    settings = unit_settings(DEPLOY / "antcar-mushroom@.service", "r1")
+    assert settings["ProtectSystem"] == ["strict"] and settings["ProtectHome"] == ["yes"]
+    environment = dict(assignment.partition("=")[::2] for assignment in settings["Environment"])
+    granted = [Path("/var/cache", folder) for folder in settings.get("CacheDirectory", [])]
+    cache = Path(environment["NUMBA_CACHE_DIR"])
+    assert any(cache.is_relative_to(folder) for folder in granted), (cache, granted)
+    local = tmp_path / cache.relative_to("/")
+    code = ("import numpy as np\nfrom antcar_mushroom import KCLayer\n"
+            "layer = KCLayer(64, 500, 4, kernel='numba')\n"
+            "layer.activate(np.linspace(0, 1, 64, dtype=np.float32))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**os.environ, "NUMBA_CACHE_DIR": str(local)}, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert list(local.rglob("kernel._activate-*.nbi")), sorted(local.rglob("*"))

@@ -30,6 +30,8 @@ import os
 
 import numpy as np
 
+from antcar.jit import compiled
+
 try:
     import numba
 except ImportError:  # the [fast] extra is not installed: the numpy path runs
@@ -86,11 +88,7 @@ def _kernel(function, **options):
     """numba's compiled version (cached on disk so services start fast), or None without it."""
     if numba is None:
         return None
-    settings = {"nogil": True, "boundscheck": False, **options}
-    try:
-        return numba.njit(cache=True, **settings)(function)
-    except RuntimeError:  # no writable cache folder (read-only install, no home directory):
-        return numba.njit(**settings)(function)  # compile at each start rather than fail
+    return compiled(function, nogil=True, boundscheck=False, **options)
 
 
 def _drive_of(x, wiring, kc):

@@ -32,7 +32,8 @@ heading, are kept between renders. What was tried and not kept: branch-free pixe
 supersampling (0.6 ms instead of 1.0 ms in Seville, but the PN vector moves by 26%).
 
 Single-threaded by design (one renderer per process; batch experiments parallelise over worlds
-or processes). The kernels are compiled on first use and cached on disk (``cache=True``).
+or processes). The kernels are compiled on first use and cached on disk where the process can
+write (`antcar.jit.compiled`).
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from antcar.jit import compiled
 
 from .fisheye import body_to_world, pixel_rays
 from .shading import ground_color, sky_color
@@ -66,7 +68,7 @@ _GROUND = -2
 _OUTSIDE = -3
 
 
-@njit(cache=True)
+@compiled
 def _init_buffers(rays, inside, rot, height, world_rays, depth, ident):
     """World-frame rays; depth and what is seen before any triangle: ground, sky or nothing."""
     size = rays.shape[1]
@@ -87,7 +89,7 @@ def _init_buffers(rays, inside, rot, height, world_rays, depth, ident):
                 ident[i, j] = _SKY
 
 
-@njit(cache=True, error_model="numpy")
+@compiled(error_model="numpy")
 def _rasterise(corners, count, origin, rot, planar_rays, fov_half, max_chord, pad, setup,
                depth, ident):
     """Draw the ``count`` triangles of ``corners`` (`corner_blocks`) into the depth buffer (see
@@ -117,7 +119,7 @@ def _rasterise(corners, count, origin, rot, planar_rays, fov_half, max_chord, pa
             _test_pixels(setup, c, block * BLOCK + c, i0, i1, j0, j1, planar_rays, depth, ident)
 
 
-@njit(cache=True, error_model="numpy")
+@compiled(error_model="numpy")
 def _test_pixels(setup, c, t, i0, i1, j0, j1, planar_rays, depth, ident):
     """The exact ray test of triangle t, c of its block, at pixels i0..i1 x j0..j1."""
     px, py, pz = setup[P * BLOCK + c], setup[(P + 1) * BLOCK + c], setup[(P + 2) * BLOCK + c]
@@ -142,7 +144,7 @@ def _test_pixels(setup, c, t, i0, i1, j0, j1, planar_rays, depth, ident):
                 ident[i, j] = t
 
 
-@njit(cache=True)
+@compiled
 def _sky_colours(world_rays, sky, sky_rgb):
     """The sky's colour (3, S, S) along every pixel's ray. It depends only on the rays' world z,
     which pitch and roll set and the heading does not, so it is kept between renders."""
@@ -152,7 +154,7 @@ def _sky_colours(world_rays, sky, sky_rgb):
                                                                              sky)
 
 
-@njit(cache=True)
+@compiled
 def _shade(colors, origin, world_rays, depth, ident, ground, sky_rgb, out):
     """Colour each supersampled pixel and average blocks into the uint8 image ``out``."""
     size = out.shape[0]
@@ -188,7 +190,7 @@ def _shade(colors, origin, world_rays, depth, ident, ground, sky_rgb, out):
             out[oi, oj, 2] = min(255, int(b * norm + 0.5))
 
 
-@njit(cache=True)
+@compiled
 def _render(corners, count, colors, origin, rot, rays, inside, fov_half, max_chord, pad,
             ground, sky, new_attitude, setup, world_rays, depth, ident, sky_rgb, out):
     _init_buffers(rays, inside, rot, origin[2], world_rays, depth, ident)

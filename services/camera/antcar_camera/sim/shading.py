@@ -19,7 +19,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from antcar.jit import compiled
 
 FADE_CUTOFF = 7.0
 
@@ -52,7 +53,7 @@ class SkyModel:
         return np.array([*self.zenith_rgb, *self.horizon_rgb, self.exponent], float)
 
 
-@njit(cache=True)
+@compiled
 def _lattice_value(ix, iy, seed):
     """A pseudo-random value in [0, 1) per integer lattice point (integer hash, exact anywhere)."""
     h = (ix * 374761393 + iy * 668265263 + seed * 1442695041) & 0xFFFFFFFF
@@ -61,7 +62,7 @@ def _lattice_value(ix, iy, seed):
     return h / 4294967296.0
 
 
-@njit(cache=True)
+@compiled
 def value_noise(x, y, seed):
     """Smooth noise in [0, 1): lattice values blended with a smoothstep."""
     ix = math.floor(x)
@@ -75,7 +76,7 @@ def value_noise(x, y, seed):
     return top * (1 - sy) + bottom * sy
 
 
-@njit(cache=True)
+@compiled
 def ground_color(gx, gy, distance, params):
     """RGB in [0, 1] of the ground at (gx, gy) seen from ``distance`` m (GroundModel.params)."""
     r, g, b = params[0], params[1], params[2]
@@ -89,7 +90,7 @@ def ground_color(gx, gy, distance, params):
     return min(max(r * gain, 0.0), 1.0), min(max(g * gain, 0.0), 1.0), min(max(b * gain, 0.0), 1.0)
 
 
-@njit(cache=True)
+@compiled
 def sky_color(up, params):
     """RGB in [0, 1] of the sky along a ray whose world z component is ``up`` (SkyModel.params)."""
     mix = max(up, 0.0) ** params[6]

@@ -13,10 +13,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from antcar.jit import compiled
 
 
-@njit(cache=True, error_model="numpy")
+@compiled(error_model="numpy")
 def zenith_angle(horizontal, up):
     """atan2(horizontal, up) for horizontal >= 0, within 1e-7 rad, several times faster than
     libm's (whose calls were half the per-triangle cost). It only places triangles' bounds,
@@ -40,7 +41,7 @@ def zenith_angle(horizontal, up):
     return math.pi - angle if up < 0.0 else angle
 
 
-@njit(cache=True, error_model="numpy")
+@compiled(error_model="numpy")
 def project(x, y, z, fov_half, radius):
     """Image (u, v) and zenith angle of the camera-frame direction (x, y, z), any length."""
     horizontal = math.sqrt(x * x + y * y)
@@ -50,12 +51,12 @@ def project(x, y, z, fov_half, radius):
     return radius - scale * y, radius - scale * x, zenith
 
 
-@njit(cache=True)
+@compiled
 def cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@njit(cache=True)
+@compiled
 def arc_bounds(ax, ay, az, bx, by, bz, steps, fov_half, radius, bounds):
     """Grow bounds (u_min, u_max, v_min, v_max) by ``steps`` samples of the image of the arc
     between unit directions a and b (the image of a straight edge), b itself excluded."""
@@ -94,7 +95,7 @@ def corner_blocks(triangles: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(blocks.reshape(-1, BLOCK, 9).transpose(0, 2, 1)).ravel()
 
 
-@njit(cache=True)
+@compiled
 def camera_frame(corners, index, origin, rot):
     """The corner at rows index, index + BLOCK, index + 2 BLOCK of ``corners`` in the camera
     frame: rot.T @ (vertex - origin), with rot's nine entries row by row."""
@@ -106,19 +107,19 @@ def camera_frame(corners, index, origin, rot):
             rot[2] * wx + rot[5] * wy + rot[8] * wz)
 
 
-@njit(cache=True)
+@compiled
 def direction(x, y, z):
     """The unit vector along (x, y, z) (the lens itself: a tiny vector's multiple)."""
     inverse = 1.0 / max(math.sqrt(x ** 2 + y ** 2 + z ** 2), 1e-12)
     return x * inverse, y * inverse, z * inverse
 
 
-@njit(cache=True)
+@compiled
 def squared_distance(a, b):
     return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
 
 
-@njit(cache=True, error_model="numpy")
+@compiled(error_model="numpy")
 def set_up(corners, block, origin_array, rot_array, fov_half, radius, setup):
     """The per-triangle values (rows `UNIT` .. `NEAREST`) of the triangles of one block of
     ``corners`` (`corner_blocks`) into ``setup``, flat (row, triangle in the block).
@@ -171,7 +172,7 @@ def set_up(corners, block, origin_array, rot_array, fov_half, radius, setup):
         setup[NEAREST * BLOCK + c] = sign * k_num / math.sqrt(p[0] ** 2 + p[1] ** 2 + p[2] ** 2)
 
 
-@njit(cache=True)
+@compiled
 def chord2(setup, c, k, n):
     """Squared chord between the unit directions of corners k and n of triangle c of a block."""
     total = 0.0
@@ -181,7 +182,7 @@ def chord2(setup, c, k, n):
     return total
 
 
-@njit(cache=True)
+@compiled
 def bound_long_edges(setup, c, max_chord, fov_half, radius, bounds):
     """Grow the bounds of triangle c of a block by the arcs its long edges draw in the image;
     the whole image when the image wraps round the nadir."""
