@@ -122,10 +122,12 @@ def test_mushroom_unit_caches_the_compiled_kernel_where_it_may_write(tmp_path):
     cache = Path(environment["NUMBA_CACHE_DIR"])
     assert any(cache.is_relative_to(folder) for folder in granted), (cache, granted)
     local = tmp_path / cache.relative_to("/")
-    code = ("import numpy as np\nfrom antcar_mushroom import KCLayer\n"
-            "layer = KCLayer(64, 500, 4, kernel='numba')\n"
-            "layer.activate(np.linspace(0, 1, 64, dtype=np.float32))\n")
+    # The smallest of the mushroom's kernels (the KC selection takes 15 s to compile cold).
+    code = ("import numpy as np\nfrom antcar_mushroom import kernel\n"
+            "weights = np.empty((5, 3), np.float32)\n"
+            "kernel.synapse_weights(np.zeros((2, 3), np.int32), np.array([0, 0, 1, 1, 1]),\n"
+            "                       np.zeros((5, 10), np.uint8), np.ones((5, 4)), weights)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env={**os.environ, "NUMBA_CACHE_DIR": str(local)}, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert list(local.rglob("kernel._activate-*.nbi")), sorted(local.rglob("*"))
+    assert list(local.rglob("kernel._synapse_weights-*.nbi")), sorted(local.rglob("*"))
