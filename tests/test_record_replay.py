@@ -189,20 +189,20 @@ def test_relearn_raw_needs_recorded_frames(demo, tmp_path):
             sink.write(item.key, item.message, item.log_time_ns)
     sink.close()
     done = antcar("relearn", without, "--raw", "--out", tmp_path / "relearn")
-    assert done.returncode == 1 and "no-frames.mcap: no raw frames recorded" in done.stderr
+    assert done.returncode == 2 and "no-frames.mcap: no raw frames recorded" in done.stderr
     done = antcar("relearn", demo.path, "--raw", "--render", "--out", tmp_path / "relearn")
-    assert done.returncode == 1 and "pick one" in done.stderr
+    assert done.returncode == 2 and "pick one" in done.stderr
 
 
 def test_replay_and_relearn_refuse_bad_input_with_a_clear_error(demo, tmp_path):
     foreign = tmp_path / "photo.mcap"
     foreign.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(100))
     done = antcar("replay", foreign)
-    assert done.returncode == 1 and "photo.mcap: not an MCAP file" in done.stderr
+    assert done.returncode == 2 and "photo.mcap: not an MCAP file" in done.stderr
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(demo.path.read_bytes()[:50_000])
     done = antcar("relearn", cut, "--out", tmp_path / "relearn")
-    assert done.returncode == 1 and "cut.mcap" in done.stderr
+    assert done.returncode == 2 and "cut.mcap" in done.stderr
     assert "--allow-truncated" in done.stderr
     done = antcar("replay", demo.path, "--rate", "0")
     assert done.returncode == 2 and "--rate must be a finite number > 0 or max" in done.stderr

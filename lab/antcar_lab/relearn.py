@@ -201,6 +201,7 @@ def run(args: argparse.Namespace) -> int:
                           args.allow_truncated, args.render, args.raw)
     except (RecordingError, ValueError, StackError) as exc:
         print(f"antcar relearn: {exc}", file=sys.stderr)
-        return 1
+        # 1: the re-run's stack failed once started; 2: a bad recording, option or setting
+        return 1 if isinstance(exc, StackError) else 2
     print(json.dumps(results, indent=2))
     return 0

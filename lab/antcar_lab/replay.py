@@ -258,9 +258,9 @@ def run(args: argparse.Namespace) -> int:
         config = BusConfig.from_env(robot=args.robot, router=args.router)
         with Bus("replay", config) as bus:
             result = Replayer(bus, args.rate, args.lockstep, args.topics).replay(items)
-    except (RecordingError, ValueError) as exc:
+    except (RecordingError, ValueError) as exc:  # a bad recording, robot name or topic
         print(f"antcar replay: {exc}", file=sys.stderr)
-        return 1
+        return 2
     except KeyboardInterrupt:
         return 130
     print(json.dumps(result.to_dict(), indent=2))
