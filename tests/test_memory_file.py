@@ -247,7 +247,7 @@ def test_describe_prints_the_size(tmp_path, capsys):
     assert report["file_bytes"] == path.stat().st_size and report["weights_bytes"] == 3125
     assert report["header"]["views"] == [20, 20, 20]
     path.write_bytes(path.read_bytes()[:50])
-    assert mf.main([str(path)]) == 1
+    assert mf.main([str(path)]) == 2
     assert "truncated" in capsys.readouterr().err
 
 

@@ -136,7 +136,7 @@ def test_a_readme_without_the_blocks_markers_is_refused_and_left_as_it_was(tmp_p
     readme.write_text("# no markers here\n")
     done = subprocess.run([sys.executable, "-m", "antcar.cli", "report", "--from", str(saved),
                            "--readme", str(readme)], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 1
+    assert done.returncode == 2
     assert "<!-- antcar report: exp2 -->" in done.stderr and "no block for exp2" in done.stderr
     assert readme.read_text() == "# no markers here\n"
 
@@ -252,7 +252,7 @@ def test_report_names_a_saved_report_of_another_shape_and_a_missing_readme_befor
 
     for text in ("[]", '{"experiments": 5}', "{}"):
         (tmp_path / "report.json").write_text(text)
-        assert main(["report", "--from", str(tmp_path / "report.json")]) == 1
+        assert main(["report", "--from", str(tmp_path / "report.json")]) == 2
         assert "not a report.json of `antcar report`" in capsys.readouterr().err
     assert main(["report", "--quick", "--out", str(tmp_path / "out"),
                  "--readme", str(tmp_path / "missing.md")]) == 2

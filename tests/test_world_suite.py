@@ -247,7 +247,7 @@ def test_antcar_worlds_renders_pngs(tmp_path, capsys):
 
 def test_antcar_worlds_names_a_missing_kit_file(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("ANTCAR_DATA", str(tmp_path))
-    assert antcar(["worlds", "--family", "seville"]) == 1
+    assert antcar(["worlds", "--family", "seville"]) == 2
     missing = tmp_path / "worlds" / "seville2009" / "world5000_gray.mat"
     assert str(missing) in capsys.readouterr().err
 
@@ -281,9 +281,9 @@ def test_antcar_worlds_checks_a_world_file_before_any_run(tmp_path, capsys, kit)
     assert "10.4 x 10.3 m" in text and "0.48 m (9 in 10)" in text
     assert "--nest X,Y chooses another spot" in text and "--reach M brings them in" in text
     assert "warning: " in text and "built for an ant's eye" in text  # the loader's, in the report
-    assert antcar(["worlds", "--world-file", str(seville), "--nest", "50,50"]) == 1
+    assert antcar(["worlds", "--world-file", str(seville), "--nest", "50,50"]) == 2
     assert "the nest (50, 50) lies outside" in capsys.readouterr().err
-    assert antcar(["worlds", "--world-file", str(tmp_path / "none.ply")]) == 1
+    assert antcar(["worlds", "--world-file", str(tmp_path / "none.ply")]) == 2
     assert "none.ply" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # a file or families, not both
         antcar(["worlds", "--world-file", str(seville), "--family", "city"])

@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             return _rewrite(args.saved, args.readme)
         except (OSError, ValueError, KeyError) as error:
             print(f"antcar report: {args.saved}: {error}", file=sys.stderr)
-            return 1
+            return 2  # refused: nothing ran, and the README is left as it was
     if args.out is None:
         print("antcar report: give --out DIR (or --from a saved report.json)", file=sys.stderr)
         return 2

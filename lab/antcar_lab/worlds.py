@@ -246,7 +246,7 @@ def _run_file(args: argparse.Namespace) -> int:
             print(f"antcar worlds: {', '.join(str(p) for p in paths)}", file=sys.stderr)
     except (OSError, ValueError) as error:  # the loader's errors name the file
         print(f"antcar worlds: {error}", file=sys.stderr)
-        return 1
+        return 2
     finally:
         for logger in loggers:
             logger.removeHandler(warnings)
@@ -288,6 +288,6 @@ def run(args: argparse.Namespace) -> int:
                       file=sys.stderr)
     except FileNotFoundError as error:  # a data kit file; the message names its path
         print(f"antcar worlds: {error}", file=sys.stderr)
-        return 1
+        return 2
     print(json.dumps(rows, indent=2) if args.json else _table(rows))
     return 0

@@ -294,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(describe(args.path), indent=2))
     except MemoryFileError as exc:
         print(exc, file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 
