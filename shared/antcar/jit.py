@@ -2,8 +2,9 @@
 
 numba keeps compiled code beside the source (``__pycache__``) or in the user's cache folder,
 and refuses ``cache=True`` when the process can write neither. That is the case for a
-root-owned install run as another user without a home: a container's numeric uid, a systemd
-unit's ``DynamicUser``. Such a process should still start, so it compiles at each start
+root-owned install run as another user without a usable home: a container's numeric uid, or a
+systemd unit with ``ProtectHome=`` (deploy/'s mushroom unit sets ``NUMBA_CACHE_DIR`` for this
+reason). Such a process should still start, so it compiles at each start
 instead (seconds, once per process) and says so once; ``NUMBA_CACHE_DIR`` names a folder to
 cache in. numba is imported only here, when a caller compiles something: the packages that
 use this module list it among their own dependencies.
